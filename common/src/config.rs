@@ -1,0 +1,375 @@
+//! The one typed run config, layered: the task's preset, then a TOML file, then CLI flags.
+//! The resolved config is logged at start and saved as `config.toml` in the run directory.
+//!
+//! PPO defaults follow OpenAI Baselines' PPO2 MuJoCo settings (`baselines/ppo2/defaults.py`,
+//! `mujoco()`), which the paper used, unless a field says otherwise.
+
+use crate::env::Task;
+use serde::{Deserialize, Serialize};
+
+/// How actors and learner take turns.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// Exact PPO: every batch of an update comes from the current policy version; actors wait for
+    /// the next version after each batch (DD-PPO / Baselines semantics).
+    Sync,
+    /// Throughput: actors never wait; batches older than `max_policy_lag` versions are dropped.
+    Async,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    pub task: Task,
+    /// Base seed of the run; every other seed is derived from it.
+    pub seed: u64,
+    /// Training stops once this many env steps have been used in updates.
+    pub total_timesteps: u64,
+    /// Actor processes that `pushback local` starts.
+    pub actors: u32,
+    /// Environments per actor process.
+    pub envs_per_actor: u32,
+    pub mode: Mode,
+    /// Async mode: batches whose policy version lags the learner's by more than this are dropped.
+    pub max_policy_lag: u64,
+    pub ppo: PpoConfig,
+    pub learner: LearnerConfig,
+    pub env: EnvConfig,
+}
+
+/// PPO hyperparameters, named as in CleanRL / Baselines.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PpoConfig {
+    /// Steps per env per batch (Baselines `nsteps` = 2048).
+    pub n_steps: u32,
+    /// Minibatches per epoch (Baselines `nminibatches` = 32).
+    pub num_minibatches: u32,
+    /// Passes over each batch (Baselines `noptepochs` = 10).
+    pub update_epochs: u32,
+    /// Discount (Baselines `gamma` = 0.99).
+    pub gamma: f64,
+    /// GAE λ (Baselines `lam` = 0.95).
+    pub gae_lambda: f64,
+    /// Surrogate clip range ε (Baselines `cliprange` = 0.2).
+    pub clip_coef: f64,
+    /// Clip the value loss around the behaviour values with `clip_coef` (Baselines: yes).
+    pub clip_vloss: bool,
+    /// Value-loss weight (Baselines `vf_coef` = 0.5).
+    pub vf_coef: f64,
+    /// Entropy bonus weight (Baselines MuJoCo `ent_coef` = 0.0).
+    pub ent_coef: f64,
+    /// Adam step size at the start (Baselines MuJoCo `lr` = 3e-4, annealed linearly to 0).
+    pub learning_rate: f64,
+    /// Anneal the learning rate linearly to 0 over `total_timesteps` (Baselines MuJoCo: yes).
+    pub anneal_lr: bool,
+    /// Adam ε (Baselines uses 1e-5, not PyTorch's 1e-8).
+    pub adam_eps: f64,
+    /// Global gradient-norm clip (Baselines `max_grad_norm` = 0.5).
+    pub max_grad_norm: f64,
+    /// Normalise advantages per minibatch (Baselines: yes).
+    pub norm_adv: bool,
+    /// Stop an update's epochs early once approx KL exceeds this (Baselines: off).
+    pub target_kl: Option<f64>,
+    /// Width of both hidden tanh layers (Baselines `num_hidden` = 64; the paper uses 8 for JPL
+    /// and WSC).
+    pub hidden: u32,
+    /// Initial log standard deviation of the Gaussian policy (Baselines: 0).
+    pub log_std_init: f64,
+    /// Normalised observations are clipped to ±this (Baselines `VecNormalize` `clipob` = 10).
+    pub obs_clip: f64,
+}
+
+/// Learner-side settings: checkpoints, limits, sync timeout.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LearnerConfig {
+    /// Write a checkpoint every this many updates (and always at the end).
+    pub checkpoint_every: u64,
+    /// Checkpoints kept on disk; older ones are deleted after a newer one is complete.
+    pub keep_checkpoints: usize,
+    /// Sync mode: seconds to wait for every connected actor's batch before updating with the
+    /// batches at hand (the update is then marked partial in metrics).
+    pub sync_timeout_s: f64,
+    /// Registered actors at most; more get RESOURCE_EXHAUSTED.
+    pub max_actors: u32,
+    /// Envs per actor at most; more get RESOURCE_EXHAUSTED.
+    pub max_envs_per_actor: u32,
+    /// Validated batches waiting for the trainer at most; beyond, uploads wait (backpressure).
+    pub queue_batches: usize,
+}
+
+/// The env section: one table per environment family. Sent to actors as TOML.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct EnvConfig {
+    pub cartpole: CartPoleConfig,
+}
+
+impl EnvConfig {
+    /// Deterministic TOML of this section (field order is declaration order), part of the spec
+    /// hash.
+    pub fn canonical_toml(&self) -> String {
+        toml::to_string(self).expect("env config is plain data and always serialises")
+    }
+}
+
+/// Cart-pole parameters (units in names or docs).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CartPoleConfig {
+    /// Physics step, s.
+    pub physics_dt: f32,
+    /// Control step, s (one env step).
+    pub control_dt: f32,
+    /// kg
+    pub cart_mass: f32,
+    /// kg
+    pub pole_mass: f32,
+    /// m (the pole is twice this long)
+    pub pole_half_length: f32,
+    /// Motor target velocity at action 1, m/s.
+    pub max_speed: f32,
+    /// Velocity-motor gain, N·s/m.
+    pub motor_damping: f32,
+    /// Motor force limit, N.
+    pub max_force: f32,
+    /// Termination when |pole angle| exceeds this, degrees.
+    pub angle_limit_deg: f32,
+    /// Termination when |cart x| exceeds this, m.
+    pub x_limit: f32,
+    /// Truncation after this many control steps.
+    pub time_limit_steps: u32,
+    /// Initial state drawn uniformly from ±this for each of the 4 state variables.
+    pub init_range: f32,
+}
+
+impl Default for CartPoleConfig {
+    fn default() -> Self {
+        // Masses, lengths and limits of Gymnasium's CartPole-v1; the motor replaces its bang-bang
+        // 10 N force with a velocity servo limited to the same 10 N.
+        CartPoleConfig {
+            physics_dt: 0.01,
+            control_dt: 0.02,
+            cart_mass: 1.0,
+            pole_mass: 0.1,
+            pole_half_length: 0.5,
+            max_speed: 2.0,
+            motor_damping: 20.0,
+            max_force: 10.0,
+            angle_limit_deg: 12.0,
+            x_limit: 2.4,
+            time_limit_steps: 500,
+            init_range: 0.05,
+        }
+    }
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        PpoConfig {
+            n_steps: 2048,
+            num_minibatches: 32,
+            update_epochs: 10,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            clip_coef: 0.2,
+            clip_vloss: true,
+            vf_coef: 0.5,
+            ent_coef: 0.0,
+            learning_rate: 3e-4,
+            anneal_lr: true,
+            adam_eps: 1e-5,
+            max_grad_norm: 0.5,
+            norm_adv: true,
+            target_kl: None,
+            hidden: 64,
+            log_std_init: 0.0,
+            obs_clip: 10.0,
+        }
+    }
+}
+
+impl Default for LearnerConfig {
+    fn default() -> Self {
+        LearnerConfig {
+            checkpoint_every: 10,
+            keep_checkpoints: 3,
+            sync_timeout_s: 30.0,
+            max_actors: 256,
+            max_envs_per_actor: 256,
+            queue_batches: 64,
+        }
+    }
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config::preset(Task::Cartpole)
+    }
+}
+
+/// A config that fails [`Config::validate`], with the field and the reason.
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[error("config field `{field}`: {reason}")]
+pub struct ConfigError {
+    pub field: &'static str,
+    pub reason: String,
+}
+
+impl Config {
+    /// The defaults for `task`: Baselines PPO2 MuJoCo, adjusted where the task needs it.
+    pub fn preset(task: Task) -> Config {
+        let mut c = Config {
+            task,
+            seed: 1,
+            total_timesteps: 1_000_000,
+            actors: 2,
+            envs_per_actor: 4,
+            mode: Mode::Sync,
+            max_policy_lag: 2,
+            ppo: PpoConfig::default(),
+            learner: LearnerConfig::default(),
+            env: EnvConfig::default(),
+        };
+        match task {
+            Task::Cartpole => {
+                // Cart-pole episodes are short: smaller batches give more updates per minute.
+                c.total_timesteps = 200_000;
+                c.ppo.n_steps = 256;
+                c.ppo.num_minibatches = 8;
+            }
+        }
+        c
+    }
+
+    /// Layers a TOML document over the preset of the task it names (or `default_task`).
+    pub fn from_toml_layered(text: &str, default_task: Task) -> Result<Config, String> {
+        let file: toml::Table = toml::from_str(text).map_err(|e| e.to_string())?;
+        let task = match file.get("task") {
+            Some(t) => t
+                .as_str()
+                .ok_or("`task` must be a string")?
+                .parse::<Task>()?,
+            None => default_task,
+        };
+        let base = toml::Table::try_from(Config::preset(task)).map_err(|e| e.to_string())?;
+        let merged = merge(base, file);
+        merged
+            .try_into()
+            .map_err(|e: toml::de::Error| e.to_string())
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("config is plain data and always serialises")
+    }
+
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let err = |field, reason: &str| {
+            Err(ConfigError {
+                field,
+                reason: reason.into(),
+            })
+        };
+        let p = &self.ppo;
+        if p.n_steps == 0 {
+            return err("ppo.n_steps", "must be at least 1");
+        }
+        if p.num_minibatches == 0 {
+            return err("ppo.num_minibatches", "must be at least 1");
+        }
+        if p.update_epochs == 0 {
+            return err("ppo.update_epochs", "must be at least 1");
+        }
+        if !(0.0..=1.0).contains(&p.gamma) {
+            return err("ppo.gamma", "must be in [0, 1]");
+        }
+        if !(0.0..=1.0).contains(&p.gae_lambda) {
+            return err("ppo.gae_lambda", "must be in [0, 1]");
+        }
+        if !(p.clip_coef > 0.0) {
+            return err("ppo.clip_coef", "must be positive");
+        }
+        if !(p.learning_rate > 0.0) {
+            return err("ppo.learning_rate", "must be positive");
+        }
+        if !(p.max_grad_norm > 0.0) {
+            return err("ppo.max_grad_norm", "must be positive");
+        }
+        if p.hidden == 0 || p.hidden > 4096 {
+            return err("ppo.hidden", "must be in 1..=4096");
+        }
+        if !(p.obs_clip > 0.0) {
+            return err("ppo.obs_clip", "must be positive");
+        }
+        if self.envs_per_actor == 0 {
+            return err("envs_per_actor", "must be at least 1");
+        }
+        if self.envs_per_actor > self.learner.max_envs_per_actor {
+            return err("envs_per_actor", "exceeds learner.max_envs_per_actor");
+        }
+        if self.total_timesteps == 0 {
+            return err("total_timesteps", "must be at least 1");
+        }
+        if self.learner.keep_checkpoints == 0 {
+            return err("learner.keep_checkpoints", "must be at least 1");
+        }
+        if self.learner.queue_batches == 0 {
+            return err("learner.queue_batches", "must be at least 1");
+        }
+        if !(self.learner.sync_timeout_s > 0.0) {
+            return err("learner.sync_timeout_s", "must be positive");
+        }
+        let c = &self.env.cartpole;
+        if !(c.physics_dt > 0.0 && c.control_dt >= c.physics_dt) {
+            return err(
+                "env.cartpole.physics_dt",
+                "needs 0 < physics_dt <= control_dt",
+            );
+        }
+        Ok(())
+    }
+}
+
+fn merge(mut base: toml::Table, over: toml::Table) -> toml::Table {
+    for (k, v) in over {
+        match (base.remove(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => {
+                base.insert(k, toml::Value::Table(merge(b, o)));
+            }
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+    base
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_validates_and_round_trips() {
+        let c = Config::default();
+        c.validate().unwrap();
+        let back = Config::from_toml_layered(&c.to_toml(), Task::Cartpole).unwrap();
+        assert_eq!(back, c);
+    }
+
+    #[test]
+    fn layering_keeps_preset_fields() {
+        let c = Config::from_toml_layered("[ppo]\ngamma = 0.9\n", Task::Cartpole).unwrap();
+        assert_eq!(c.ppo.gamma, 0.9);
+        assert_eq!(c.ppo.n_steps, Config::preset(Task::Cartpole).ppo.n_steps);
+    }
+
+    #[test]
+    fn unknown_fields_and_bad_values_are_refused() {
+        assert!(Config::from_toml_layered("[ppo]\ngama = 0.9\n", Task::Cartpole).is_err());
+        let mut c = Config::default();
+        c.ppo.gamma = 1.5;
+        assert_eq!(c.validate().unwrap_err().field, "ppo.gamma");
+    }
+}

@@ -1,0 +1,116 @@
+//! Environments. Each is pure and deterministic given its seed: no clocks, no globals, no
+//! thread-local randomness, a fixed physics step and a fixed body order.
+//!
+//! The actor owns the reset policy: when [`Env::step`] reports an end, the actor records the
+//! final observation (for truncation bootstrapping) and calls [`Env::reset`] with the next
+//! episode's seed.
+
+pub mod cartpole;
+
+use crate::config::EnvConfig;
+use crate::ids::Seed;
+use crate::spec::EnvSpec;
+use serde::{Deserialize, Serialize};
+
+/// Why an episode ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum EpisodeEnd {
+    /// A terminal state (pole down, robot fallen): no value beyond it.
+    Terminated,
+    /// The time limit: the state had a future, so returns bootstrap from its value.
+    Truncated,
+    /// The physics produced a non-finite state. The step that produced it is never sent as an
+    /// ordinary step; it is counted on its own.
+    NonFinite,
+}
+
+impl EpisodeEnd {
+    /// The name used on the wire and in `episodes.csv`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            EpisodeEnd::Terminated => "terminated",
+            EpisodeEnd::Truncated => "truncated",
+            EpisodeEnd::NonFinite => "non_finite",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "terminated" => Some(EpisodeEnd::Terminated),
+            "truncated" => Some(EpisodeEnd::Truncated),
+            "non_finite" => Some(EpisodeEnd::NonFinite),
+            _ => None,
+        }
+    }
+}
+
+/// The result of one control step. The new observation is read with [`Env::observe`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepOutcome {
+    pub reward: f32,
+    /// `Some` when this step ended the episode.
+    pub end: Option<EpisodeEnd>,
+}
+
+/// A control-level environment: one `step` is one control cycle (physics may substep).
+pub trait Env: Send {
+    /// Static description: names of every observation and action dimension, config hash.
+    fn spec(&self) -> &EnvSpec;
+    /// Starts a new episode from a seeded random initial state.
+    fn reset(&mut self, seed: Seed);
+    /// Applies `action` (one value per action dimension, nominally in [−1, 1]; values outside are
+    /// clamped, never an error) for one control cycle.
+    fn step(&mut self, action: &[f32]) -> StepOutcome;
+    /// Writes the current observation into `out` (length `spec().obs_dim()`).
+    fn observe(&self, out: &mut [f32]);
+}
+
+/// The environment presets a run can name.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Task {
+    /// A rapier3d cart-pole: the PPO sanity task and fast smoke test.
+    Cartpole,
+}
+
+impl Task {
+    pub const ALL: [Task; 1] = [Task::Cartpole];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Task::Cartpole => "cartpole",
+        }
+    }
+}
+
+impl std::str::FromStr for Task {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Task::ALL
+            .into_iter()
+            .find(|t| t.name().eq_ignore_ascii_case(s))
+            .ok_or_else(|| {
+                let known: Vec<_> = Task::ALL.iter().map(|t| t.name()).collect();
+                format!("unknown task `{s}`; known tasks: {}", known.join(", "))
+            })
+    }
+}
+
+impl std::fmt::Display for Task {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Builds the environment for `task` from the env section of the config.
+pub fn make_env(task: Task, config: &EnvConfig) -> Box<dyn Env> {
+    match task {
+        Task::Cartpole => Box::new(cartpole::CartPole::new(config.cartpole.clone(), config)),
+    }
+}
+
+/// The spec of `task` without building its physics (cheap; used by the learner).
+pub fn spec_for(task: Task, config: &EnvConfig) -> EnvSpec {
+    make_env(task, config).spec().clone()
+}

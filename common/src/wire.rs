@@ -1,0 +1,310 @@
+//! Where generated proto types meet domain types. `TryFrom` is where shape and value
+//! validation lives; the learner adds what needs its state (actor ids, versions, spec hash).
+
+use crate::env::EpisodeEnd;
+use crate::ids::{ActorId, PolicyVersion};
+use crate::proto;
+
+/// One finished episode.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EpisodeRecord {
+    pub length: u32,
+    pub episode_return: f32,
+    pub end: EpisodeEnd,
+}
+
+/// A validated batch of `n_steps × num_envs` steps from one actor, time-major.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Batch {
+    pub actor_id: ActorId,
+    pub policy_version: PolicyVersion,
+    pub spec_hash: u64,
+    pub num_envs: usize,
+    pub n_steps: usize,
+    pub obs_dim: usize,
+    pub act_dim: usize,
+    pub observations: Vec<f32>,
+    pub actions: Vec<f32>,
+    pub log_probs: Vec<f32>,
+    pub values: Vec<f32>,
+    pub rewards: Vec<f32>,
+    pub terminated: Vec<bool>,
+    pub truncated: Vec<bool>,
+    pub final_observations: Vec<f32>,
+    pub truncated_observations: Vec<f32>,
+    pub episodes: Vec<EpisodeRecord>,
+    pub non_finite_steps: u32,
+}
+
+impl Batch {
+    pub fn steps(&self) -> usize {
+        self.n_steps * self.num_envs
+    }
+}
+
+/// A batch that cannot be used, and exactly why.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum BatchError {
+    /// A dimension field is zero.
+    #[error("`{0}` must be positive")]
+    ZeroDim(&'static str),
+    /// A packed array has the wrong length for the declared dims.
+    #[error(
+        "`{field}` has {found} values, expected {expected} for n_steps={n_steps}, num_envs={num_envs}, obs_dim={obs_dim}, act_dim={act_dim}"
+    )]
+    Length {
+        field: &'static str,
+        expected: usize,
+        found: usize,
+        n_steps: usize,
+        num_envs: usize,
+        obs_dim: usize,
+        act_dim: usize,
+    },
+    /// A value is NaN or infinite.
+    #[error("`{field}`[{index}] is not finite ({value})")]
+    NonFinite {
+        field: &'static str,
+        index: usize,
+        value: f32,
+    },
+    /// A step is flagged both terminated and truncated.
+    #[error("step {index} is flagged both terminated and truncated")]
+    BothEnds { index: usize },
+    /// An episode summary names an unknown end.
+    #[error("episode summary {index} has unknown end `{end}`")]
+    EpisodeEnd { index: usize, end: String },
+}
+
+impl TryFrom<proto::TrajectoryBatch> for Batch {
+    type Error = BatchError;
+
+    fn try_from(m: proto::TrajectoryBatch) -> Result<Self, Self::Error> {
+        let (t, e, o, a) = (
+            m.n_steps as usize,
+            m.num_envs as usize,
+            m.obs_dim as usize,
+            m.act_dim as usize,
+        );
+        for (name, v) in [
+            ("n_steps", t),
+            ("num_envs", e),
+            ("obs_dim", o),
+            ("act_dim", a),
+        ] {
+            if v == 0 {
+                return Err(BatchError::ZeroDim(name));
+            }
+        }
+        let n_trunc = m.truncated.iter().filter(|&&x| x).count();
+        let check_len = |field: &'static str, found: usize, expected: usize| {
+            if found == expected {
+                Ok(())
+            } else {
+                Err(BatchError::Length {
+                    field,
+                    expected,
+                    found,
+                    n_steps: t,
+                    num_envs: e,
+                    obs_dim: o,
+                    act_dim: a,
+                })
+            }
+        };
+        check_len("observations", m.observations.len(), t * e * o)?;
+        check_len("actions", m.actions.len(), t * e * a)?;
+        check_len("log_probs", m.log_probs.len(), t * e)?;
+        check_len("values", m.values.len(), t * e)?;
+        check_len("rewards", m.rewards.len(), t * e)?;
+        check_len("terminated", m.terminated.len(), t * e)?;
+        check_len("truncated", m.truncated.len(), t * e)?;
+        check_len("final_observations", m.final_observations.len(), e * o)?;
+        check_len(
+            "truncated_observations",
+            m.truncated_observations.len(),
+            n_trunc * o,
+        )?;
+        for (field, v) in [
+            ("observations", &m.observations),
+            ("actions", &m.actions),
+            ("log_probs", &m.log_probs),
+            ("values", &m.values),
+            ("rewards", &m.rewards),
+            ("final_observations", &m.final_observations),
+            ("truncated_observations", &m.truncated_observations),
+        ] {
+            if let Some((index, &value)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
+                return Err(BatchError::NonFinite {
+                    field,
+                    index,
+                    value,
+                });
+            }
+        }
+        if let Some(index) = (0..t * e).find(|&i| m.terminated[i] && m.truncated[i]) {
+            return Err(BatchError::BothEnds { index });
+        }
+        let mut episodes = Vec::with_capacity(m.episodes.len());
+        for (index, ep) in m.episodes.into_iter().enumerate() {
+            let end = EpisodeEnd::parse(&ep.end).ok_or_else(|| BatchError::EpisodeEnd {
+                index,
+                end: ep.end.clone(),
+            })?;
+            if !ep.episode_return.is_finite() {
+                return Err(BatchError::NonFinite {
+                    field: "episodes.episode_return",
+                    index,
+                    value: ep.episode_return,
+                });
+            }
+            episodes.push(EpisodeRecord {
+                length: ep.length,
+                episode_return: ep.episode_return,
+                end,
+            });
+        }
+        Ok(Batch {
+            actor_id: ActorId(m.actor_id),
+            policy_version: PolicyVersion(m.policy_version),
+            spec_hash: m.spec_hash,
+            num_envs: e,
+            n_steps: t,
+            obs_dim: o,
+            act_dim: a,
+            observations: m.observations,
+            actions: m.actions,
+            log_probs: m.log_probs,
+            values: m.values,
+            rewards: m.rewards,
+            terminated: m.terminated,
+            truncated: m.truncated,
+            final_observations: m.final_observations,
+            truncated_observations: m.truncated_observations,
+            episodes,
+            non_finite_steps: m.non_finite_steps,
+        })
+    }
+}
+
+impl From<Batch> for proto::TrajectoryBatch {
+    fn from(b: Batch) -> Self {
+        proto::TrajectoryBatch {
+            actor_id: b.actor_id.0,
+            policy_version: b.policy_version.0,
+            spec_hash: b.spec_hash,
+            num_envs: b.num_envs as u32,
+            n_steps: b.n_steps as u32,
+            obs_dim: b.obs_dim as u32,
+            act_dim: b.act_dim as u32,
+            observations: b.observations,
+            actions: b.actions,
+            log_probs: b.log_probs,
+            values: b.values,
+            rewards: b.rewards,
+            terminated: b.terminated,
+            truncated: b.truncated,
+            final_observations: b.final_observations,
+            truncated_observations: b.truncated_observations,
+            episodes: b
+                .episodes
+                .into_iter()
+                .map(|e| proto::EpisodeSummary {
+                    length: e.length,
+                    episode_return: e.episode_return,
+                    end: e.end.as_str().into(),
+                })
+                .collect(),
+            non_finite_steps: b.non_finite_steps,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn good() -> proto::TrajectoryBatch {
+        let (t, e, o, a) = (3usize, 2usize, 4usize, 1usize);
+        let mut truncated = vec![false; t * e];
+        truncated[3] = true;
+        proto::TrajectoryBatch {
+            actor_id: 1,
+            policy_version: 0,
+            spec_hash: 9,
+            num_envs: e as u32,
+            n_steps: t as u32,
+            obs_dim: o as u32,
+            act_dim: a as u32,
+            observations: vec![0.5; t * e * o],
+            actions: vec![0.1; t * e * a],
+            log_probs: vec![-1.0; t * e],
+            values: vec![0.0; t * e],
+            rewards: vec![1.0; t * e],
+            terminated: vec![false; t * e],
+            truncated,
+            final_observations: vec![0.0; e * o],
+            truncated_observations: vec![0.0; o],
+            episodes: vec![proto::EpisodeSummary {
+                length: 7,
+                episode_return: 7.0,
+                end: "truncated".into(),
+            }],
+            non_finite_steps: 0,
+        }
+    }
+
+    #[test]
+    fn round_trip() {
+        let b = Batch::try_from(good()).unwrap();
+        assert_eq!(b.steps(), 6);
+        assert_eq!(proto::TrajectoryBatch::from(b), good());
+    }
+
+    #[test]
+    fn each_defect_is_named() {
+        let mut m = good();
+        m.observations.pop();
+        assert!(matches!(
+            Batch::try_from(m),
+            Err(BatchError::Length {
+                field: "observations",
+                ..
+            })
+        ));
+        let mut m = good();
+        m.rewards[2] = f32::NAN;
+        assert!(matches!(
+            Batch::try_from(m),
+            Err(BatchError::NonFinite {
+                field: "rewards",
+                index: 2,
+                ..
+            })
+        ));
+        let mut m = good();
+        m.actions[0] = f32::INFINITY;
+        assert!(matches!(
+            Batch::try_from(m),
+            Err(BatchError::NonFinite {
+                field: "actions",
+                ..
+            })
+        ));
+        let mut m = good();
+        m.truncated_observations.clear();
+        assert!(matches!(
+            Batch::try_from(m),
+            Err(BatchError::Length {
+                field: "truncated_observations",
+                ..
+            })
+        ));
+        let mut m = good();
+        m.terminated[3] = true;
+        assert_eq!(Batch::try_from(m), Err(BatchError::BothEnds { index: 3 }));
+        let mut m = good();
+        m.obs_dim = 0;
+        assert_eq!(Batch::try_from(m), Err(BatchError::ZeroDim("obs_dim")));
+    }
+}
