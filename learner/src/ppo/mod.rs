@@ -1,0 +1,450 @@
+//! PPO (clipped surrogate, GAE, clipped value loss, Adam, global grad-norm clipping, minibatch
+//! epochs, advantage normalisation, running observation normalisation) in candle.
+//! No transport types here: it consumes validated [`Batch`]es and produces stats.
+
+pub mod adam;
+pub mod gae;
+pub mod loss;
+
+use adam::Adam;
+use candle_core::{DType, Device, Tensor, Var};
+use candle_nn::VarBuilder;
+use gae::{GaeInput, gae};
+use loss::{LossCoefs, LossInput, ppo_loss};
+use pushback_common::config::PpoConfig;
+use pushback_common::policy::{
+    ActorCritic, ObsNormalizer, PolicyParams, PolicySnapshot, PolicySpec,
+};
+use pushback_common::tensors::{TensorBag, TensorError};
+use pushback_common::wire::Batch;
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+
+pub type CandleResult<T> = candle_core::Result<T>;
+
+/// A batch ready for optimisation: flat `[N, …]` arrays, rows in (batch, t, env) order.
+pub struct Rollout {
+    /// Raw observations [N, obs_dim].
+    pub observations: Vec<f32>,
+    pub actions: Vec<f32>,
+    pub old_log_probs: Vec<f32>,
+    pub old_values: Vec<f32>,
+    pub advantages: Vec<f32>,
+    pub returns: Vec<f32>,
+}
+
+impl Rollout {
+    pub fn len(&self) -> usize {
+        self.old_values.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.old_values.is_empty()
+    }
+}
+
+/// Diagnostics of one update, averaged over the minibatches it ran (CleanRL's names).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct UpdateStats {
+    pub policy_loss: f64,
+    pub value_loss: f64,
+    pub entropy: f64,
+    pub approx_kl: f64,
+    pub clip_fraction: f64,
+    pub explained_variance: f64,
+    pub grad_norm: f64,
+    /// Epochs actually run (fewer than configured when `target_kl` stopped early).
+    pub epochs: u32,
+    pub minibatches: u32,
+}
+
+pub struct Ppo {
+    pub cfg: PpoConfig,
+    pub spec: PolicySpec,
+    vars: Vec<(String, Var)>,
+    net: ActorCritic,
+    adam: Adam,
+    pub obs_norm: ObsNormalizer,
+    dev: Device,
+}
+
+impl Ppo {
+    /// A fresh policy with seeded orthogonal initialisation.
+    pub fn new(spec: PolicySpec, cfg: PpoConfig, seed: u64) -> CandleResult<Self> {
+        let params = PolicyParams::init(spec, cfg.log_std_init as f32, seed);
+        let obs_norm = ObsNormalizer::new(spec.obs_dim, cfg.obs_clip);
+        Self::from_params(&params, obs_norm, cfg)
+    }
+
+    fn from_params(
+        params: &PolicyParams,
+        obs_norm: ObsNormalizer,
+        cfg: PpoConfig,
+    ) -> CandleResult<Self> {
+        let dev = Device::Cpu;
+        let mut vars = Vec::new();
+        let mut map = std::collections::HashMap::new();
+        for (name, shape) in PolicyParams::shapes(params.spec) {
+            let var = Var::from_tensor(&Tensor::from_slice(
+                params.get(&name),
+                shape.as_slice(),
+                &dev,
+            )?)?;
+            map.insert(name.clone(), var.as_tensor().clone());
+            vars.push((name, var));
+        }
+        let net = ActorCritic::new(params.spec, VarBuilder::from_tensors(map, DType::F32, &dev))?;
+        let adam = Adam::new(&vars, cfg.adam_eps)?;
+        Ok(Ppo {
+            cfg,
+            spec: params.spec,
+            vars,
+            net,
+            adam,
+            obs_norm,
+            dev,
+        })
+    }
+
+    /// Current weights and normalisation, as broadcast to actors.
+    pub fn snapshot(&self) -> CandleResult<PolicySnapshot> {
+        let mut tensors = TensorBag::default();
+        for (name, var) in &self.vars {
+            tensors.insert_f32(
+                name.clone(),
+                var.as_tensor().dims().to_vec(),
+                var.as_tensor().flatten_all()?.to_vec1()?,
+            );
+        }
+        Ok(PolicySnapshot {
+            params: PolicyParams {
+                spec: self.spec,
+                tensors,
+            },
+            obs_norm: self.obs_norm.clone(),
+        })
+    }
+
+    /// Everything a resume needs: weights, Adam moments and step, normalisation statistics.
+    pub fn state(&self) -> CandleResult<TensorBag> {
+        let snap = self.snapshot()?;
+        let mut bag = snap.params.tensors;
+        snap.obs_norm.write_to(&mut bag);
+        self.adam.write_to(&self.vars, &mut bag)?;
+        Ok(bag)
+    }
+
+    /// Rebuilds from [`Ppo::state`]; the config comes from the run.
+    pub fn from_state(bag: &TensorBag, cfg: PpoConfig) -> Result<Self, TensorError> {
+        let params = PolicyParams::from_bag(bag)?;
+        let obs_norm = ObsNormalizer::read_from(bag, params.spec.obs_dim)?;
+        let mut ppo = Self::from_params(&params, obs_norm, cfg)
+            .map_err(|e| TensorError::Format(e.to_string()))?;
+        ppo.adam.read_from(&ppo.vars, bag)?;
+        Ok(ppo)
+    }
+
+    pub fn adam_steps(&self) -> u64 {
+        self.adam.t
+    }
+
+    fn normalized(&self, raw: &[f32]) -> CandleResult<Tensor> {
+        let mut out = vec![0.0f32; raw.len()];
+        self.obs_norm.normalize(raw, &mut out);
+        Tensor::from_vec(
+            out,
+            (raw.len() / self.spec.obs_dim, self.spec.obs_dim),
+            &self.dev,
+        )
+    }
+
+    /// Values of raw observations under the current network and normalisation.
+    pub fn values(&self, raw: &[f32]) -> CandleResult<Vec<f32>> {
+        if raw.is_empty() {
+            return Ok(Vec::new());
+        }
+        self.net.value(&self.normalized(raw)?)?.to_vec1()
+    }
+
+    /// GAE over each batch, bootstrapping from the final and truncated observations with the
+    /// current value network; then one flat rollout.
+    pub fn prepare(&self, batches: &[Batch]) -> CandleResult<Rollout> {
+        let mut r = Rollout {
+            observations: Vec::new(),
+            actions: Vec::new(),
+            old_log_probs: Vec::new(),
+            old_values: Vec::new(),
+            advantages: Vec::new(),
+            returns: Vec::new(),
+        };
+        for b in batches {
+            let e = b.num_envs;
+            let n = b.steps();
+            let final_v = self.values(&b.final_observations)?;
+            let trunc_v = self.values(&b.truncated_observations)?;
+            let mut next = vec![0.0f32; n];
+            let mut k = 0;
+            for i in 0..n {
+                next[i] = if b.truncated[i] {
+                    k += 1;
+                    trunc_v[k - 1]
+                } else if i + e < n {
+                    b.values[i + e]
+                } else {
+                    final_v[i % e]
+                };
+            }
+            let adv = gae(
+                &GaeInput {
+                    rewards: &b.rewards,
+                    values: &b.values,
+                    next_values: &next,
+                    terminated: &b.terminated,
+                    truncated: &b.truncated,
+                    num_envs: e,
+                },
+                self.cfg.gamma,
+                self.cfg.gae_lambda,
+            );
+            r.returns
+                .extend(adv.iter().zip(&b.values).map(|(a, v)| a + v));
+            r.advantages.extend(adv);
+            r.observations.extend_from_slice(&b.observations);
+            r.actions.extend_from_slice(&b.actions);
+            r.old_log_probs.extend_from_slice(&b.log_probs);
+            r.old_values.extend_from_slice(&b.values);
+        }
+        Ok(r)
+    }
+
+    /// Folds the raw observations of a rollout into the normalisation statistics. Called after
+    /// the update, so the update itself sees exactly the statistics the actors used.
+    pub fn update_obs_norm(&mut self, raw: &[f32]) {
+        self.obs_norm.update(raw);
+    }
+
+    /// `update_epochs` passes of shuffled minibatches over the rollout at step size `lr`.
+    /// `seed` fixes the shuffles.
+    pub fn update(&mut self, r: &Rollout, lr: f64, seed: u64) -> CandleResult<UpdateStats> {
+        let n = r.len();
+        let mut stats = UpdateStats {
+            explained_variance: explained_variance(&r.old_values, &r.returns),
+            ..Default::default()
+        };
+        if n == 0 {
+            return Ok(stats);
+        }
+        let (od, ad) = (self.spec.obs_dim, self.spec.act_dim);
+        let obs = self.normalized(&r.observations)?;
+        let act = Tensor::from_slice(&r.actions, (n, ad), &self.dev)?;
+        let old_lp = Tensor::from_slice(&r.old_log_probs, n, &self.dev)?;
+        let old_v = Tensor::from_slice(&r.old_values, n, &self.dev)?;
+        let adv = Tensor::from_slice(&r.advantages, n, &self.dev)?;
+        let ret = Tensor::from_slice(&r.returns, n, &self.dev)?;
+        debug_assert_eq!(obs.dims(), &[n, od]);
+        let mb_size = (n / self.cfg.num_minibatches as usize).max(1);
+        let coefs = LossCoefs {
+            clip_coef: self.cfg.clip_coef,
+            clip_vloss: self.cfg.clip_vloss,
+            vf_coef: self.cfg.vf_coef,
+            ent_coef: self.cfg.ent_coef,
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut order: Vec<u32> = (0..n as u32).collect();
+        let mut sums = UpdateStats::default();
+        'epochs: for _ in 0..self.cfg.update_epochs {
+            order.shuffle(&mut rng);
+            stats.epochs += 1;
+            let mut epoch_kl = 0.0;
+            let mut epoch_mbs = 0u32;
+            for chunk in order.chunks(mb_size) {
+                if chunk.len() < mb_size && epoch_mbs > 0 {
+                    break; // drop a ragged tail, as Baselines does with exact divisions
+                }
+                let idx = Tensor::from_slice(chunk, chunk.len(), &self.dev)?;
+                let mb_obs = obs.index_select(&idx, 0)?;
+                let mut mb_adv = adv.index_select(&idx, 0)?;
+                if self.cfg.norm_adv && chunk.len() > 1 {
+                    let mean = mb_adv.mean_all()?;
+                    let centred = mb_adv.broadcast_sub(&mean)?;
+                    let std = centred.sqr()?.mean_all()?.sqrt()?;
+                    mb_adv = centred.broadcast_div(&std.affine(1.0, 1e-8)?)?;
+                }
+                let mean = self.net.mean(&mb_obs)?;
+                let new_lp = self.net.log_prob(&mean, &act.index_select(&idx, 0)?)?;
+                let new_v = self.net.value(&mb_obs)?;
+                let ent = self.net.entropy()?;
+                let parts = ppo_loss(
+                    &LossInput {
+                        new_log_prob: &new_lp,
+                        old_log_prob: &old_lp.index_select(&idx, 0)?,
+                        advantages: &mb_adv,
+                        new_value: &new_v,
+                        old_value: &old_v.index_select(&idx, 0)?,
+                        returns: &ret.index_select(&idx, 0)?,
+                        entropy: &ent,
+                    },
+                    coefs,
+                )?;
+                let grads = parts.total.backward()?;
+                let mut gs: Vec<Option<Tensor>> = self
+                    .vars
+                    .iter()
+                    .map(|(_, v)| grads.get(v.as_tensor()).cloned())
+                    .collect();
+                let mut sq = 0.0f64;
+                for g in gs.iter().flatten() {
+                    sq += f64::from(g.sqr()?.sum_all()?.to_scalar::<f32>()?);
+                }
+                let norm = sq.sqrt();
+                let scale = (self.cfg.max_grad_norm / (norm + 1e-6)).min(1.0);
+                if scale < 1.0 {
+                    for g in gs.iter_mut().flatten() {
+                        *g = g.affine(scale, 0.0)?;
+                    }
+                }
+                self.adam.step(&self.vars, &gs, lr)?;
+                sums.policy_loss += parts.policy_loss;
+                sums.value_loss += parts.value_loss;
+                sums.entropy += parts.entropy;
+                sums.approx_kl += parts.approx_kl;
+                sums.clip_fraction += parts.clip_fraction;
+                sums.grad_norm += norm;
+                stats.minibatches += 1;
+                epoch_kl += parts.approx_kl;
+                epoch_mbs += 1;
+            }
+            if let Some(target) = self.cfg.target_kl
+                && epoch_kl / f64::from(epoch_mbs.max(1)) > target
+            {
+                break 'epochs;
+            }
+        }
+        let k = f64::from(stats.minibatches.max(1));
+        stats.policy_loss = sums.policy_loss / k;
+        stats.value_loss = sums.value_loss / k;
+        stats.entropy = sums.entropy / k;
+        stats.approx_kl = sums.approx_kl / k;
+        stats.clip_fraction = sums.clip_fraction / k;
+        stats.grad_norm = sums.grad_norm / k;
+        Ok(stats)
+    }
+}
+
+/// 1 − Var(returns − values) / Var(returns); NaN-free (0 when returns are constant).
+pub fn explained_variance(values: &[f32], returns: &[f32]) -> f64 {
+    let n = returns.len() as f64;
+    if n < 2.0 {
+        return 0.0;
+    }
+    let var = |x: &mut dyn Iterator<Item = f64>| {
+        let v: Vec<f64> = x.collect();
+        let m = v.iter().sum::<f64>() / n;
+        v.iter().map(|a| (a - m).powi(2)).sum::<f64>() / n
+    };
+    let vr = var(&mut returns.iter().map(|&r| f64::from(r)));
+    if vr < 1e-12 {
+        return 0.0;
+    }
+    let vd = var(&mut returns.iter().zip(values).map(|(&r, &v)| f64::from(r - v)));
+    1.0 - vd / vr
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pushback_common::ids::{ActorId, PolicyVersion};
+
+    fn toy_batch(spec: PolicySpec, t: usize, e: usize) -> Batch {
+        let n = t * e;
+        let mut truncated = vec![false; n];
+        truncated[e] = true;
+        Batch {
+            actor_id: ActorId(1),
+            policy_version: PolicyVersion(0),
+            spec_hash: 0,
+            num_envs: e,
+            n_steps: t,
+            obs_dim: spec.obs_dim,
+            act_dim: spec.act_dim,
+            observations: (0..n * spec.obs_dim)
+                .map(|i| (i as f32 * 0.37).sin())
+                .collect(),
+            actions: (0..n * spec.act_dim)
+                .map(|i| (i as f32 * 0.11).cos())
+                .collect(),
+            log_probs: vec![-1.0; n],
+            values: vec![0.0; n],
+            // Reward = first observation: a learnable target for the value function.
+            rewards: (0..n)
+                .map(|i| (i as f32 * spec.obs_dim as f32 * 0.37).sin())
+                .collect(),
+            terminated: vec![false; n],
+            truncated,
+            final_observations: vec![0.1; e * spec.obs_dim],
+            truncated_observations: vec![0.2; spec.obs_dim],
+            episodes: vec![],
+            non_finite_steps: 0,
+        }
+    }
+
+    #[test]
+    fn update_is_deterministic_and_reduces_value_loss() {
+        let spec = PolicySpec {
+            obs_dim: 4,
+            act_dim: 2,
+            hidden: 16,
+        };
+        let cfg = PpoConfig {
+            num_minibatches: 4,
+            update_epochs: 4,
+            gamma: 0.0,
+            ..PpoConfig::default()
+        };
+        let b = toy_batch(spec, 32, 4);
+        let run = || {
+            let mut p = Ppo::new(spec, cfg.clone(), 7).unwrap();
+            let r = p.prepare(std::slice::from_ref(&b)).unwrap();
+            let mut losses = Vec::new();
+            for it in 0..5 {
+                losses.push(p.update(&r, 1e-2, it).unwrap().value_loss);
+            }
+            losses
+        };
+        let a = run();
+        assert_eq!(a, run(), "same seed, same losses");
+        assert!(
+            a[4] < a[0],
+            "value loss should fall on a fixed target: {a:?}"
+        );
+    }
+
+    #[test]
+    fn state_round_trip_preserves_weights_and_adam() {
+        let spec = PolicySpec {
+            obs_dim: 4,
+            act_dim: 2,
+            hidden: 8,
+        };
+        let mut p = Ppo::new(spec, PpoConfig::default(), 1).unwrap();
+        let r = p.prepare(&[toy_batch(spec, 8, 2)]).unwrap();
+        p.update(&r, 1e-3, 0).unwrap();
+        p.update_obs_norm(&r.observations);
+        let bag = p.state().unwrap();
+        let q = Ppo::from_state(
+            &TensorBag::from_bytes(&bag.to_bytes()).unwrap(),
+            PpoConfig::default(),
+        )
+        .unwrap();
+        assert_eq!(q.state().unwrap(), bag);
+        assert_eq!(q.adam_steps(), p.adam_steps());
+    }
+
+    #[test]
+    fn explained_variance_edges() {
+        assert_eq!(explained_variance(&[1.0, 2.0], &[1.0, 2.0]), 1.0);
+        assert_eq!(explained_variance(&[0.0, 0.0], &[3.0, 3.0]), 0.0);
+        assert!((explained_variance(&[0.0, 0.0], &[1.0, -1.0])).abs() < 1e-12);
+    }
+}
