@@ -11,6 +11,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let file = proto_dir.join("pushback/v1/pushback.proto");
     println!("cargo:rerun-if-changed={}", file.display());
     tonic_prost_build::configure()
+        // Weights are broadcast to every actor: `Bytes` makes each subscriber's copy a refcount.
+        .bytes(".pushback.v1.WeightsUpdate.safetensors")
         .file_descriptor_set_path(out.join("pushback_v1_descriptor.bin"))
         .compile_protos(&[file], &[proto_dir])?;
     Ok(())

@@ -1,1 +1,80 @@
-fn main() {}
+//! `pushback`: everything a person types. See `pushback --help`.
+
+use clap::{Parser, Subcommand};
+use pushback_learner::cli;
+use std::process::ExitCode;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "pushback",
+    version,
+    about = "Pushback: distributed PPO that teaches a simulated biped to survive pushes"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Single box: a learner plus N local `pushback-actor` processes on 127.0.0.1.
+    Local(cli::local::LocalArgs),
+    /// The learner alone (cluster mode); actors connect to it.
+    Learner(cli::learner::LearnerArgs),
+    /// Live view of a learner over gRPC.
+    Monitor(cli::monitor::MonitorArgs),
+    /// Benchmarks that print figures.
+    Bench(cli::bench::BenchArgs),
+}
+
+fn main() -> ExitCode {
+    // candle re-reads CPU information on every matmul unless the rayon pool size is fixed, and
+    // on a 2-core box the actors own the other core. SAFETY: no other thread exists yet.
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
+    }
+    let args = Cli::parse();
+    let quiet_default = matches!(
+        args.command,
+        Command::Local(_) | Command::Monitor(_) | Command::Bench(_)
+    );
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
+                if quiet_default {
+                    "warn".into()
+                } else {
+                    "info".into()
+                }
+            }),
+        )
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .init();
+    let rt = match tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("pushback: cannot start the async runtime: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    let result = rt.block_on(async move {
+        match args.command {
+            Command::Local(a) => cli::local::run(a).await,
+            Command::Learner(a) => cli::learner::run(a).await,
+            Command::Monitor(a) => cli::monitor::run(a).await,
+            Command::Bench(a) => cli::bench::run(a).await,
+        }
+    });
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("pushback: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

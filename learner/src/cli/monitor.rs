@@ -1,0 +1,157 @@
+//! `pushback monitor`: a status snapshot, then one update per PPO iteration, redrawn in place
+//! (plain ANSI) or printed as one JSON object per line (`--json`).
+
+use anyhow::Context;
+use clap::Args;
+use pushback_common::proto::{self, monitor_client::MonitorClient};
+use serde_json::json;
+use std::io::Write;
+
+#[derive(Args, Debug)]
+pub struct MonitorArgs {
+    /// Learner URL, e.g. http://127.0.0.1:50051
+    #[arg(long)]
+    pub learner: String,
+    /// One JSON object per update on stdout, for scripts.
+    #[arg(long)]
+    pub json: bool,
+    /// Print the status snapshot and exit.
+    #[arg(long)]
+    pub once: bool,
+}
+
+pub fn metrics_json(m: &proto::UpdateMetrics) -> serde_json::Value {
+    let drops: serde_json::Map<String, serde_json::Value> = m
+        .dropped_batches
+        .iter()
+        .map(|d| (d.reason.clone(), json!(d.count)))
+        .collect();
+    json!({
+        "iteration": m.iteration,
+        "timesteps": m.timesteps,
+        "policy_version": m.policy_version,
+        "steps_per_second": m.steps_per_second,
+        "episode_length_mean": m.episode_length_mean,
+        "episode_length_p50": m.episode_length_p50,
+        "episode_length_p95": m.episode_length_p95,
+        "reward_mean": m.reward_mean,
+        "policy_loss": m.policy_loss,
+        "value_loss": m.value_loss,
+        "entropy": m.entropy,
+        "approx_kl": m.approx_kl,
+        "clip_fraction": m.clip_fraction,
+        "explained_variance": m.explained_variance,
+        "connected_actors": m.connected_actors,
+        "dropped_batches": drops,
+        "policy_lag": {"min": m.policy_lag_min, "mean": m.policy_lag_mean, "max": m.policy_lag_max},
+        "learning_rate": m.learning_rate,
+        "episodes": m.episodes,
+        "partial": m.partial,
+    })
+}
+
+fn status_json(s: &proto::StatusSnapshot) -> serde_json::Value {
+    json!({
+        "status": {
+            "task": s.task,
+            "timesteps": s.timesteps,
+            "total_timesteps": s.total_timesteps,
+            "policy_version": s.policy_version,
+            "connected_actors": s.connected_actors,
+            "training_done": s.training_done,
+            "uptime_seconds": s.uptime_seconds,
+            "last_update": s.last_update.as_ref().map(metrics_json),
+        }
+    })
+}
+
+fn draw(s: &proto::StatusSnapshot, m: Option<&proto::UpdateMetrics>) {
+    let mut out = String::from("\x1b[2J\x1b[H");
+    out += &format!(
+        "pushback · task {} · {}/{} steps · policy v{} · {} actors{}\n\n",
+        s.task,
+        m.map_or(s.timesteps, |m| m.timesteps),
+        s.total_timesteps,
+        m.map_or(s.policy_version, |m| m.policy_version),
+        m.map_or(s.connected_actors, |m| m.connected_actors),
+        if s.training_done { " · done" } else { "" }
+    );
+    if let Some(m) = m {
+        let rows = [
+            ("steps/s", format!("{:.0}", m.steps_per_second)),
+            (
+                "episode length",
+                format!(
+                    "mean {:.1} · p50 {:.0} · p95 {:.0}",
+                    m.episode_length_mean, m.episode_length_p50, m.episode_length_p95
+                ),
+            ),
+            ("reward mean", format!("{:.3}", m.reward_mean)),
+            ("policy loss", format!("{:.5}", m.policy_loss)),
+            ("value loss", format!("{:.5}", m.value_loss)),
+            ("entropy", format!("{:.4}", m.entropy)),
+            ("approx KL", format!("{:.5}", m.approx_kl)),
+            ("clip fraction", format!("{:.3}", m.clip_fraction)),
+            ("explained var", format!("{:.3}", m.explained_variance)),
+            (
+                "policy lag",
+                format!(
+                    "min {:.0} · mean {:.2} · max {:.0}",
+                    m.policy_lag_min, m.policy_lag_mean, m.policy_lag_max
+                ),
+            ),
+            (
+                "dropped",
+                if m.dropped_batches.is_empty() {
+                    "none".into()
+                } else {
+                    m.dropped_batches
+                        .iter()
+                        .map(|d| format!("{} {}", d.reason, d.count))
+                        .collect::<Vec<_>>()
+                        .join(" · ")
+                },
+            ),
+        ];
+        for (k, v) in rows {
+            out += &format!("  {k:<16} {v}\n");
+        }
+    } else {
+        out += "  waiting for the first update…\n";
+    }
+    print!("{out}");
+    std::io::stdout().flush().ok();
+}
+
+pub async fn run(a: MonitorArgs) -> anyhow::Result<()> {
+    let mut client = MonitorClient::connect(a.learner.clone())
+        .await
+        .with_context(|| format!("cannot reach the learner at {}", a.learner))?;
+    let status = client
+        .status(proto::StatusRequest {})
+        .await
+        .context("status")?
+        .into_inner();
+    if a.json {
+        println!("{}", status_json(&status));
+    } else {
+        draw(&status, status.last_update.as_ref());
+    }
+    if a.once {
+        return Ok(());
+    }
+    let mut stream = client
+        .watch(proto::WatchRequest {})
+        .await
+        .context("watch")?
+        .into_inner();
+    while let Some(m) = stream.message().await.context("the update stream broke")? {
+        if a.json {
+            println!("{}", metrics_json(&m));
+            std::io::stdout().flush().ok();
+        } else {
+            draw(&status, Some(&m));
+        }
+    }
+    Ok(())
+}

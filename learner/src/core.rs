@@ -1,0 +1,357 @@
+//! The learner core: batching, staleness, update triggers, versioning, episode statistics.
+//! It does no I/O and reads no clock (callers pass `timed_out`), so it is tested without a
+//! network; the trainer thread drives it.
+
+use crate::ppo::{CandleResult, Ppo, UpdateStats};
+use pushback_common::config::{Config, Mode};
+use pushback_common::ids::{ActorId, PolicyVersion, Seed};
+use pushback_common::policy::PolicySpec;
+use pushback_common::wire::{Batch, EpisodeRecord};
+use std::collections::{BTreeMap, VecDeque};
+
+/// Episodes kept for the moving statistics (Baselines' `epinfobuf` holds 100).
+pub const EPISODE_WINDOW: usize = 100;
+
+/// What became of an ingested batch.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Ingest {
+    Queued,
+    /// Too old for the mode's lag bound; dropped and counted by the caller.
+    Stale {
+        lag: u64,
+    },
+}
+
+/// An actor the trainer may wait for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LiveActor {
+    pub id: ActorId,
+    pub num_envs: usize,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct UpdateReport {
+    pub stats: UpdateStats,
+    pub iteration: u64,
+    pub version: PolicyVersion,
+    pub timesteps: u64,
+    pub steps: usize,
+    pub batches: usize,
+    pub learning_rate: f64,
+    pub lag_min: f64,
+    pub lag_mean: f64,
+    pub lag_max: f64,
+    pub partial: bool,
+}
+
+/// Moving episode statistics over the last [`EPISODE_WINDOW`] episodes.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct EpisodeStats {
+    pub length_mean: f64,
+    pub length_p50: f64,
+    pub length_p95: f64,
+    pub return_mean: f64,
+    pub total: u64,
+}
+
+pub struct LearnerCore {
+    pub cfg: Config,
+    pub ppo: Ppo,
+    pub version: PolicyVersion,
+    pub timesteps: u64,
+    pub iteration: u64,
+    pending: Vec<Batch>,
+    window: VecDeque<EpisodeRecord>,
+    total_episodes: u64,
+}
+
+impl LearnerCore {
+    pub fn new(cfg: Config, spec: PolicySpec) -> CandleResult<Self> {
+        let ppo = Ppo::new(spec, cfg.ppo.clone(), Seed(cfg.seed).derive(0x9011C7).0)?;
+        Ok(Self::resumed(cfg, ppo, PolicyVersion(0), 0, 0))
+    }
+
+    pub fn resumed(
+        cfg: Config,
+        ppo: Ppo,
+        version: PolicyVersion,
+        timesteps: u64,
+        iteration: u64,
+    ) -> Self {
+        LearnerCore {
+            cfg,
+            ppo,
+            version,
+            timesteps,
+            iteration,
+            pending: Vec::new(),
+            window: VecDeque::new(),
+            total_episodes: 0,
+        }
+    }
+
+    pub fn done(&self) -> bool {
+        self.timesteps >= self.cfg.total_timesteps
+    }
+
+    pub fn pending_batches(&self) -> usize {
+        self.pending.len()
+    }
+
+    fn lag(&self, b: &Batch) -> u64 {
+        self.version.0.saturating_sub(b.policy_version.0)
+    }
+
+    /// Takes a validated batch (its version is not from the future: the service checked).
+    /// Its episodes count toward the statistics even when the steps are too stale to train on.
+    pub fn ingest(&mut self, batch: Batch) -> (Ingest, Vec<EpisodeRecord>) {
+        let episodes = batch.episodes.clone();
+        for e in &episodes {
+            if self.window.len() == EPISODE_WINDOW {
+                self.window.pop_front();
+            }
+            self.window.push_back(*e);
+            self.total_episodes += 1;
+        }
+        let lag = self.lag(&batch);
+        let bound = match self.cfg.mode {
+            Mode::Sync => 0,
+            Mode::Async => self.cfg.max_policy_lag,
+        };
+        if lag > bound {
+            return (Ingest::Stale { lag }, episodes);
+        }
+        self.pending.push(batch);
+        (Ingest::Queued, episodes)
+    }
+
+    /// Whether to update now, and if so whether the update is partial (sync timeout).
+    /// Sync: every live actor has delivered a batch of the current version, and at least
+    /// `min_actors` are live. Async: the pending steps reach `n_steps` × live envs.
+    pub fn ready(&self, live: &[LiveActor], min_actors: usize, timed_out: bool) -> Option<bool> {
+        if self.pending.is_empty() {
+            return None;
+        }
+        let complete = match self.cfg.mode {
+            Mode::Sync => {
+                live.len() >= min_actors.max(1)
+                    && live.iter().all(|a| {
+                        self.pending
+                            .iter()
+                            .any(|b| b.actor_id == a.id && b.policy_version == self.version)
+                    })
+            }
+            Mode::Async => {
+                let want = self.cfg.ppo.n_steps as usize
+                    * live.iter().map(|a| a.num_envs).sum::<usize>().max(1);
+                self.pending.iter().map(Batch::steps).sum::<usize>() >= want
+            }
+        };
+        if complete {
+            Some(false)
+        } else if timed_out {
+            Some(true)
+        } else {
+            None
+        }
+    }
+
+    /// Learning rate for the next update: linear annealing over `total_timesteps`.
+    pub fn learning_rate(&self) -> f64 {
+        let p = &self.cfg.ppo;
+        if !p.anneal_lr {
+            return p.learning_rate;
+        }
+        let frac = 1.0 - self.timesteps as f64 / self.cfg.total_timesteps as f64;
+        p.learning_rate * frac.max(0.0)
+    }
+
+    /// Runs one PPO update on the pending batches (drops any that went stale meanwhile).
+    pub fn update(&mut self, partial: bool) -> CandleResult<UpdateReport> {
+        let mut batches = std::mem::take(&mut self.pending);
+        let bound = match self.cfg.mode {
+            Mode::Sync => 0,
+            Mode::Async => self.cfg.max_policy_lag,
+        };
+        batches.retain(|b| self.lag(b) <= bound);
+        // Fixed order (actor, version) keeps updates deterministic whatever the arrival order.
+        batches.sort_by_key(|b| (b.actor_id, b.policy_version));
+        let lags: Vec<f64> = batches.iter().map(|b| self.lag(b) as f64).collect();
+        let lr = self.learning_rate();
+        let rollout = self.ppo.prepare(&batches)?;
+        let stats = self
+            .ppo
+            .update(&rollout, lr, Seed(self.cfg.seed).derive(self.iteration).0)?;
+        self.ppo.update_obs_norm(&rollout.observations);
+        let steps = rollout.len();
+        self.timesteps += steps as u64;
+        self.iteration += 1;
+        self.version = self.version.next();
+        let n = lags.len().max(1) as f64;
+        Ok(UpdateReport {
+            stats,
+            iteration: self.iteration,
+            version: self.version,
+            timesteps: self.timesteps,
+            steps,
+            batches: batches.len(),
+            learning_rate: lr,
+            lag_min: if lags.is_empty() {
+                0.0
+            } else {
+                lags.iter().copied().fold(f64::INFINITY, f64::min)
+            },
+            lag_mean: lags.iter().sum::<f64>() / n,
+            lag_max: lags.iter().copied().fold(0.0, f64::max),
+            partial,
+        })
+    }
+
+    pub fn episode_stats(&self) -> EpisodeStats {
+        if self.window.is_empty() {
+            return EpisodeStats {
+                total: self.total_episodes,
+                ..Default::default()
+            };
+        }
+        let mut lens: Vec<f64> = self.window.iter().map(|e| f64::from(e.length)).collect();
+        lens.sort_by(f64::total_cmp);
+        let q = |p: f64| lens[((lens.len() - 1) as f64 * p).round() as usize];
+        let n = lens.len() as f64;
+        EpisodeStats {
+            length_mean: lens.iter().sum::<f64>() / n,
+            length_p50: q(0.5),
+            length_p95: q(0.95),
+            return_mean: self
+                .window
+                .iter()
+                .map(|e| f64::from(e.episode_return))
+                .sum::<f64>()
+                / n,
+            total: self.total_episodes,
+        }
+    }
+}
+
+/// Drop reasons counted in metrics.
+pub type DropCounts = BTreeMap<String, u64>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pushback_common::env::EpisodeEnd;
+
+    fn batch(actor: u64, version: u64, cfg: &Config) -> Batch {
+        let (t, e, o, a) = (cfg.ppo.n_steps as usize, 2usize, 4usize, 1usize);
+        let n = t * e;
+        Batch {
+            actor_id: ActorId(actor),
+            policy_version: PolicyVersion(version),
+            spec_hash: 0,
+            num_envs: e,
+            n_steps: t,
+            obs_dim: o,
+            act_dim: a,
+            observations: (0..n * o).map(|i| (i as f32).sin()).collect(),
+            actions: vec![0.0; n * a],
+            log_probs: vec![-0.9; n],
+            values: vec![0.0; n],
+            rewards: vec![1.0; n],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
+            final_observations: vec![0.0; e * o],
+            truncated_observations: vec![],
+            episodes: vec![EpisodeRecord {
+                length: 10 * actor as u32,
+                episode_return: 1.0,
+                end: EpisodeEnd::Terminated,
+            }],
+            non_finite_steps: 0,
+        }
+    }
+
+    fn core(mode: Mode) -> LearnerCore {
+        let mut cfg = Config::default();
+        cfg.mode = mode;
+        cfg.ppo.n_steps = 8;
+        cfg.ppo.num_minibatches = 2;
+        cfg.ppo.update_epochs = 1;
+        LearnerCore::new(
+            cfg,
+            PolicySpec {
+                obs_dim: 4,
+                act_dim: 1,
+                hidden: 8,
+            },
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn sync_waits_for_every_live_actor_then_versions_advance() {
+        let mut c = core(Mode::Sync);
+        let live = [
+            LiveActor {
+                id: ActorId(1),
+                num_envs: 2,
+            },
+            LiveActor {
+                id: ActorId(2),
+                num_envs: 2,
+            },
+        ];
+        let b1 = batch(1, 0, &c.cfg);
+        assert_eq!(c.ingest(b1).0, Ingest::Queued);
+        assert_eq!(c.ready(&live, 1, false), None, "actor 2 has not reported");
+        assert_eq!(
+            c.ready(&live, 1, true),
+            Some(true),
+            "timeout gives a partial update"
+        );
+        let b2 = batch(2, 0, &c.cfg);
+        c.ingest(b2);
+        assert_eq!(c.ready(&live, 1, false), Some(false));
+        let r = c.update(false).unwrap();
+        assert_eq!(
+            (r.version, r.batches, r.steps, r.timesteps),
+            (PolicyVersion(1), 2, 32, 32)
+        );
+        // An old-version batch is stale in sync mode.
+        let old = batch(1, 0, &c.cfg);
+        assert_eq!(c.ingest(old).0, Ingest::Stale { lag: 1 });
+        assert_eq!(c.episode_stats().total, 3);
+    }
+
+    #[test]
+    fn async_bounds_lag_and_counts_steps() {
+        let mut c = core(Mode::Async);
+        c.cfg.max_policy_lag = 1;
+        c.version = PolicyVersion(5);
+        let live = [LiveActor {
+            id: ActorId(1),
+            num_envs: 2,
+        }];
+        let stale = batch(1, 3, &c.cfg);
+        assert_eq!(c.ingest(stale).0, Ingest::Stale { lag: 2 });
+        let ok = batch(1, 4, &c.cfg);
+        assert_eq!(c.ingest(ok).0, Ingest::Queued);
+        assert_eq!(
+            c.ready(&live, 1, false),
+            Some(false),
+            "8 steps × 2 envs reached"
+        );
+        let r = c.update(false).unwrap();
+        assert_eq!((r.lag_min, r.lag_max), (1.0, 1.0));
+    }
+
+    #[test]
+    fn learning_rate_anneals_linearly() {
+        let mut c = core(Mode::Sync);
+        let lr0 = c.cfg.ppo.learning_rate;
+        assert_eq!(c.learning_rate(), lr0);
+        c.timesteps = c.cfg.total_timesteps / 4;
+        assert!((c.learning_rate() - 0.75 * lr0).abs() < 1e-12);
+        c.timesteps = c.cfg.total_timesteps * 2;
+        assert_eq!(c.learning_rate(), 0.0);
+    }
+}

@@ -1,0 +1,259 @@
+//! Starting and stopping a learner: run directory, resume, gRPC server (Trainer, Monitor,
+//! health, reflection) and the trainer thread.
+
+use crate::checkpoint;
+use crate::core::LearnerCore;
+use crate::ppo::Ppo;
+use crate::runlog::{self, CsvLog};
+use crate::service::{MonitorSvc, TrainerSvc};
+use crate::shared::{Registry, Shared, TrainerMsg};
+use crate::trainer::Trainer;
+use anyhow::{Context, bail};
+use pushback_common::config::Config;
+use pushback_common::env::spec_for;
+use pushback_common::ids::PolicyVersion;
+use pushback_common::policy::PolicySpec;
+use pushback_common::proto::{
+    self, MAX_MESSAGE_BYTES, monitor_server::MonitorServer, trainer_server::TrainerServer,
+};
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::atomic::AtomicU64;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use tokio::sync::{broadcast, mpsc, oneshot, watch};
+use tokio_stream::wrappers::TcpListenerStream;
+
+/// What to do with checkpoints already in the run directory.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ResumePolicy {
+    /// Resume if there is one (a restarted cluster learner).
+    Auto,
+    /// There must be one (`--resume`).
+    Require,
+    /// There must be none (a new `pushback local` run must not silently continue an old one).
+    Refuse,
+}
+
+pub struct LearnerOptions {
+    pub cfg: Config,
+    pub run_dir: PathBuf,
+    pub listen: SocketAddr,
+    /// Sync mode does not update before this many actors are live (unless the timeout fires).
+    pub min_actors: usize,
+    pub resume: ResumePolicy,
+}
+
+pub struct Learner {
+    pub addr: SocketAddr,
+    pub shared: Arc<Shared>,
+    server: Option<tokio::task::JoinHandle<Result<(), tonic::transport::Error>>>,
+    trainer: Option<std::thread::JoinHandle<anyhow::Result<()>>>,
+    shutdown: Option<oneshot::Sender<()>>,
+}
+
+impl Learner {
+    pub async fn start(opts: LearnerOptions) -> anyhow::Result<Learner> {
+        let LearnerOptions {
+            cfg,
+            run_dir,
+            listen,
+            min_actors,
+            resume,
+        } = opts;
+        cfg.validate().context("invalid config")?;
+        let ckpt_dir = run_dir.join("checkpoints");
+        std::fs::create_dir_all(&ckpt_dir)
+            .with_context(|| format!("creating run directory {}", run_dir.display()))?;
+        let spec = spec_for(cfg.task, &cfg.env);
+        let spec_hash = spec.hash();
+        let pspec = PolicySpec {
+            obs_dim: spec.obs_dim(),
+            act_dim: spec.act_dim(),
+            hidden: cfg.ppo.hidden as usize,
+        };
+
+        let core = match (checkpoint::load_latest(&ckpt_dir), resume) {
+            (Ok((m, bag)), ResumePolicy::Auto | ResumePolicy::Require) => {
+                if m.spec_hash != spec_hash || m.task != cfg.task.name() {
+                    bail!(
+                        "checkpoint {} is for task {} (spec hash {:#x}), this run is task {} (spec hash {spec_hash:#x})",
+                        m.policy_version,
+                        m.task,
+                        m.spec_hash,
+                        cfg.task
+                    );
+                }
+                let ppo =
+                    Ppo::from_state(&bag, cfg.ppo.clone()).context("loading checkpoint tensors")?;
+                tracing::info!(
+                    version = m.policy_version,
+                    timesteps = m.timesteps,
+                    "resuming from checkpoint"
+                );
+                LearnerCore::resumed(
+                    cfg.clone(),
+                    ppo,
+                    PolicyVersion(m.policy_version),
+                    m.timesteps,
+                    m.iteration,
+                )
+            }
+            (Ok((m, _)), ResumePolicy::Refuse) => bail!(
+                "{} already holds a checkpoint (policy version {}); pass --resume {} to continue it or choose another --run",
+                run_dir.display(),
+                m.policy_version,
+                run_dir.display()
+            ),
+            (Err(_), ResumePolicy::Require) => bail!(
+                "--resume {}: no complete checkpoint in {}",
+                run_dir.display(),
+                ckpt_dir.display()
+            ),
+            (Err(_), _) => {
+                LearnerCore::new(cfg.clone(), pspec).context("initialising the policy")?
+            }
+        };
+        std::fs::write(run_dir.join("config.toml"), cfg.to_toml())
+            .context("writing config.toml")?;
+        tracing::info!(config = %cfg.to_toml(), "resolved config");
+
+        let listener = tokio::net::TcpListener::bind(listen)
+            .await
+            .with_context(|| format!("binding {listen}"))?;
+        let addr = listener.local_addr()?;
+        let (to_trainer, rx) = mpsc::channel(cfg.learner.queue_batches);
+        let (weights, _) = watch::channel(Arc::new(proto::WeightsUpdate::default()));
+        let (metrics, _) = broadcast::channel(64);
+        let (done, _) = watch::channel(false);
+        let status = proto::StatusSnapshot {
+            task: cfg.task.name().into(),
+            timesteps: core.timesteps,
+            total_timesteps: cfg.total_timesteps,
+            policy_version: core.version.0,
+            ..Default::default()
+        };
+        let shared = Arc::new(Shared {
+            spec,
+            spec_hash,
+            min_actors,
+            registry: Mutex::new(Registry::starting_after(core.iteration * 1_000_000)),
+            version: AtomicU64::new(core.version.0),
+            weights,
+            metrics,
+            status: Mutex::new(status),
+            drops: Mutex::new(Default::default()),
+            to_trainer,
+            done,
+            started: Instant::now(),
+            cfg,
+        });
+        let trainer = Trainer {
+            core,
+            shared: shared.clone(),
+            rx,
+            handle: tokio::runtime::Handle::current(),
+            checkpoint_dir: ckpt_dir,
+            progress: CsvLog::open(&run_dir.join("progress.csv"), runlog::PROGRESS_COLUMNS)?,
+            episodes: CsvLog::open(&run_dir.join("episodes.csv"), runlog::EPISODE_COLUMNS)?,
+        };
+        let trainer = std::thread::Builder::new()
+            .name("trainer".into())
+            .spawn(move || trainer.run())?;
+
+        let (health_reporter, health) = tonic_health::server::health_reporter();
+        health_reporter
+            .set_serving::<TrainerServer<TrainerSvc>>()
+            .await;
+        health_reporter
+            .set_serving::<MonitorServer<MonitorSvc>>()
+            .await;
+        let reflection = tonic_reflection::server::Builder::configure()
+            .register_encoded_file_descriptor_set(proto::FILE_DESCRIPTOR_SET)
+            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+            .build_v1()
+            .context("building the reflection service")?;
+        let (shutdown_tx, shutdown_rx) = oneshot::channel::<()>();
+        let router = tonic::transport::Server::builder()
+            .add_service(
+                TrainerServer::new(TrainerSvc(shared.clone()))
+                    .max_decoding_message_size(MAX_MESSAGE_BYTES)
+                    .max_encoding_message_size(MAX_MESSAGE_BYTES),
+            )
+            .add_service(MonitorServer::new(MonitorSvc(shared.clone())))
+            .add_service(health)
+            .add_service(reflection);
+        let server = tokio::spawn(router.serve_with_incoming_shutdown(
+            TcpListenerStream::new(listener),
+            async {
+                let _ = shutdown_rx.await;
+            },
+        ));
+        tracing::info!(%addr, "learner listening");
+        Ok(Learner {
+            addr,
+            shared,
+            server: Some(server),
+            trainer: Some(trainer),
+            shutdown: Some(shutdown_tx),
+        })
+    }
+
+    pub fn url(&self) -> String {
+        format!("http://{}", self.addr)
+    }
+
+    /// Resolves once the step budget is reached and the final checkpoint is written.
+    pub async fn wait_done(&self) {
+        let mut rx = self.shared.done.subscribe();
+        let _ = rx.wait_for(|d| *d).await;
+    }
+
+    /// Waits (bounded) until no actor is subscribed, so actors see `training_done` before the
+    /// server goes away.
+    pub async fn wait_actors_gone(&self, limit: Duration) {
+        let deadline = Instant::now() + limit;
+        while !self.shared.live_actors().is_empty() && Instant::now() < deadline {
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    }
+
+    /// Stops training (writing a checkpoint unless training already finished) and the server.
+    pub async fn stop(mut self) -> anyhow::Result<()> {
+        if let Some(trainer) = self.trainer.take() {
+            if !trainer.is_finished() {
+                let (tx, rx) = oneshot::channel();
+                if self
+                    .shared
+                    .to_trainer
+                    .send(TrainerMsg::Stop(tx))
+                    .await
+                    .is_ok()
+                {
+                    let _ = rx.await;
+                }
+            }
+            let r = tokio::task::spawn_blocking(move || trainer.join()).await?;
+            match r {
+                Ok(res) => res?,
+                Err(_) => bail!("the trainer thread panicked"),
+            }
+        }
+        if let Some(tx) = self.shutdown.take() {
+            let _ = tx.send(());
+        }
+        if let Some(server) = self.server.take() {
+            // Open streams (weights, monitor) would hold a graceful shutdown forever.
+            match tokio::time::timeout(Duration::from_secs(2), server).await {
+                Ok(r) => r?.context("gRPC server")?,
+                Err(_) => tracing::debug!("server shutdown timed out; dropping open streams"),
+            }
+        }
+        Ok(())
+    }
+
+    /// True if the trainer thread ended (done, stopped, or failed).
+    pub fn trainer_finished(&self) -> bool {
+        self.trainer.as_ref().is_none_or(|t| t.is_finished())
+    }
+}

@@ -1,0 +1,268 @@
+//! The gRPC edge: `Trainer` (actors) and `Monitor` (people, scripts). Proto types stop here:
+//! batches become domain [`Batch`]es through `TryFrom`, and every refusal is one precise
+//! `Status`.
+
+use crate::shared::{Shared, TrainerMsg};
+use pushback_common::ids::ActorId;
+use pushback_common::proto::{self, monitor_server::Monitor, trainer_server::Trainer};
+use pushback_common::wire::Batch;
+use std::pin::Pin;
+use std::sync::Arc;
+use tokio::sync::mpsc;
+use tokio_stream::Stream;
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::{Request, Response, Status, Streaming};
+
+type Boxed<T> = Pin<Box<dyn Stream<Item = Result<T, Status>> + Send>>;
+
+#[derive(Clone)]
+pub struct TrainerSvc(pub Arc<Shared>);
+
+#[derive(Clone)]
+pub struct MonitorSvc(pub Arc<Shared>);
+
+impl TrainerSvc {
+    /// Checks what needs the learner's state; returns the batch when it may be queued.
+    fn check(&self, batch: &Batch) -> Result<(), Status> {
+        let s = &self.0;
+        if batch.spec_hash != s.spec_hash {
+            s.count_drop("spec_mismatch");
+            return Err(Status::failed_precondition(format!(
+                "batch spec hash {:#018x} differs from the learner's {:#018x} (task {})",
+                batch.spec_hash, s.spec_hash, s.spec.task
+            )));
+        }
+        if batch.obs_dim != s.spec.obs_dim() || batch.act_dim != s.spec.act_dim() {
+            s.count_drop("invalid");
+            return Err(Status::invalid_argument(format!(
+                "batch has obs_dim {} and act_dim {}, the task {} has {} and {}",
+                batch.obs_dim,
+                batch.act_dim,
+                s.spec.task,
+                s.spec.obs_dim(),
+                s.spec.act_dim()
+            )));
+        }
+        let envs = {
+            let reg = s.registry.lock().expect("registry lock");
+            reg.actors.get(&batch.actor_id).map(|a| a.num_envs)
+        };
+        let Some(envs) = envs else {
+            s.count_drop("unknown_actor");
+            return Err(Status::failed_precondition(format!(
+                "{} is not registered (the learner may have restarted); register again",
+                batch.actor_id
+            )));
+        };
+        if batch.num_envs != envs as usize {
+            s.count_drop("invalid");
+            return Err(Status::invalid_argument(format!(
+                "batch has num_envs {}, {} registered with {envs}",
+                batch.num_envs, batch.actor_id
+            )));
+        }
+        if batch.n_steps != s.cfg.ppo.n_steps as usize {
+            s.count_drop("invalid");
+            return Err(Status::invalid_argument(format!(
+                "batch has n_steps {}, the run uses {}",
+                batch.n_steps, s.cfg.ppo.n_steps
+            )));
+        }
+        let current = s.current_version();
+        if batch.policy_version.0 > current {
+            s.count_drop("future_version");
+            return Err(Status::failed_precondition(format!(
+                "batch claims policy version {} but the newest is {current}",
+                batch.policy_version.0
+            )));
+        }
+        Ok(())
+    }
+}
+
+#[tonic::async_trait]
+impl Trainer for TrainerSvc {
+    async fn get_run_config(
+        &self,
+        _: Request<proto::GetRunConfigRequest>,
+    ) -> Result<Response<proto::RunConfig>, Status> {
+        Ok(Response::new(self.0.run_config()))
+    }
+
+    async fn register(
+        &self,
+        req: Request<proto::RegisterRequest>,
+    ) -> Result<Response<proto::RegisterResponse>, Status> {
+        let s = &self.0;
+        let req = req.into_inner();
+        let spec = req
+            .spec
+            .ok_or_else(|| Status::invalid_argument("register request has no env spec"))?;
+        if spec.task != s.spec.task
+            || spec.obs_dim as usize != s.spec.obs_dim()
+            || spec.act_dim as usize != s.spec.act_dim()
+            || spec.spec_hash != s.spec_hash
+        {
+            return Err(Status::failed_precondition(format!(
+                "env spec mismatch: actor runs task {} (obs {}, act {}, hash {:#018x}, build {}), \
+                 learner runs task {} (obs {}, act {}, hash {:#018x}, build {})",
+                spec.task,
+                spec.obs_dim,
+                spec.act_dim,
+                spec.spec_hash,
+                req.build_version,
+                s.spec.task,
+                s.spec.obs_dim(),
+                s.spec.act_dim(),
+                s.spec_hash,
+                pushback_common::BUILD_VERSION
+            )));
+        }
+        if req.num_envs == 0 {
+            return Err(Status::invalid_argument("num_envs must be at least 1"));
+        }
+        if req.num_envs > s.cfg.learner.max_envs_per_actor {
+            return Err(Status::resource_exhausted(format!(
+                "{} envs requested, at most {} per actor",
+                req.num_envs, s.cfg.learner.max_envs_per_actor
+            )));
+        }
+        let id = {
+            let mut reg = s.registry.lock().expect("registry lock");
+            if reg.actors.len() >= s.cfg.learner.max_actors as usize {
+                return Err(Status::resource_exhausted(format!(
+                    "{} actors registered, the limit",
+                    reg.actors.len()
+                )));
+            }
+            reg.add(req.num_envs)
+        };
+        tracing::info!(actor_id = id.0, num_envs = req.num_envs, build = %req.build_version, "actor registered");
+        Ok(Response::new(proto::RegisterResponse {
+            actor_id: id.0,
+            config: Some(s.run_config()),
+            policy_version: s.current_version(),
+        }))
+    }
+
+    async fn upload_trajectories(
+        &self,
+        req: Request<Streaming<proto::TrajectoryBatch>>,
+    ) -> Result<Response<proto::UploadSummary>, Status> {
+        let mut stream = req.into_inner();
+        let mut summary = proto::UploadSummary::default();
+        loop {
+            let msg = match stream.message().await {
+                Ok(Some(m)) => m,
+                Ok(None) => break,
+                Err(status) => {
+                    self.0.count_drop("transport");
+                    return Err(status);
+                }
+            };
+            let batch = Batch::try_from(msg).map_err(|e| {
+                self.0.count_drop("invalid");
+                Status::invalid_argument(format!("invalid batch: {e}"))
+            })?;
+            self.check(&batch)?;
+            let steps = batch.steps() as u64;
+            self.0
+                .to_trainer
+                .send(TrainerMsg::Batch(batch))
+                .await
+                .map_err(|_| Status::unavailable("the learner is shutting down"))?;
+            summary.batches_accepted += 1;
+            summary.steps_accepted += steps;
+        }
+        Ok(Response::new(summary))
+    }
+
+    type SubscribeWeightsStream = ReceiverStream<Result<proto::WeightsUpdate, Status>>;
+
+    async fn subscribe_weights(
+        &self,
+        req: Request<proto::SubscribeWeightsRequest>,
+    ) -> Result<Response<Self::SubscribeWeightsStream>, Status> {
+        let id = ActorId(req.into_inner().actor_id);
+        let shared = self.0.clone();
+        {
+            let mut reg = shared.registry.lock().expect("registry lock");
+            let Some(a) = reg.actors.get_mut(&id) else {
+                return Err(Status::failed_precondition(format!(
+                    "{id} is not registered; register first"
+                )));
+            };
+            a.subscriptions += 1;
+        }
+        let (tx, rx) = mpsc::channel(2);
+        let mut weights = shared.weights.subscribe();
+        tokio::spawn(async move {
+            loop {
+                let w = weights.borrow_and_update().clone();
+                let done = w.training_done;
+                if tx.send(Ok((*w).clone())).await.is_err() || done {
+                    break;
+                }
+                tokio::select! {
+                    changed = weights.changed() => if changed.is_err() { break },
+                    _ = tx.closed() => break,
+                }
+            }
+            let gone = {
+                let mut reg = shared.registry.lock().expect("registry lock");
+                match reg.actors.get_mut(&id) {
+                    Some(a) if a.subscriptions <= 1 => {
+                        reg.actors.remove(&id);
+                        true
+                    }
+                    Some(a) => {
+                        a.subscriptions -= 1;
+                        false
+                    }
+                    None => false,
+                }
+            };
+            if gone {
+                tracing::info!(actor_id = id.0, "actor left");
+                let _ = shared.to_trainer.send(TrainerMsg::ActorLeft(id)).await;
+            }
+        });
+        Ok(Response::new(ReceiverStream::new(rx)))
+    }
+}
+
+#[tonic::async_trait]
+impl Monitor for MonitorSvc {
+    async fn status(
+        &self,
+        _: Request<proto::StatusRequest>,
+    ) -> Result<Response<proto::StatusSnapshot>, Status> {
+        let mut snap = self.0.status.lock().expect("status lock").clone();
+        snap.connected_actors = self.0.live_actors().len() as u32;
+        snap.uptime_seconds = self.0.started.elapsed().as_secs_f64();
+        Ok(Response::new(snap))
+    }
+
+    type WatchStream = Boxed<proto::UpdateMetrics>;
+
+    async fn watch(
+        &self,
+        _: Request<proto::WatchRequest>,
+    ) -> Result<Response<Self::WatchStream>, Status> {
+        let mut rx = self.0.metrics.subscribe();
+        let (tx, out) = mpsc::channel(16);
+        tokio::spawn(async move {
+            loop {
+                let m = match rx.recv().await {
+                    Ok(m) => m,
+                    Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => continue,
+                    Err(tokio::sync::broadcast::error::RecvError::Closed) => break,
+                };
+                if tx.send(Ok(m)).await.is_err() {
+                    break;
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(ReceiverStream::new(out))))
+    }
+}

@@ -1,0 +1,130 @@
+//! State shared by the gRPC handlers and the trainer thread: the actor registry, the current
+//! weights (a watch channel every subscriber reads), metrics broadcast, drop counters, status.
+
+use crate::core::{DropCounts, LiveActor};
+use pushback_common::config::Config;
+use pushback_common::ids::ActorId;
+use pushback_common::proto;
+use pushback_common::spec::EnvSpec;
+use pushback_common::wire::Batch;
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+use tokio::sync::{broadcast, mpsc, oneshot, watch};
+
+/// What the handlers tell the trainer thread.
+pub enum TrainerMsg {
+    Batch(Batch),
+    /// An actor's weight stream closed; a sync update may no longer need to wait for it.
+    ActorLeft(ActorId),
+    /// Save a checkpoint and stop; the reply carries the outcome.
+    Stop(oneshot::Sender<anyhow::Result<()>>),
+}
+
+#[derive(Clone, Copy, Debug)]
+pub struct ActorEntry {
+    pub num_envs: u32,
+    /// Open weight subscriptions; an actor is live while this is positive.
+    pub subscriptions: u32,
+}
+
+#[derive(Default)]
+pub struct Registry {
+    next_id: u64,
+    pub actors: BTreeMap<ActorId, ActorEntry>,
+}
+
+impl Registry {
+    pub fn starting_after(last: u64) -> Self {
+        Registry {
+            next_id: last,
+            actors: BTreeMap::new(),
+        }
+    }
+
+    pub fn add(&mut self, num_envs: u32) -> ActorId {
+        self.next_id += 1;
+        let id = ActorId(self.next_id);
+        self.actors.insert(
+            id,
+            ActorEntry {
+                num_envs,
+                subscriptions: 0,
+            },
+        );
+        id
+    }
+
+    pub fn live(&self) -> Vec<LiveActor> {
+        self.actors
+            .iter()
+            .filter(|(_, a)| a.subscriptions > 0)
+            .map(|(&id, a)| LiveActor {
+                id,
+                num_envs: a.num_envs as usize,
+            })
+            .collect()
+    }
+}
+
+pub struct Shared {
+    pub cfg: Config,
+    pub spec: EnvSpec,
+    pub spec_hash: u64,
+    pub min_actors: usize,
+    pub registry: Mutex<Registry>,
+    /// The policy version the trainer last published (what new batches may carry at most).
+    pub version: AtomicU64,
+    pub weights: watch::Sender<Arc<proto::WeightsUpdate>>,
+    pub metrics: broadcast::Sender<proto::UpdateMetrics>,
+    pub status: Mutex<proto::StatusSnapshot>,
+    pub drops: Mutex<DropCounts>,
+    pub to_trainer: mpsc::Sender<TrainerMsg>,
+    pub done: watch::Sender<bool>,
+    pub started: Instant,
+}
+
+impl Shared {
+    pub fn count_drop(&self, reason: &str) {
+        *self
+            .drops
+            .lock()
+            .expect("drop counter lock")
+            .entry(reason.to_string())
+            .or_default() += 1;
+    }
+
+    pub fn drop_counts(&self) -> Vec<proto::DropCount> {
+        self.drops
+            .lock()
+            .expect("drop counter lock")
+            .iter()
+            .map(|(reason, &count)| proto::DropCount {
+                reason: reason.clone(),
+                count,
+            })
+            .collect()
+    }
+
+    pub fn current_version(&self) -> u64 {
+        self.version.load(Ordering::Acquire)
+    }
+
+    pub fn live_actors(&self) -> Vec<LiveActor> {
+        self.registry.lock().expect("registry lock").live()
+    }
+
+    pub fn run_config(&self) -> proto::RunConfig {
+        proto::RunConfig {
+            task: self.cfg.task.name().to_string(),
+            n_steps: self.cfg.ppo.n_steps,
+            sync: self.cfg.mode == pushback_common::config::Mode::Sync,
+            seed: self.cfg.seed,
+            env_config_toml: self.cfg.env.canonical_toml(),
+            max_envs_per_actor: self.cfg.learner.max_envs_per_actor,
+            hidden: self.cfg.ppo.hidden,
+            envs_per_actor: self.cfg.envs_per_actor,
+        }
+    }
+}

@@ -1,0 +1,232 @@
+//! The trainer thread: drives [`LearnerCore`] from the handlers' messages and does the I/O the
+//! core does not: weight broadcast, metrics, CSV logs, checkpoints.
+
+use crate::checkpoint::{self, Manifest};
+use crate::core::{Ingest, LearnerCore, UpdateReport};
+use crate::runlog::{self, CsvLog};
+use crate::shared::{Shared, TrainerMsg};
+use anyhow::Context;
+use pushback_common::proto;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+use tokio::runtime::Handle;
+use tokio::sync::mpsc;
+
+/// How often the thread wakes without messages to check the sync timeout.
+const POLL: Duration = Duration::from_millis(100);
+
+pub struct Trainer {
+    pub core: LearnerCore,
+    pub shared: Arc<Shared>,
+    pub rx: mpsc::Receiver<TrainerMsg>,
+    pub handle: Handle,
+    pub checkpoint_dir: PathBuf,
+    pub progress: CsvLog,
+    pub episodes: CsvLog,
+}
+
+impl Trainer {
+    pub fn run(mut self) -> anyhow::Result<()> {
+        let _span = tracing::info_span!("trainer", task = %self.core.cfg.task).entered();
+        self.publish_weights()?;
+        let started = Instant::now();
+        let mut last_update = Instant::now();
+        let mut first_pending: Option<Instant> = None;
+        let timeout = Duration::from_secs_f64(self.core.cfg.learner.sync_timeout_s);
+        loop {
+            if self.core.done() {
+                self.finish()?;
+                return Ok(());
+            }
+            let msg = self
+                .handle
+                .block_on(async { tokio::time::timeout(POLL, self.rx.recv()).await });
+            match msg {
+                Ok(Some(TrainerMsg::Batch(b))) => {
+                    let actor = b.actor_id.0;
+                    let (outcome, eps) = self.core.ingest(b);
+                    for e in &eps {
+                        let row = runlog::episode_row(
+                            self.core.timesteps,
+                            actor,
+                            e,
+                            self.core.cfg.task.name(),
+                        );
+                        self.episodes.row(&row).context("writing episodes.csv")?;
+                    }
+                    match outcome {
+                        Ingest::Queued => {
+                            first_pending.get_or_insert_with(Instant::now);
+                        }
+                        Ingest::Stale { lag } => {
+                            tracing::debug!(actor_id = actor, lag, "dropped stale batch");
+                            self.shared.count_drop("stale");
+                        }
+                    }
+                }
+                Ok(Some(TrainerMsg::ActorLeft(_))) | Err(_) => {}
+                Ok(Some(TrainerMsg::Stop(reply))) => {
+                    let r = self.checkpoint().map(|_| ());
+                    let ok = r.is_ok();
+                    let _ = reply.send(r);
+                    return if ok {
+                        Ok(())
+                    } else {
+                        Err(anyhow::anyhow!("final checkpoint failed"))
+                    };
+                }
+                Ok(None) => return Ok(()),
+            }
+            let timed_out = first_pending.is_some_and(|t| t.elapsed() >= timeout);
+            let live = self.shared.live_actors();
+            if let Some(partial) = self.core.ready(&live, self.shared.min_actors, timed_out) {
+                if partial {
+                    tracing::warn!(
+                        live = live.len(),
+                        batches = self.core.pending_batches(),
+                        "sync timeout: updating with the batches at hand"
+                    );
+                }
+                let report = {
+                    let _s = tracing::info_span!("ppo_update", iteration = self.core.iteration + 1)
+                        .entered();
+                    self.core.update(partial).context("PPO update")?
+                };
+                first_pending = (self.core.pending_batches() > 0).then(Instant::now);
+                let dt = last_update.elapsed().as_secs_f64().max(1e-9);
+                last_update = Instant::now();
+                let sps = report.steps as f64 / dt;
+                self.publish_weights()?;
+                self.publish_metrics(&report, sps, live.len(), started.elapsed().as_secs_f64())?;
+                let every = self.core.cfg.learner.checkpoint_every.max(1);
+                if report.iteration % every == 0 && !self.core.done() {
+                    self.checkpoint()?;
+                }
+            }
+        }
+    }
+
+    fn publish_weights(&mut self) -> anyhow::Result<()> {
+        let snap = self.core.ppo.snapshot().context("reading weights")?;
+        let update = proto::WeightsUpdate {
+            policy_version: self.core.version.0,
+            spec_hash: self.shared.spec_hash,
+            safetensors: snap.to_bytes().into(),
+            training_done: self.core.done(),
+        };
+        self.shared
+            .version
+            .store(self.core.version.0, Ordering::Release);
+        self.shared.weights.send_replace(Arc::new(update));
+        Ok(())
+    }
+
+    fn publish_metrics(
+        &mut self,
+        r: &UpdateReport,
+        sps: f64,
+        live: usize,
+        elapsed: f64,
+    ) -> anyhow::Result<()> {
+        let ep = self.core.episode_stats();
+        let m = proto::UpdateMetrics {
+            iteration: r.iteration,
+            timesteps: r.timesteps,
+            policy_version: r.version.0,
+            steps_per_second: sps,
+            episode_length_mean: ep.length_mean,
+            episode_length_p50: ep.length_p50,
+            episode_length_p95: ep.length_p95,
+            reward_mean: ep.return_mean,
+            policy_loss: r.stats.policy_loss,
+            value_loss: r.stats.value_loss,
+            entropy: r.stats.entropy,
+            approx_kl: r.stats.approx_kl,
+            clip_fraction: r.stats.clip_fraction,
+            explained_variance: r.stats.explained_variance,
+            connected_actors: live as u32,
+            dropped_batches: self.shared.drop_counts(),
+            policy_lag_min: r.lag_min,
+            policy_lag_mean: r.lag_mean,
+            policy_lag_max: r.lag_max,
+            learning_rate: r.learning_rate,
+            episodes: ep.total,
+            partial: r.partial,
+        };
+        tracing::info!(
+            iteration = r.iteration,
+            timesteps = r.timesteps,
+            version = r.version.0,
+            eplenmean = ep.length_mean,
+            policy_loss = r.stats.policy_loss,
+            value_loss = r.stats.value_loss,
+            approx_kl = r.stats.approx_kl,
+            sps,
+            "update"
+        );
+        let row = vec![
+            r.iteration.to_string(),
+            r.timesteps.to_string(),
+            r.version.0.to_string(),
+            ep.length_mean.to_string(),
+            ep.return_mean.to_string(),
+            r.stats.policy_loss.to_string(),
+            r.stats.value_loss.to_string(),
+            r.stats.entropy.to_string(),
+            r.stats.approx_kl.to_string(),
+            r.stats.clip_fraction.to_string(),
+            r.stats.explained_variance.to_string(),
+            r.learning_rate.to_string(),
+            format!("{sps:.1}"),
+            format!("{elapsed:.3}"),
+        ];
+        self.progress.row(&row).context("writing progress.csv")?;
+        {
+            let mut st = self.shared.status.lock().expect("status lock");
+            st.timesteps = r.timesteps;
+            st.policy_version = r.version.0;
+            st.last_update = Some(m.clone());
+        }
+        let _ = self.shared.metrics.send(m);
+        Ok(())
+    }
+
+    fn checkpoint(&mut self) -> anyhow::Result<PathBuf> {
+        let state = self.core.ppo.state().context("reading trainer state")?;
+        let manifest = Manifest {
+            format: checkpoint::FORMAT,
+            task: self.core.cfg.task.name().into(),
+            spec_hash: self.shared.spec_hash,
+            policy_version: self.core.version.0,
+            timesteps: self.core.timesteps,
+            iteration: self.core.iteration,
+            tensors_file: String::new(),
+            tensors_bytes: 0,
+            tensors_fnv1a: 0,
+        };
+        let p = checkpoint::save(
+            &self.checkpoint_dir,
+            &state,
+            manifest,
+            self.core.cfg.learner.keep_checkpoints,
+        )
+        .context("writing checkpoint")?;
+        tracing::info!(path = %p.display(), version = self.core.version.0, "checkpoint written");
+        Ok(p)
+    }
+
+    fn finish(&mut self) -> anyhow::Result<()> {
+        self.checkpoint()?;
+        self.shared
+            .status
+            .lock()
+            .expect("status lock")
+            .training_done = true;
+        self.publish_weights()?;
+        let _ = self.shared.done.send(true);
+        tracing::info!(timesteps = self.core.timesteps, "training done");
+        Ok(())
+    }
+}
