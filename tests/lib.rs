@@ -1,1 +1,200 @@
+//! Shared helpers for the integration tests: locate the built binaries, start learner and actor
+//! processes (port 0, address read from the learner's stdout), and end every process a test
+//! starts, also when the test fails.
 
+use std::io::{BufRead, BufReader, Read};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStderr, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+/// Where `cargo build --release --workspace --bins` put the binaries: `PUSHBACK_BIN_DIR`, else
+/// the directory above this test executable's `deps/`.
+pub fn bin(name: &str) -> PathBuf {
+    let dir = std::env::var_os("PUSHBACK_BIN_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            let exe = std::env::current_exe().expect("test executable path");
+            exe.parent()
+                .and_then(Path::parent)
+                .expect("target/<profile>/deps/<test>")
+                .to_path_buf()
+        });
+    let p = dir.join(name);
+    assert!(
+        p.exists(),
+        "{} not found: build the workspace binaries first (cargo build --release --workspace)",
+        p.display()
+    );
+    p
+}
+
+/// A child process that is killed (SIGKILL) and reaped when dropped.
+pub struct Proc {
+    pub child: Child,
+    pub name: String,
+}
+
+impl Proc {
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// Sends a signal by name (e.g. "INT", "TERM", "KILL").
+    pub fn signal(&self, sig: &str) {
+        let ok = Command::new("kill")
+            .arg(format!("-{sig}"))
+            .arg(self.pid().to_string())
+            .status()
+            .map(|s| s.success());
+        assert!(matches!(ok, Ok(true)), "kill -{sig} {} failed", self.pid());
+    }
+
+    /// Waits for the process to exit, at most `limit`; returns its exit code.
+    pub fn wait_exit(&mut self, limit: Duration) -> Option<i32> {
+        let deadline = Instant::now() + limit;
+        loop {
+            if let Ok(Some(status)) = self.child.try_wait() {
+                return status.code();
+            }
+            if Instant::now() > deadline {
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// Takes stderr and collects it on a thread; lines arrive on the returned channel.
+    pub fn stderr_lines(&mut self) -> mpsc::Receiver<String> {
+        let err: ChildStderr = self.child.stderr.take().expect("stderr was piped");
+        lines(err)
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn lines(r: impl Read + Send + 'static) -> mpsc::Receiver<String> {
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(r).lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    rx
+}
+
+/// A fresh, empty directory under the system temp dir.
+pub fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("pushback-it-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("creating a temp dir");
+    d
+}
+
+/// Starts `pushback learner --listen 127.0.0.1:0 --run DIR ARGS…` and returns it with its URL.
+pub fn start_learner(run: &Path, args: &[&str]) -> (Proc, String) {
+    let mut child = Command::new(bin("pushback"))
+        .args(["learner", "--listen", "127.0.0.1:0", "--run"])
+        .arg(run)
+        .args(args)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("starting pushback learner");
+    let out = lines(child.stdout.take().expect("stdout was piped"));
+    let mut proc = Proc {
+        child,
+        name: "learner".into(),
+    };
+    let line = out
+        .recv_timeout(Duration::from_secs(60))
+        .unwrap_or_else(|_| {
+            let code = proc.wait_exit(Duration::from_millis(10));
+            panic!("the learner printed no address (exit code {code:?})")
+        });
+    let url = line
+        .rsplit(' ')
+        .next()
+        .expect("an address at the end of the line")
+        .to_string();
+    assert!(
+        url.starts_with("http://127.0.0.1:"),
+        "unexpected learner line: {line}"
+    );
+    (proc, url)
+}
+
+/// Starts `pushback-actor --learner URL --envs K` with stderr piped (read it with
+/// [`Proc::stderr_lines`]).
+pub fn start_actor(url: &str, envs: u32) -> Proc {
+    let child = Command::new(bin("pushback-actor"))
+        .args(["--learner", url, "--envs", &envs.to_string()])
+        .env("RUST_LOG", "info")
+        .env("NO_COLOR", "1")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("starting pushback-actor");
+    Proc {
+        child,
+        name: "actor".into(),
+    }
+}
+
+/// The highest `version=N` an actor logged as "weights swapped", reading what has arrived.
+pub fn max_swapped_version(lines: &mpsc::Receiver<String>, seen: &mut Vec<String>) -> u64 {
+    seen.extend(lines.try_iter());
+    seen.iter()
+        .filter(|l| l.contains("weights swapped"))
+        .filter_map(|l| {
+            l.split("version=")
+                .nth(1)?
+                .split_whitespace()
+                .next()?
+                .parse()
+                .ok()
+        })
+        .max()
+        .unwrap_or(0)
+}
+
+/// Parses a CSV written by the learner into a header and rows of strings.
+pub fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let text =
+        std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
+    let mut it = text.lines();
+    let header = it
+        .next()
+        .unwrap_or_default()
+        .split(',')
+        .map(String::from)
+        .collect();
+    let rows = it
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
+    (header, rows)
+}
+
+/// The column `name` of a CSV as strings.
+pub fn column(header: &[String], rows: &[Vec<String>], name: &str) -> Vec<String> {
+    let i = header
+        .iter()
+        .position(|h| h == name)
+        .unwrap_or_else(|| panic!("no column {name}"));
+    rows.iter().map(|r| r[i].clone()).collect()
+}
+
+/// Writes a config file into `dir` and returns its path.
+pub fn write_config(dir: &Path, toml: &str) -> PathBuf {
+    let p = dir.join("test-config.toml");
+    std::fs::write(&p, toml).expect("writing config");
+    p
+}

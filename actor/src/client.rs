@@ -298,7 +298,7 @@ impl Actor {
                 }
                 let v = PolicyVersion(w.policy_version);
                 if policy.as_ref().is_none_or(|(cur, _)| v > *cur) {
-                    tracing::debug!(version = v.0, "weights swapped");
+                    tracing::info!(version = v.0, "weights swapped");
                     policy = Some((v, InferencePolicy::new(snap)));
                 }
             }

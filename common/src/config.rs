@@ -300,19 +300,19 @@ impl Config {
         if !(0.0..=1.0).contains(&p.gae_lambda) {
             return err("ppo.gae_lambda", "must be in [0, 1]");
         }
-        if !(p.clip_coef > 0.0) {
+        if !positive(p.clip_coef) {
             return err("ppo.clip_coef", "must be positive");
         }
-        if !(p.learning_rate > 0.0) {
+        if !positive(p.learning_rate) {
             return err("ppo.learning_rate", "must be positive");
         }
-        if !(p.max_grad_norm > 0.0) {
+        if !positive(p.max_grad_norm) {
             return err("ppo.max_grad_norm", "must be positive");
         }
         if p.hidden == 0 || p.hidden > 4096 {
             return err("ppo.hidden", "must be in 1..=4096");
         }
-        if !(p.obs_clip > 0.0) {
+        if !positive(p.obs_clip) {
             return err("ppo.obs_clip", "must be positive");
         }
         if self.envs_per_actor == 0 {
@@ -330,7 +330,7 @@ impl Config {
         if self.learner.queue_batches == 0 {
             return err("learner.queue_batches", "must be at least 1");
         }
-        if !(self.learner.sync_timeout_s > 0.0) {
+        if !positive(self.learner.sync_timeout_s) {
             return err("learner.sync_timeout_s", "must be positive");
         }
         let c = &self.env.cartpole;
@@ -342,6 +342,11 @@ impl Config {
         }
         Ok(())
     }
+}
+
+/// True for finite or infinite positive numbers, false for zero, negatives and NaN.
+fn positive(x: f64) -> bool {
+    x > 0.0
 }
 
 fn merge(mut base: toml::Table, over: toml::Table) -> toml::Table {

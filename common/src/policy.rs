@@ -213,14 +213,16 @@ fn orthogonal(rows: usize, cols: usize, gain: f64, rng: &mut ChaCha8Rng) -> Vec<
         .map(|_| (0..n).map(|_| StandardNormal.sample(rng)).collect())
         .collect();
     for j in 0..m {
-        for k in 0..j {
-            let dot: f64 = (0..n).map(|i| a[j][i] * a[k][i]).sum();
-            for i in 0..n {
-                a[j][i] -= dot * a[k][i];
+        let (done, rest) = a.split_at_mut(j);
+        let aj = &mut rest[0];
+        for ak in done.iter() {
+            let dot: f64 = aj.iter().zip(ak).map(|(x, y)| x * y).sum();
+            for (x, y) in aj.iter_mut().zip(ak) {
+                *x -= dot * y;
             }
         }
-        let norm = a[j].iter().map(|v| v * v).sum::<f64>().sqrt().max(1e-12);
-        for v in &mut a[j] {
+        let norm = aj.iter().map(|v| v * v).sum::<f64>().sqrt().max(1e-12);
+        for v in aj.iter_mut() {
             *v /= norm;
         }
     }

@@ -271,8 +271,10 @@ mod tests {
     }
 
     fn core(mode: Mode) -> LearnerCore {
-        let mut cfg = Config::default();
-        cfg.mode = mode;
+        let mut cfg = Config {
+            mode,
+            ..Config::default()
+        };
         cfg.ppo.n_steps = 8;
         cfg.ppo.num_minibatches = 2;
         cfg.ppo.update_epochs = 1;

@@ -168,7 +168,7 @@ impl Trainer for TrainerSvc {
             let steps = batch.steps() as u64;
             self.0
                 .to_trainer
-                .send(TrainerMsg::Batch(batch))
+                .send(TrainerMsg::Batch(Box::new(batch)))
                 .await
                 .map_err(|_| Status::unavailable("the learner is shutting down"))?;
             summary.batches_accepted += 1;

@@ -15,7 +15,7 @@ use tokio::sync::{broadcast, mpsc, oneshot, watch};
 
 /// What the handlers tell the trainer thread.
 pub enum TrainerMsg {
-    Batch(Batch),
+    Batch(Box<Batch>),
     /// An actor's weight stream closed; a sync update may no longer need to wait for it.
     ActorLeft(ActorId),
     /// Save a checkpoint and stop; the reply carries the outcome.
@@ -72,6 +72,7 @@ pub struct Shared {
     pub cfg: Config,
     pub spec: EnvSpec,
     pub spec_hash: u64,
+    /// The first update waits (up to the sync timeout) for this many live actors.
     pub min_actors: usize,
     pub registry: Mutex<Registry>,
     /// The policy version the trainer last published (what new batches may carry at most).

@@ -34,6 +34,7 @@ impl Trainer {
         let started = Instant::now();
         let mut last_update = Instant::now();
         let mut first_pending: Option<Instant> = None;
+        let mut updates = 0u64;
         let timeout = Duration::from_secs_f64(self.core.cfg.learner.sync_timeout_s);
         loop {
             if self.core.done() {
@@ -46,7 +47,7 @@ impl Trainer {
             match msg {
                 Ok(Some(TrainerMsg::Batch(b))) => {
                     let actor = b.actor_id.0;
-                    let (outcome, eps) = self.core.ingest(b);
+                    let (outcome, eps) = self.core.ingest(*b);
                     for e in &eps {
                         let row = runlog::episode_row(
                             self.core.timesteps,
@@ -81,7 +82,15 @@ impl Trainer {
             }
             let timed_out = first_pending.is_some_and(|t| t.elapsed() >= timeout);
             let live = self.shared.live_actors();
-            if let Some(partial) = self.core.ready(&live, self.shared.min_actors, timed_out) {
+            // `min_actors` gates only the first update, so start-up waits for the fleet but a
+            // lost actor later does not stall training until the timeout.
+            let min_actors = if updates == 0 {
+                self.shared.min_actors
+            } else {
+                1
+            };
+            if let Some(partial) = self.core.ready(&live, min_actors, timed_out) {
+                updates += 1;
                 if partial {
                     tracing::warn!(
                         live = live.len(),

@@ -1,1 +1,7 @@
+//! One integration-test binary: real `pushback` and `pushback-actor` processes over real gRPC.
+//! Build the binaries first (`cargo build --release --workspace`); `.ci/run` does.
 
+mod bad_input;
+mod common;
+mod resume;
+mod train;

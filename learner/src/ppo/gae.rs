@@ -22,7 +22,7 @@ pub fn gae(input: &GaeInput<'_>, gamma: f64, lambda: f64) -> Vec<f32> {
     let n = input.rewards.len();
     let e = input.num_envs;
     assert!(
-        e > 0 && n % e == 0,
+        e > 0 && n.is_multiple_of(e),
         "GAE input length {n} is not a multiple of num_envs {e}"
     );
     for len in [
@@ -36,7 +36,7 @@ pub fn gae(input: &GaeInput<'_>, gamma: f64, lambda: f64) -> Vec<f32> {
     let mut adv = vec![0.0f32; n];
     let mut carry = vec![0.0f64; e];
     for t in (0..n / e).rev() {
-        for env in 0..e {
+        for (env, carry) in carry.iter_mut().enumerate() {
             let i = t * e + env;
             let not_term = if input.terminated[i] { 0.0 } else { 1.0 };
             let not_done = if input.terminated[i] || input.truncated[i] {
@@ -47,8 +47,8 @@ pub fn gae(input: &GaeInput<'_>, gamma: f64, lambda: f64) -> Vec<f32> {
             let delta = f64::from(input.rewards[i])
                 + gamma * not_term * f64::from(input.next_values[i])
                 - f64::from(input.values[i]);
-            carry[env] = delta + gamma * lambda * not_done * carry[env];
-            adv[i] = carry[env] as f32;
+            *carry = delta + gamma * lambda * not_done * *carry;
+            adv[i] = *carry as f32;
         }
     }
     adv
@@ -100,7 +100,7 @@ mod tests {
         #[test]
         fn matches_explicit_sum(ends in ends(), g in 0.0f64..1.0, l in 0.0f64..1.0, seed in 0u64..1000) {
             let n = ends.len();
-            let f = |i: usize, k: u64| (((i as u64 + 1) * 2654435761 ^ (seed + k)) % 1000) as f32 / 250.0 - 2.0;
+            let f = |i: usize, k: u64| ((((i as u64 + 1) * 2654435761) ^ (seed + k)) % 1000) as f32 / 250.0 - 2.0;
             let r: Vec<f32> = (0..n).map(|i| f(i, 1)).collect();
             let v: Vec<f32> = (0..n).map(|i| f(i, 2)).collect();
             let nv: Vec<f32> = (0..n).map(|i| f(i, 3)).collect();

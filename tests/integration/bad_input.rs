@@ -1,0 +1,195 @@
+//! Malformed input over the wire: each gets a precise status while the learner keeps training
+//! and the batch is never used. Also health and reflection for generic gRPC clients.
+
+use crate::common::{rt, status, wait_until};
+use pushback_common::config::Config;
+use pushback_common::env::spec_for;
+use pushback_common::proto::{self, trainer_client::TrainerClient};
+use pushback_tests::*;
+use std::time::Duration;
+use tonic::Code;
+
+fn spec_msg() -> proto::EnvSpec {
+    let cfg = Config::default();
+    let spec = spec_for(cfg.task, &cfg.env);
+    proto::EnvSpec {
+        task: spec.task.clone(),
+        obs_dim: spec.obs_dim() as u32,
+        act_dim: spec.act_dim() as u32,
+        spec_hash: spec.hash(),
+    }
+}
+
+/// A well-formed batch of the default cart-pole run for `actor`.
+fn good_batch(actor: u64, spec: &proto::EnvSpec) -> proto::TrajectoryBatch {
+    let (t, e, o, a) = (
+        Config::default().ppo.n_steps as usize,
+        1usize,
+        spec.obs_dim as usize,
+        spec.act_dim as usize,
+    );
+    proto::TrajectoryBatch {
+        actor_id: actor,
+        policy_version: 0,
+        spec_hash: spec.spec_hash,
+        num_envs: e as u32,
+        n_steps: t as u32,
+        obs_dim: o as u32,
+        act_dim: a as u32,
+        observations: vec![0.01; t * e * o],
+        actions: vec![0.0; t * e * a],
+        log_probs: vec![-0.9; t * e],
+        values: vec![0.0; t * e],
+        rewards: vec![1.0; t * e],
+        terminated: vec![false; t * e],
+        truncated: vec![false; t * e],
+        final_observations: vec![0.0; e * o],
+        truncated_observations: vec![],
+        episodes: vec![],
+        non_finite_steps: 0,
+    }
+}
+
+async fn upload(
+    client: &mut TrainerClient<tonic::transport::Channel>,
+    b: proto::TrajectoryBatch,
+) -> Result<proto::UploadSummary, tonic::Status> {
+    client
+        .upload_trajectories(tokio_stream::iter(vec![b]))
+        .await
+        .map(|r| r.into_inner())
+}
+
+#[test]
+fn malformed_rpcs_get_precise_statuses_and_training_goes_on() {
+    let dir = temp_dir("bad");
+    let (_learner, url) = start_learner(&dir, &["--steps", "100000000"]);
+    let _actor = start_actor(&url, 4);
+    let rt = rt();
+    rt.block_on(async {
+        wait_until(&url, Duration::from_secs(120), |m| m.policy_version >= 1).await;
+        let mut client = TrainerClient::connect(url.clone())
+            .await
+            .expect("connects")
+            .max_encoding_message_size(256 * 1024 * 1024)
+            .max_decoding_message_size(256 * 1024 * 1024);
+        let spec = spec_msg();
+
+        // Registration with a spec from another build.
+        let mut wrong = spec.clone();
+        wrong.spec_hash ^= 1;
+        let err = client
+            .register(proto::RegisterRequest {
+                spec: Some(wrong),
+                build_version: "0.0.0".into(),
+                num_envs: 1,
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(err.code(), Code::FailedPrecondition, "{err:?}");
+        assert!(err.message().contains("spec mismatch"), "{}", err.message());
+
+        // A registered fake actor (never subscribed, so sync updates do not wait for it).
+        let reg = client
+            .register(proto::RegisterRequest {
+                spec: Some(spec.clone()),
+                build_version: "test".into(),
+                num_envs: 1,
+            })
+            .await
+            .expect("register")
+            .into_inner();
+        let id = reg.actor_id;
+        let before = status(&url).await;
+
+        let mut b = good_batch(id, &spec);
+        b.obs_dim = 5;
+        b.observations = vec![0.0; b.n_steps as usize * 5];
+        b.final_observations = vec![0.0; 5];
+        let e = upload(&mut client, b).await.unwrap_err();
+        assert_eq!(e.code(), Code::InvalidArgument, "wrong dims: {e:?}");
+
+        let mut b = good_batch(id, &spec);
+        b.observations.pop();
+        let e = upload(&mut client, b).await.unwrap_err();
+        assert_eq!(e.code(), Code::InvalidArgument, "short array: {e:?}");
+        assert!(e.message().contains("observations"), "{}", e.message());
+
+        let mut b = good_batch(id, &spec);
+        b.rewards[7] = f32::NAN;
+        let e = upload(&mut client, b).await.unwrap_err();
+        assert_eq!(e.code(), Code::InvalidArgument, "NaN: {e:?}");
+        assert!(e.message().contains("rewards"), "{}", e.message());
+
+        let mut b = good_batch(id, &spec);
+        b.observations[0] = f32::INFINITY;
+        let e = upload(&mut client, b).await.unwrap_err();
+        assert_eq!(e.code(), Code::InvalidArgument, "inf: {e:?}");
+
+        let mut b = good_batch(id, &spec);
+        b.policy_version = 1_000_000;
+        let e = upload(&mut client, b).await.unwrap_err();
+        assert_eq!(e.code(), Code::FailedPrecondition, "future version: {e:?}");
+
+        let b = good_batch(987_654_321, &spec);
+        let e = upload(&mut client, b).await.unwrap_err();
+        assert_eq!(e.code(), Code::FailedPrecondition, "unknown actor: {e:?}");
+
+        let mut b = good_batch(id, &spec);
+        b.spec_hash ^= 0xff;
+        let e = upload(&mut client, b).await.unwrap_err();
+        assert_eq!(e.code(), Code::FailedPrecondition, "spec hash: {e:?}");
+
+        // Over the 64 MiB bound.
+        let mut b = good_batch(id, &spec);
+        b.observations = vec![0.0; 17 * 1024 * 1024];
+        let e = upload(&mut client, b).await.unwrap_err();
+        assert!(
+            matches!(e.code(), Code::ResourceExhausted | Code::OutOfRange),
+            "oversize: {e:?}"
+        );
+
+        // Training went on, and none of the bad batches was trained on: the step counter moved
+        // only in whole updates of the real actor (n_steps × 4 envs).
+        let after = wait_until(&url, Duration::from_secs(120), |m| {
+            m.policy_version >= before.policy_version + 2
+        })
+        .await;
+        let per_update = u64::from(Config::default().ppo.n_steps) * 4;
+        assert_eq!(
+            after.timesteps % per_update,
+            0,
+            "timesteps {} include foreign steps",
+            after.timesteps
+        );
+        let drops: std::collections::HashMap<_, _> = after
+            .dropped_batches
+            .iter()
+            .map(|d| (d.reason.as_str(), d.count))
+            .collect();
+        assert!(drops.get("invalid").copied().unwrap_or(0) >= 4, "{drops:?}");
+        assert!(
+            drops.get("future_version").copied().unwrap_or(0) >= 1,
+            "{drops:?}"
+        );
+
+        // Standard health and reflection answer generic clients.
+        let channel = tonic::transport::Channel::from_shared(url.clone())
+            .expect("a URL")
+            .connect()
+            .await
+            .expect("health connects");
+        let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
+        let h = health
+            .check(tonic_health::pb::HealthCheckRequest {
+                service: "pushback.v1.Trainer".into(),
+            })
+            .await
+            .expect("health check")
+            .into_inner();
+        assert_eq!(
+            h.status,
+            tonic_health::pb::health_check_response::ServingStatus::Serving as i32
+        );
+    });
+}

@@ -1,0 +1,176 @@
+//! Ctrl-C, resume, and determinism of `pushback local`.
+
+use pushback_common::tensors::TensorBag;
+use pushback_tests::*;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn local(args: &[&str]) -> Proc {
+    let child = Command::new(bin("pushback"))
+        .arg("local")
+        .args(args)
+        .arg("--no-progress")
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("starting pushback local");
+    Proc {
+        child,
+        name: "local".into(),
+    }
+}
+
+fn newest_manifest(run: &std::path::Path) -> serde_json::Value {
+    let mut names: Vec<_> = std::fs::read_dir(run.join("checkpoints"))
+        .expect("checkpoints dir")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "json"))
+        .collect();
+    names.sort();
+    let p = names.last().expect("a manifest");
+    serde_json::from_slice(&std::fs::read(p).expect("read manifest")).expect("manifest JSON")
+}
+
+fn adam_steps(run: &std::path::Path, manifest: &serde_json::Value) -> f64 {
+    let f = run
+        .join("checkpoints")
+        .join(manifest["tensors_file"].as_str().expect("file name"));
+    let bag = TensorBag::from_bytes(&std::fs::read(f).expect("read tensors")).expect("safetensors");
+    bag.f64("adam.t", &[1]).expect("adam.t")[0]
+}
+
+#[test]
+fn ctrl_c_checkpoints_and_resume_continues_counters() {
+    let dir = temp_dir("resume");
+    let run = dir.join("run");
+    let run_s = run.to_str().expect("utf-8 path");
+    let mut p = local(&[
+        "--actors",
+        "1",
+        "--envs-per-actor",
+        "2",
+        "--steps",
+        "100000000",
+        "--run",
+        run_s,
+    ]);
+    // Wait (bounded) for a few updates in progress.csv, then interrupt.
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while std::fs::read_to_string(run.join("progress.csv"))
+        .map(|t| t.lines().count())
+        .unwrap_or(0)
+        < 4
+    {
+        assert!(Instant::now() < deadline, "no progress rows");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    p.signal("INT");
+    assert_eq!(
+        p.wait_exit(Duration::from_secs(60)),
+        Some(0),
+        "Ctrl-C exits 0"
+    );
+    let m1 = newest_manifest(&run);
+    let (h, rows) = read_csv(&run.join("progress.csv"));
+    let last_version: u64 = column(&h, &rows, "policy_version")
+        .last()
+        .unwrap()
+        .parse()
+        .unwrap();
+    let last_steps: u64 = column(&h, &rows, "timesteps")
+        .last()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert_eq!(
+        m1["policy_version"].as_u64(),
+        Some(last_version),
+        "the interrupt checkpoint is the newest update"
+    );
+    assert_eq!(m1["timesteps"].as_u64(), Some(last_steps));
+    let t1 = adam_steps(&run, &m1);
+    assert!(t1 > 0.0);
+    let n1 = rows.len();
+
+    // A fresh run refuses to reuse the directory.
+    let mut again = local(&["--actors", "1", "--run", run_s, "--steps", "1000"]);
+    assert_eq!(
+        again.wait_exit(Duration::from_secs(60)),
+        Some(2),
+        "reusing a run directory without --resume is refused"
+    );
+
+    let target = last_steps + 3 * 512;
+    let mut r = local(&["--resume", run_s, "--steps", &target.to_string()]);
+    assert_eq!(r.wait_exit(Duration::from_secs(120)), Some(0));
+    let (h, rows) = read_csv(&run.join("progress.csv"));
+    let versions: Vec<u64> = column(&h, &rows, "policy_version")
+        .iter()
+        .map(|v| v.parse().unwrap())
+        .collect();
+    let steps: Vec<u64> = column(&h, &rows, "timesteps")
+        .iter()
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert_eq!(
+        versions[n1],
+        last_version + 1,
+        "the policy version continues"
+    );
+    assert_eq!(
+        steps[n1],
+        last_steps + 512,
+        "the timestep counter continues (1 actor × 2 envs × 256 steps per update)"
+    );
+    let m2 = newest_manifest(&run);
+    assert_eq!(
+        m2["policy_version"].as_u64(),
+        Some(*versions.last().unwrap())
+    );
+    let updates = (versions.len() - n1) as f64;
+    let mb = 8.0 * 10.0; // cart-pole preset: 8 minibatches × 10 epochs per update
+    assert_eq!(
+        adam_steps(&run, &m2),
+        t1 + updates * mb,
+        "Adam's step count continues"
+    );
+}
+
+#[test]
+fn one_actor_sync_runs_repeat_their_losses() {
+    let dir = temp_dir("determinism");
+    let mut losses = Vec::new();
+    for k in 0..2 {
+        let run = dir.join(format!("run{k}"));
+        let mut p = local(&[
+            "--actors",
+            "1",
+            "--envs-per-actor",
+            "2",
+            "--steps",
+            "4096",
+            "--seed",
+            "11",
+            "--run",
+            run.to_str().unwrap(),
+        ]);
+        assert_eq!(p.wait_exit(Duration::from_secs(120)), Some(0));
+        let (h, rows) = read_csv(&run.join("progress.csv"));
+        let cols: Vec<Vec<String>> = [
+            "losses/policy_loss",
+            "losses/value_loss",
+            "losses/approx_kl",
+            "eplenmean",
+        ]
+        .iter()
+        .map(|c| column(&h, &rows, c))
+        .collect();
+        losses.push(cols);
+    }
+    assert_eq!(losses[0][0].len(), 8);
+    assert_eq!(
+        losses[0], losses[1],
+        "same seed, sync, one actor: identical losses"
+    );
+}
