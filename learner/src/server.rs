@@ -6,7 +6,7 @@ use crate::core::LearnerCore;
 use crate::ppo::Ppo;
 use crate::runlog::{self, CsvLog};
 use crate::service::{MonitorSvc, TrainerSvc};
-use crate::shared::{Registry, Shared, TrainerMsg};
+use crate::shared::{Shared, SharedInit, TrainerMsg};
 use crate::trainer::Trainer;
 use anyhow::{Context, bail};
 use pushback_common::config::Config;
@@ -18,10 +18,9 @@ use pushback_common::proto::{
 };
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::atomic::AtomicU64;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
-use tokio::sync::{broadcast, mpsc, oneshot, watch};
+use tokio::sync::oneshot;
 use tokio_stream::wrappers::TcpListenerStream;
 
 /// What to do with checkpoints already in the run directory.
@@ -122,31 +121,13 @@ impl Learner {
             .await
             .with_context(|| format!("binding {listen}"))?;
         let addr = listener.local_addr()?;
-        let (to_trainer, rx) = mpsc::channel(cfg.learner.queue_batches);
-        let (weights, _) = watch::channel(Arc::new(proto::WeightsUpdate::default()));
-        let (metrics, _) = broadcast::channel(64);
-        let (done, _) = watch::channel(false);
-        let status = proto::StatusSnapshot {
-            task: cfg.task.name().into(),
-            timesteps: core.timesteps,
-            total_timesteps: cfg.total_timesteps,
-            policy_version: core.version.0,
-            ..Default::default()
-        };
-        let shared = Arc::new(Shared {
-            spec,
-            spec_hash,
-            min_actors,
-            registry: Mutex::new(Registry::starting_after(core.iteration * 1_000_000)),
-            version: AtomicU64::new(core.version.0),
-            weights,
-            metrics,
-            status: Mutex::new(status),
-            drops: Mutex::new(Default::default()),
-            to_trainer,
-            done,
-            started: Instant::now(),
+        let (shared, rx) = Shared::new(SharedInit {
             cfg,
+            spec,
+            min_actors,
+            version: core.version.0,
+            timesteps: core.timesteps,
+            first_actor_id: core.iteration * 1_000_000,
         });
         let trainer = Trainer {
             core,
@@ -161,34 +142,7 @@ impl Learner {
             .name("trainer".into())
             .spawn(move || trainer.run())?;
 
-        let (health_reporter, health) = tonic_health::server::health_reporter();
-        health_reporter
-            .set_serving::<TrainerServer<TrainerSvc>>()
-            .await;
-        health_reporter
-            .set_serving::<MonitorServer<MonitorSvc>>()
-            .await;
-        let reflection = tonic_reflection::server::Builder::configure()
-            .register_encoded_file_descriptor_set(proto::FILE_DESCRIPTOR_SET)
-            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-            .build_v1()
-            .context("building the reflection service")?;
-        let (shutdown_tx, shutdown_rx) = oneshot::channel::<()>();
-        let router = tonic::transport::Server::builder()
-            .add_service(
-                TrainerServer::new(TrainerSvc(shared.clone()))
-                    .max_decoding_message_size(MAX_MESSAGE_BYTES)
-                    .max_encoding_message_size(MAX_MESSAGE_BYTES),
-            )
-            .add_service(MonitorServer::new(MonitorSvc(shared.clone())))
-            .add_service(health)
-            .add_service(reflection);
-        let server = tokio::spawn(router.serve_with_incoming_shutdown(
-            TcpListenerStream::new(listener),
-            async {
-                let _ = shutdown_rx.await;
-            },
-        ));
+        let (server, shutdown_tx) = spawn_grpc(shared.clone(), listener).await?;
         tracing::info!(%addr, "learner listening");
         Ok(Learner {
             addr,
@@ -242,11 +196,14 @@ impl Learner {
         if let Some(tx) = self.shutdown.take() {
             let _ = tx.send(());
         }
-        if let Some(server) = self.server.take() {
+        if let Some(mut server) = self.server.take() {
             // Open streams (weights, monitor) would hold a graceful shutdown forever.
-            match tokio::time::timeout(Duration::from_secs(2), server).await {
+            match tokio::time::timeout(Duration::from_secs(2), &mut server).await {
                 Ok(r) => r?.context("gRPC server")?,
-                Err(_) => tracing::debug!("server shutdown timed out; dropping open streams"),
+                Err(_) => {
+                    tracing::debug!("server shutdown timed out; dropping open streams");
+                    server.abort();
+                }
             }
         }
         Ok(())
@@ -256,4 +213,43 @@ impl Learner {
     pub fn trainer_finished(&self) -> bool {
         self.trainer.as_ref().is_none_or(|t| t.is_finished())
     }
+}
+
+/// Serves Trainer, Monitor, health and reflection on `listener` until the returned sender fires.
+pub async fn spawn_grpc(
+    shared: Arc<Shared>,
+    listener: tokio::net::TcpListener,
+) -> anyhow::Result<(
+    tokio::task::JoinHandle<Result<(), tonic::transport::Error>>,
+    oneshot::Sender<()>,
+)> {
+    let (health_reporter, health) = tonic_health::server::health_reporter();
+    health_reporter
+        .set_serving::<TrainerServer<TrainerSvc>>()
+        .await;
+    health_reporter
+        .set_serving::<MonitorServer<MonitorSvc>>()
+        .await;
+    let reflection = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(proto::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1()
+        .context("building the reflection service")?;
+    let (shutdown_tx, shutdown_rx) = oneshot::channel::<()>();
+    let router = tonic::transport::Server::builder()
+        .add_service(
+            TrainerServer::new(TrainerSvc(shared.clone()))
+                .max_decoding_message_size(MAX_MESSAGE_BYTES)
+                .max_encoding_message_size(MAX_MESSAGE_BYTES),
+        )
+        .add_service(MonitorServer::new(MonitorSvc(shared)))
+        .add_service(health)
+        .add_service(reflection);
+    let server = tokio::spawn(router.serve_with_incoming_shutdown(
+        TcpListenerStream::new(listener),
+        async {
+            let _ = shutdown_rx.await;
+        },
+    ));
+    Ok((server, shutdown_tx))
 }

@@ -86,7 +86,57 @@ pub struct Shared {
     pub started: Instant,
 }
 
+/// What [`Shared::new`] needs.
+pub struct SharedInit {
+    pub cfg: Config,
+    pub spec: EnvSpec,
+    pub min_actors: usize,
+    pub version: u64,
+    pub timesteps: u64,
+    /// Actor ids start after this (a resumed learner never reuses an earlier incarnation's ids).
+    pub first_actor_id: u64,
+}
+
 impl Shared {
+    /// The shared state and the receiving end of the trainer's queue.
+    pub fn new(init: SharedInit) -> (Arc<Shared>, mpsc::Receiver<TrainerMsg>) {
+        let SharedInit {
+            cfg,
+            spec,
+            min_actors,
+            version,
+            timesteps,
+            first_actor_id,
+        } = init;
+        let (to_trainer, rx) = mpsc::channel(cfg.learner.queue_batches);
+        let (weights, _) = watch::channel(Arc::new(proto::WeightsUpdate::default()));
+        let (metrics, _) = broadcast::channel(64);
+        let (done, _) = watch::channel(false);
+        let status = proto::StatusSnapshot {
+            task: cfg.task.name().into(),
+            timesteps,
+            total_timesteps: cfg.total_timesteps,
+            policy_version: version,
+            ..Default::default()
+        };
+        let shared = Shared {
+            spec_hash: spec.hash(),
+            spec,
+            min_actors,
+            registry: Mutex::new(Registry::starting_after(first_actor_id)),
+            version: AtomicU64::new(version),
+            weights,
+            metrics,
+            status: Mutex::new(status),
+            drops: Mutex::new(Default::default()),
+            to_trainer,
+            done,
+            started: Instant::now(),
+            cfg,
+        };
+        (Arc::new(shared), rx)
+    }
+
     pub fn count_drop(&self, reason: &str) {
         *self
             .drops

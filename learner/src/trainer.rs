@@ -98,17 +98,25 @@ impl Trainer {
                         "sync timeout: updating with the batches at hand"
                     );
                 }
+                let t0 = Instant::now();
                 let report = {
                     let _s = tracing::info_span!("ppo_update", iteration = self.core.iteration + 1)
                         .entered();
                     self.core.update(partial).context("PPO update")?
                 };
+                let update_seconds = t0.elapsed().as_secs_f64();
                 first_pending = (self.core.pending_batches() > 0).then(Instant::now);
                 let dt = last_update.elapsed().as_secs_f64().max(1e-9);
                 last_update = Instant::now();
                 let sps = report.steps as f64 / dt;
                 self.publish_weights()?;
-                self.publish_metrics(&report, sps, live.len(), started.elapsed().as_secs_f64())?;
+                self.publish_metrics(
+                    &report,
+                    sps,
+                    live.len(),
+                    started.elapsed().as_secs_f64(),
+                    update_seconds,
+                )?;
                 let every = self.core.cfg.learner.checkpoint_every.max(1);
                 if report.iteration % every == 0 && !self.core.done() {
                     self.checkpoint()?;
@@ -138,6 +146,7 @@ impl Trainer {
         sps: f64,
         live: usize,
         elapsed: f64,
+        update_seconds: f64,
     ) -> anyhow::Result<()> {
         let ep = self.core.episode_stats();
         let m = proto::UpdateMetrics {
@@ -163,6 +172,7 @@ impl Trainer {
             learning_rate: r.learning_rate,
             episodes: ep.total,
             partial: r.partial,
+            update_seconds,
         };
         tracing::info!(
             iteration = r.iteration,

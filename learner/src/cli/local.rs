@@ -6,6 +6,7 @@ use crate::server::{Learner, LearnerOptions, ResumePolicy};
 use anyhow::{Context, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
+use pushback_common::config::Config;
 use std::path::PathBuf;
 use std::process::Stdio;
 use std::time::Duration;
@@ -90,7 +91,43 @@ pub async fn run(a: LocalArgs) -> anyhow::Result<()> {
     if cfg.actors == 0 {
         bail!("--actors must be at least 1");
     }
+    let out = train(cfg, run_dir.clone(), resume, !a.no_progress).await?;
+    let m = out.status.last_update.clone().unwrap_or_default();
+    println!(
+        "{} at {} steps, policy version {}, mean episode length {:.1} (last {} episodes), run directory {}",
+        if out.interrupted {
+            "interrupted; checkpoint written"
+        } else {
+            "done"
+        },
+        out.status.timesteps,
+        out.status.policy_version,
+        m.episode_length_mean,
+        crate::core::EPISODE_WINDOW.min(m.episodes as usize),
+        run_dir.display()
+    );
+    Ok(())
+}
+
+/// How a local run ended.
+pub struct LocalOutcome {
+    pub interrupted: bool,
+    pub status: pushback_common::proto::StatusSnapshot,
+    pub wall_seconds: f64,
+    /// Seconds the trainer spent in PPO updates.
+    pub update_seconds: f64,
+}
+
+/// Runs the learner here and `cfg.actors` actor processes until the step budget is reached or
+/// Ctrl-C / SIGTERM arrives.
+pub async fn train(
+    cfg: Config,
+    run_dir: PathBuf,
+    resume: ResumePolicy,
+    show_progress: bool,
+) -> anyhow::Result<LocalOutcome> {
     let actor_bin = actor_binary()?;
+    let started = std::time::Instant::now();
     let learner = Learner::start(LearnerOptions {
         cfg: cfg.clone(),
         run_dir: run_dir.clone(),
@@ -100,14 +137,16 @@ pub async fn run(a: LocalArgs) -> anyhow::Result<()> {
     })
     .await?;
     let url = learner.url();
-    eprintln!(
-        "pushback local: task {} · {} actors × {} envs · {} steps · run {} · learner {url}",
-        cfg.task,
-        cfg.actors,
-        cfg.envs_per_actor,
-        cfg.total_timesteps,
-        run_dir.display()
-    );
+    if show_progress {
+        eprintln!(
+            "pushback local: task {} · {} actors × {} envs · {} steps · run {} · learner {url}",
+            cfg.task,
+            cfg.actors,
+            cfg.envs_per_actor,
+            cfg.total_timesteps,
+            run_dir.display()
+        );
+    }
     let mut children = Vec::new();
     for i in 0..cfg.actors {
         let log = std::fs::File::create(run_dir.join(format!("actor-{i}.log")))
@@ -131,10 +170,10 @@ pub async fn run(a: LocalArgs) -> anyhow::Result<()> {
         children.push(child);
     }
 
-    let bar = if a.no_progress {
-        ProgressBar::hidden()
-    } else {
+    let bar = if show_progress {
         ProgressBar::new(cfg.total_timesteps)
+    } else {
+        ProgressBar::hidden()
     };
     bar.set_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} steps · {per_sec} · ETA {eta} · {msg}")
@@ -145,8 +184,11 @@ pub async fn run(a: LocalArgs) -> anyhow::Result<()> {
     bar.reset_eta();
     let mut metrics = learner.shared.metrics.subscribe();
     let bar2 = bar.clone();
+    let update_total = std::sync::Arc::new(std::sync::Mutex::new(0.0f64));
+    let total2 = update_total.clone();
     let progress = tokio::spawn(async move {
         while let Ok(m) = metrics.recv().await {
+            *total2.lock().expect("update time lock") += m.update_seconds;
             bar2.set_position(m.timesteps);
             bar2.set_message(format!(
                 "v{} · ep len {:.1} · {:.0} steps/s",
@@ -163,26 +205,19 @@ pub async fn run(a: LocalArgs) -> anyhow::Result<()> {
         _ = tokio::signal::ctrl_c() => true,
         _ = term.recv() => true,
     };
-    progress.abort();
+    let wall_seconds = started.elapsed().as_secs_f64();
     bar.finish_and_clear();
-    let last = learner.shared.status.lock().expect("status lock").clone();
+    let status = learner.shared.status.lock().expect("status lock").clone();
+    progress.abort();
     learner.stop().await?;
+    let update_seconds = *update_total.lock().expect("update time lock");
     end_children(&mut children).await;
-    let m = last.last_update.unwrap_or_default();
-    println!(
-        "{} at {} steps, policy version {}, mean episode length {:.1} (last {} episodes), run directory {}",
-        if interrupted {
-            "interrupted; checkpoint written"
-        } else {
-            "done"
-        },
-        last.timesteps,
-        last.policy_version,
-        m.episode_length_mean,
-        crate::core::EPISODE_WINDOW.min(m.episodes as usize),
-        run_dir.display()
-    );
-    Ok(())
+    Ok(LocalOutcome {
+        interrupted,
+        status,
+        wall_seconds,
+        update_seconds,
+    })
 }
 
 /// Gives children a moment to exit on their own (they stop on `training_done`), then kills.

@@ -47,6 +47,7 @@ pub fn metrics_json(m: &proto::UpdateMetrics) -> serde_json::Value {
         "learning_rate": m.learning_rate,
         "episodes": m.episodes,
         "partial": m.partial,
+        "update_seconds": m.update_seconds,
     })
 }
 
