@@ -236,6 +236,65 @@ fn orthogonal(rows: usize, cols: usize, gain: f64, rng: &mut ChaCha8Rng) -> Vec<
     out
 }
 
+/// tanh as a rational function, x·P(x²)/Q(x²) with x clamped to ±7.905, whose coefficients are
+/// the minimax fit Eigen uses for float tanh (max error a few ulp). libm's `tanhf` was half of a
+/// PPO update's time and most of an actor's inference; this vectorises and is 5–10× faster.
+/// Both the candle network and the hand-written forward pass use it, so they stay identical.
+#[inline]
+pub fn fast_tanh(x: f32) -> f32 {
+    const CLAMP: f32 = 7.905_311;
+    let x = x.clamp(-CLAMP, CLAMP);
+    if x.abs() < 0.0004 {
+        return x;
+    }
+    let x2 = x * x;
+    let mut p = -2.760_768_5e-16f32;
+    p = p * x2 + 2.000_188e-13;
+    p = p * x2 + -8.604_672e-11;
+    p = p * x2 + 5.122_297e-8;
+    p = p * x2 + 1.485_722_4e-5;
+    p = p * x2 + 6.372_619_4e-4;
+    p = p * x2 + 4.893_524_6e-3;
+    let mut q = 1.198_258_4e-6f32;
+    q = q * x2 + 1.185_347_1e-4;
+    q = q * x2 + 2.268_434_6e-3;
+    q = q * x2 + 4.893_525_2e-3;
+    x * p / q
+}
+
+/// [`fast_tanh`] as a candle op with its gradient (1 − tanh²).
+struct FastTanh;
+
+impl candle_core::CustomOp1 for FastTanh {
+    fn name(&self) -> &'static str {
+        "fast-tanh"
+    }
+
+    fn cpu_fwd(
+        &self,
+        storage: &candle_core::CpuStorage,
+        layout: &candle_core::Layout,
+    ) -> CandleResult<(candle_core::CpuStorage, candle_core::Shape)> {
+        let candle_core::CpuStorage::F32(data) = storage else {
+            candle_core::bail!("fast-tanh supports f32 only");
+        };
+        let Some((start, end)) = layout.contiguous_offsets() else {
+            candle_core::bail!("fast-tanh needs a contiguous input");
+        };
+        let out: Vec<f32> = data[start..end].iter().map(|&x| fast_tanh(x)).collect();
+        Ok((candle_core::CpuStorage::F32(out), layout.shape().clone()))
+    }
+
+    fn bwd(&self, _arg: &Tensor, res: &Tensor, grad_res: &Tensor) -> CandleResult<Option<Tensor>> {
+        let d = res.sqr()?.affine(-1.0, 1.0)?;
+        Ok(Some(grad_res.mul(&d)?))
+    }
+}
+
+fn tanh_layer(l: &Linear, x: &Tensor) -> CandleResult<Tensor> {
+    l.forward(x)?.contiguous()?.apply_op1(FastTanh)
+}
+
 /// The network in candle, for training. Built from a `VarBuilder` whose variables carry the
 /// stable names above.
 pub struct ActorCritic {
@@ -265,15 +324,15 @@ impl ActorCritic {
 
     /// Action means [B, act_dim] of normalised observations [B, obs_dim].
     pub fn mean(&self, obs: &Tensor) -> CandleResult<Tensor> {
-        let h = self.pi[0].forward(obs)?.tanh()?;
-        let h = self.pi[1].forward(&h)?.tanh()?;
+        let h = tanh_layer(&self.pi[0], obs)?;
+        let h = tanh_layer(&self.pi[1], &h)?;
         self.pi[2].forward(&h)
     }
 
     /// Values [B] of normalised observations [B, obs_dim].
     pub fn value(&self, obs: &Tensor) -> CandleResult<Tensor> {
-        let h = self.vf[0].forward(obs)?.tanh()?;
-        let h = self.vf[1].forward(&h)?.tanh()?;
+        let h = tanh_layer(&self.vf[0], obs)?;
+        let h = tanh_layer(&self.vf[1], &h)?;
         self.vf[2].forward(&h)?.squeeze(1)
     }
 
@@ -310,10 +369,67 @@ pub fn gaussian_log_prob(a: &[f32], mean: &[f32], log_std: &[f32]) -> f32 {
     lp
 }
 
+/// One dense layer's weights, row-major [fan_out, fan_in].
+struct Dense {
+    w: Vec<f32>,
+    b: Vec<f32>,
+    fan_in: usize,
+}
+
+impl Dense {
+    fn from(params: &PolicyParams, name: &str, fan_in: usize) -> Self {
+        Dense {
+            w: params.get(&format!("{name}.weight")).to_vec(),
+            b: params.get(&format!("{name}.bias")).to_vec(),
+            fan_in,
+        }
+    }
+
+    /// `out[r, j] = act(b[j] + Σ_i w[j, i] x[r, i])` for row-major x [rows, fan_in].
+    fn apply(&self, x: &[f32], out: &mut [f32], tanh: bool) {
+        let fan_out = self.b.len();
+        for (xr, or) in x
+            .chunks_exact(self.fan_in)
+            .zip(out.chunks_exact_mut(fan_out))
+        {
+            for ((o, wr), b) in or
+                .iter_mut()
+                .zip(self.w.chunks_exact(self.fan_in))
+                .zip(&self.b)
+            {
+                let acc = b + dot(xr, wr);
+                *o = if tanh { fast_tanh(acc) } else { acc };
+            }
+        }
+    }
+}
+
+/// Dot product with 8 independent partial sums, so the compiler can vectorise it.
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let tail: f32 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    for (x, y) in ca.zip(cb) {
+        for k in 0..8 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    acc.iter().sum::<f32>() + tail
+}
+
 /// The hand-written f32 forward pass the actor runs; same weights, same maths as
-/// [`ActorCritic`]. Scratch buffers live in the struct so inference never allocates.
+/// [`ActorCritic`]. Weights are unpacked once per version and scratch buffers live in the
+/// struct, so inference never allocates after the first call.
 pub struct InferencePolicy {
     pub snapshot: PolicySnapshot,
+    pi: [Dense; 3],
+    vf: [Dense; 3],
+    log_std: Vec<f32>,
     scratch_a: Vec<f32>,
     scratch_b: Vec<f32>,
     norm: Vec<f32>,
@@ -321,8 +437,22 @@ pub struct InferencePolicy {
 
 impl InferencePolicy {
     pub fn new(snapshot: PolicySnapshot) -> Self {
+        let p = &snapshot.params;
+        let s = p.spec;
+        let head = |h: &str| {
+            [
+                Dense::from(p, &format!("{h}.fc0"), s.obs_dim),
+                Dense::from(p, &format!("{h}.fc1"), s.hidden),
+                Dense::from(p, &format!("{h}.out"), s.hidden),
+            ]
+        };
+        let (pi, vf) = (head("pi"), head("vf"));
+        let log_std = p.get(LOG_STD).to_vec();
         InferencePolicy {
             snapshot,
+            pi,
+            vf,
+            log_std,
             scratch_a: Vec::new(),
             scratch_b: Vec::new(),
             norm: Vec::new(),
@@ -334,7 +464,7 @@ impl InferencePolicy {
     }
 
     pub fn log_std(&self) -> &[f32] {
-        self.snapshot.params.get(LOG_STD)
+        &self.log_std
     }
 
     /// For a batch of raw observations (rows of obs_dim), writes action means (rows of act_dim)
@@ -344,48 +474,15 @@ impl InferencePolicy {
         let b = raw_obs.len() / s.obs_dim;
         self.norm.resize(raw_obs.len(), 0.0);
         self.snapshot.obs_norm.normalize(raw_obs, &mut self.norm);
-        let p = &self.snapshot.params;
-        for (head, out, width) in [("pi", &mut *means, s.act_dim), ("vf", &mut *values, 1)] {
-            self.scratch_a.resize(b * s.hidden, 0.0);
-            self.scratch_b.resize(b * s.hidden, 0.0);
-            dense(
-                &self.norm,
-                p.get(&format!("{head}.fc0.weight")),
-                p.get(&format!("{head}.fc0.bias")),
-                s.obs_dim,
-                &mut self.scratch_a,
-                true,
-            );
-            dense(
-                &self.scratch_a,
-                p.get(&format!("{head}.fc1.weight")),
-                p.get(&format!("{head}.fc1.bias")),
-                s.hidden,
-                &mut self.scratch_b,
-                true,
-            );
-            dense(
-                &self.scratch_b,
-                p.get(&format!("{head}.out.weight")),
-                p.get(&format!("{head}.out.bias")),
-                s.hidden,
-                &mut out[..b * width],
-                false,
-            );
-        }
-    }
-}
-
-/// `out[r, j] = act(b[j] + Σ_i w[j, i] x[r, i])` for row-major x [rows, fan_in], w [fan_out, fan_in].
-fn dense(x: &[f32], w: &[f32], bias: &[f32], fan_in: usize, out: &mut [f32], tanh: bool) {
-    let fan_out = bias.len();
-    for (xr, or) in x.chunks_exact(fan_in).zip(out.chunks_exact_mut(fan_out)) {
-        for ((o, wr), b) in or.iter_mut().zip(w.chunks_exact(fan_in)).zip(bias) {
-            let mut acc = *b;
-            for (xi, wi) in xr.iter().zip(wr) {
-                acc += xi * wi;
-            }
-            *o = if tanh { acc.tanh() } else { acc };
+        self.scratch_a.resize(b * s.hidden, 0.0);
+        self.scratch_b.resize(b * s.hidden, 0.0);
+        for (layers, out, width) in [
+            (&self.pi, &mut *means, s.act_dim),
+            (&self.vf, &mut *values, 1),
+        ] {
+            layers[0].apply(&self.norm, &mut self.scratch_a, true);
+            layers[1].apply(&self.scratch_a, &mut self.scratch_b, true);
+            layers[2].apply(&self.scratch_b, &mut out[..b * width], false);
         }
     }
 }
@@ -461,6 +558,30 @@ mod tests {
                     gaussian_log_prob(&acts[r * 10..][..10], &cm[r * 10..][..10], inf.log_std());
                 assert!((lp - clp[r]).abs() < 1e-4, "{lp} vs {}", clp[r]);
             }
+        }
+    }
+
+    #[test]
+    fn fast_tanh_matches_libm() {
+        // Reference: libm's tanhf over a dense grid including the clamp region.
+        let mut worst = 0.0f32;
+        for i in -20_000..=20_000 {
+            let x = i as f32 * 0.0005;
+            worst = worst.max((fast_tanh(x) - x.tanh()).abs());
+        }
+        assert!(worst < 5e-7, "max |fast_tanh − tanh| = {worst}");
+        assert_eq!(fast_tanh(50.0), fast_tanh(8.0));
+        assert!((fast_tanh(50.0) - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn fast_tanh_gradient_is_one_minus_square() {
+        let x = candle_core::Var::new(&[-1.5f32, 0.0, 0.7], &Device::Cpu).unwrap();
+        let y = x.as_tensor().apply_op1(FastTanh).unwrap();
+        let g = y.sum_all().unwrap().backward().unwrap();
+        let gx: Vec<f32> = g.get(x.as_tensor()).unwrap().to_vec1().unwrap();
+        for (gx, x) in gx.iter().zip([-1.5f32, 0.0, 0.7]) {
+            assert!((gx - (1.0 - x.tanh().powi(2))).abs() < 1e-5);
         }
     }
 

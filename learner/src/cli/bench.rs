@@ -1,13 +1,382 @@
-//! `pushback bench …`: figures, printed.
+//! `pushback bench …`: benchmarks that print figures (single thread unless stated; release).
 
-use clap::Args;
+use crate::cli::local::{self, train};
+use crate::ppo::{Ppo, Rollout};
+use crate::server::{ResumePolicy, spawn_grpc};
+use crate::shared::{Shared, SharedInit, TrainerMsg};
+use anyhow::{Context, bail};
+use clap::{Args, ValueEnum};
+use prost::Message;
+use pushback_common::config::{Config, Mode, PpoConfig};
+use pushback_common::env::{Task, make_env, spec_for};
+use pushback_common::ids::Seed;
+use pushback_common::policy::{
+    InferencePolicy, ObsNormalizer, PolicyParams, PolicySnapshot, PolicySpec,
+};
+use pushback_common::proto::{self, MAX_MESSAGE_BYTES, trainer_client::TrainerClient};
+use rand::{Rng, SeedableRng};
+use std::time::{Duration, Instant};
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum Bench {
+    /// PPO update throughput (samples·epoch/s).
+    Ppo,
+    /// Policy inference latency (batch 1 and batch K).
+    Inference,
+    /// Steps/s the learner's gRPC ingest path accepts from synthetic actors over loopback.
+    Ingest,
+    /// End-to-end single-box steps/s on cart-pole with 1 and 2 actors, and where time goes.
+    E2e,
+    /// Control steps/s of one env on one thread.
+    Env,
+}
 
 #[derive(Args, Debug)]
 pub struct BenchArgs {
-    /// What to measure: ppo, inference, ingest, e2e, env.
-    pub what: String,
+    pub what: Bench,
+    /// Env for `env` (and the task for `e2e`).
+    #[arg(long, default_value = "cartpole")]
+    pub task: Task,
+    /// Seconds for `ingest`.
+    #[arg(long, default_value_t = 10.0)]
+    pub seconds: f64,
+    /// Synthetic actors for `ingest`.
+    #[arg(long, default_value_t = 4)]
+    pub actors: usize,
+    /// Env steps for `e2e` runs.
+    #[arg(long, default_value_t = 100_000)]
+    pub steps: u64,
 }
 
 pub async fn run(a: BenchArgs) -> anyhow::Result<()> {
-    anyhow::bail!("unknown benchmark `{}`", a.what)
+    match a.what {
+        Bench::Ppo => bench_ppo(),
+        Bench::Inference => bench_inference(),
+        Bench::Ingest => bench_ingest(&a).await,
+        Bench::E2e => bench_e2e(&a).await,
+        Bench::Env => bench_env(a.task),
+    }
+}
+
+fn bench_ppo() -> anyhow::Result<()> {
+    let spec = PolicySpec {
+        obs_dim: 39,
+        act_dim: 10,
+        hidden: 64,
+    };
+    let n = 4096;
+    let epochs = 4;
+    let cfg = PpoConfig {
+        num_minibatches: (n / 256) as u32,
+        update_epochs: epochs,
+        ..PpoConfig::default()
+    };
+    let mut ppo = Ppo::new(spec, cfg, 1)?;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let mut draw = |k: usize| -> Vec<f32> { (0..k).map(|_| rng.random_range(-1.0..1.0)).collect() };
+    let rollout = Rollout {
+        observations: draw(n * 39),
+        actions: draw(n * 10),
+        old_log_probs: vec![-9.2; n],
+        old_values: draw(n),
+        advantages: draw(n),
+        returns: draw(n),
+    };
+    ppo.update(&rollout, 3e-4, 0)?; // warm-up
+    let mut rates = Vec::new();
+    for rep in 0..5 {
+        let t = Instant::now();
+        ppo.update(&rollout, 3e-4, rep + 1)?;
+        rates.push((n * epochs as usize) as f64 / t.elapsed().as_secs_f64());
+    }
+    rates.sort_by(f64::total_cmp);
+    println!(
+        "bench ppo: 64-unit net, obs 39, act 10, batch {n}, minibatch 256, {epochs} epochs, RAYON_NUM_THREADS={}",
+        std::env::var("RAYON_NUM_THREADS").unwrap_or_default()
+    );
+    println!(
+        "  samples·epoch/s: median {:.0}, min {:.0}, max {:.0} (5 updates)",
+        rates[2], rates[0], rates[4]
+    );
+    Ok(())
+}
+
+fn bench_inference() -> anyhow::Result<()> {
+    println!(
+        "bench inference: hand-written f32 forward (what actors run), 10,000 timed calls each, obs 39, act 10"
+    );
+    for hidden in [8usize, 64] {
+        for batch in [1usize, 8] {
+            let spec = PolicySpec {
+                obs_dim: 39,
+                act_dim: 10,
+                hidden,
+            };
+            let snap = PolicySnapshot {
+                params: PolicyParams::init(spec, 0.0, 1),
+                obs_norm: ObsNormalizer::new(39, 10.0),
+            };
+            let mut p = InferencePolicy::new(snap);
+            let obs: Vec<f32> = (0..batch * 39).map(|i| (i as f32 * 0.1).sin()).collect();
+            let (mut m, mut v) = (vec![0.0; batch * 10], vec![0.0; batch]);
+            for _ in 0..1000 {
+                p.forward(&obs, &mut m, &mut v);
+            }
+            let mut ns: Vec<u64> = (0..10_000)
+                .map(|_| {
+                    let t = Instant::now();
+                    p.forward(std::hint::black_box(&obs), &mut m, &mut v);
+                    t.elapsed().as_nanos() as u64
+                })
+                .collect();
+            ns.sort_unstable();
+            let q = |f: f64| ns[((ns.len() - 1) as f64 * f) as usize] as f64 / 1000.0;
+            println!(
+                "  hidden {hidden:>2}, batch {batch}: p50 {:.2} µs, p99 {:.2} µs, max {:.2} µs",
+                q(0.5),
+                q(0.99),
+                *ns.last().expect("10,000 samples") as f64 / 1000.0
+            );
+        }
+    }
+    Ok(())
+}
+
+async fn bench_ingest(a: &BenchArgs) -> anyhow::Result<()> {
+    // The real gRPC server and validation path; the trainer is replaced by a drain that counts,
+    // so the figure is what ingest can accept, not what PPO can consume.
+    let cfg = Config::preset(Task::Cartpole);
+    let spec = spec_for(cfg.task, &cfg.env);
+    let (shared, mut rx) = Shared::new(SharedInit {
+        cfg: cfg.clone(),
+        spec: spec.clone(),
+        min_actors: 1,
+        version: 0,
+        timesteps: 0,
+        first_actor_id: 0,
+    });
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
+    let url = format!("http://{}", listener.local_addr()?);
+    let (server, stop) = spawn_grpc(shared.clone(), listener).await?;
+    let drain = tokio::spawn(async move {
+        let mut steps = 0u64;
+        while let Some(m) = rx.recv().await {
+            if let TrainerMsg::Batch(b) = m {
+                steps += b.steps() as u64;
+            }
+        }
+        steps
+    });
+    let envs = 16u32;
+    let t_steps = cfg.ppo.n_steps;
+    let deadline = Instant::now() + Duration::from_secs_f64(a.seconds);
+    let mut tasks = Vec::new();
+    let mut bytes_per_step = 0.0;
+    for _ in 0..a.actors {
+        let mut client = TrainerClient::connect(url.clone())
+            .await?
+            .max_encoding_message_size(MAX_MESSAGE_BYTES);
+        let reg = client
+            .register(proto::RegisterRequest {
+                spec: Some(proto::EnvSpec {
+                    task: spec.task.clone(),
+                    obs_dim: spec.obs_dim() as u32,
+                    act_dim: spec.act_dim() as u32,
+                    spec_hash: spec.hash(),
+                }),
+                build_version: "bench".into(),
+                num_envs: envs,
+            })
+            .await?
+            .into_inner();
+        let batch = synthetic_batch(
+            reg.actor_id,
+            spec.hash(),
+            envs as usize,
+            t_steps as usize,
+            spec.obs_dim(),
+            spec.act_dim(),
+        );
+        bytes_per_step = batch.encoded_len() as f64 / f64::from(envs * t_steps);
+        tasks.push(tokio::spawn(async move {
+            let (tx, rx) = tokio::sync::mpsc::channel(4);
+            let up = tokio::spawn(async move {
+                client
+                    .upload_trajectories(tokio_stream::wrappers::ReceiverStream::new(rx))
+                    .await
+            });
+            while Instant::now() < deadline {
+                if tx.send(batch.clone()).await.is_err() {
+                    break;
+                }
+            }
+            drop(tx);
+            up.await
+                .ok()
+                .and_then(|r| r.ok())
+                .map(|r| r.into_inner().steps_accepted)
+                .unwrap_or(0)
+        }));
+    }
+    let t0 = Instant::now();
+    let mut accepted = 0;
+    for t in tasks {
+        accepted += t.await?;
+    }
+    let secs = t0.elapsed().as_secs_f64();
+    let _ = stop.send(());
+    let _ = tokio::time::timeout(Duration::from_secs(2), server).await;
+    drop(shared);
+    let drained = tokio::time::timeout(Duration::from_secs(2), drain)
+        .await
+        .ok()
+        .and_then(|r| r.ok())
+        .unwrap_or(accepted);
+    println!(
+        "bench ingest: {} synthetic actors × {envs} envs × {t_steps} steps per batch, cart-pole dims (obs {}, act {}), loopback, validation on, {:.1} s",
+        a.actors,
+        spec.obs_dim(),
+        spec.act_dim(),
+        secs
+    );
+    println!(
+        "  accepted {:.0} steps/s ({} steps, {} reached the trainer queue), {:.1} bytes/step on the wire",
+        accepted as f64 / secs,
+        accepted,
+        drained,
+        bytes_per_step
+    );
+    Ok(())
+}
+
+fn synthetic_batch(
+    actor: u64,
+    hash: u64,
+    e: usize,
+    t: usize,
+    o: usize,
+    a: usize,
+) -> proto::TrajectoryBatch {
+    let n = t * e;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(actor);
+    let mut draw = |k: usize| -> Vec<f32> { (0..k).map(|_| rng.random_range(-1.0..1.0)).collect() };
+    proto::TrajectoryBatch {
+        actor_id: actor,
+        policy_version: 0,
+        spec_hash: hash,
+        num_envs: e as u32,
+        n_steps: t as u32,
+        obs_dim: o as u32,
+        act_dim: a as u32,
+        observations: draw(n * o),
+        actions: draw(n * a),
+        log_probs: draw(n),
+        values: draw(n),
+        rewards: vec![1.0; n],
+        terminated: vec![false; n],
+        truncated: vec![false; n],
+        final_observations: draw(e * o),
+        truncated_observations: vec![],
+        episodes: vec![],
+        non_finite_steps: 0,
+    }
+}
+
+/// Control steps/s of `k` envs stepped with the policy's action sampling but no network (the
+/// ceiling of what one actor core can produce).
+fn envs_alone(task: Task, k: usize, steps: usize) -> f64 {
+    let cfg = Config::preset(task);
+    let envs = (0..k).map(|_| make_env(task, &cfg.env)).collect();
+    let mut r = pushback_actor::rollout::Rollouts::new(envs, Seed(1));
+    let spec = PolicySpec {
+        obs_dim: r.spec().obs_dim(),
+        act_dim: r.spec().act_dim(),
+        hidden: cfg.ppo.hidden as usize,
+    };
+    let mut p = InferencePolicy::new(PolicySnapshot {
+        params: PolicyParams::init(spec, 0.0, 1),
+        obs_norm: ObsNormalizer::new(spec.obs_dim, 10.0),
+    });
+    let t = Instant::now();
+    let n_steps = steps / k;
+    let _ = r.collect(
+        &mut p,
+        n_steps,
+        pushback_common::ids::ActorId(1),
+        pushback_common::ids::PolicyVersion(0),
+    );
+    (n_steps * k) as f64 / t.elapsed().as_secs_f64()
+}
+
+async fn bench_e2e(a: &BenchArgs) -> anyhow::Result<()> {
+    let base = std::env::temp_dir().join(format!("pushback-bench-e2e-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    local::actor_binary().context("the e2e bench starts real actor processes")?;
+    let k = 8usize;
+    let alone = tokio::task::spawn_blocking(move || envs_alone(Task::Cartpole, k, 200_000)).await?;
+    println!(
+        "bench e2e: task {}, {k} envs per actor, {} steps per run, RAYON_NUM_THREADS=1",
+        a.task, a.steps
+    );
+    println!(
+        "  envs alone (rollout loop with inference, no network), one core: {alone:.0} steps/s"
+    );
+    for mode in [Mode::Sync, Mode::Async] {
+        for actors in [1u32, 2] {
+            let mut cfg = Config::preset(a.task);
+            cfg.actors = actors;
+            cfg.envs_per_actor = k as u32;
+            cfg.total_timesteps = a.steps;
+            cfg.mode = mode;
+            cfg.learner.checkpoint_every = 1_000_000;
+            let dir = base.join(format!("{mode:?}-{actors}"));
+            let out = train(cfg, dir, ResumePolicy::Refuse, false).await?;
+            if out.interrupted {
+                bail!("interrupted");
+            }
+            let sps = out.status.timesteps as f64 / out.wall_seconds;
+            let learn = out.update_seconds / out.wall_seconds;
+            println!(
+                "  {mode:?}, {actors} actor(s): {sps:.0} steps/s end to end = {:.0}% of {actors} × envs alone; PPO updates took {:.0}% of wall time",
+                100.0 * sps / (alone * f64::from(actors)),
+                100.0 * learn
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&base);
+    Ok(())
+}
+
+fn bench_env(task: Task) -> anyhow::Result<()> {
+    let cfg = Config::preset(task);
+    let mut env = make_env(task, &cfg.env);
+    let act_dim = env.spec().act_dim();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+    let mut action = vec![0.0f32; act_dim];
+    let mut obs = vec![0.0f32; env.spec().obs_dim()];
+    let steps = 200_000;
+    let mut episodes = 0u64;
+    env.reset(Seed(0));
+    let t = Instant::now();
+    for _ in 0..steps {
+        for x in &mut action {
+            *x = rng.random_range(-1.0..=1.0);
+        }
+        let out = env.step(&action);
+        env.observe(&mut obs);
+        if out.end.is_some() {
+            episodes += 1;
+            env.reset(Seed(episodes));
+        }
+    }
+    let secs = t.elapsed().as_secs_f64();
+    println!(
+        "bench env: task {task}, one env, one thread, random actions, {steps} control steps ({episodes} resets)"
+    );
+    println!(
+        "  {:.0} control steps/s ({:.2} µs/step)",
+        steps as f64 / secs,
+        secs * 1e6 / steps as f64
+    );
+    Ok(())
 }

@@ -10,20 +10,22 @@ pub struct Adam {
     pub eps: f64,
     /// Steps taken so far (bias correction uses it).
     pub t: u64,
-    m: Vec<Tensor>,
-    v: Vec<Tensor>,
+    // Moments as plain f32 vectors: the update is a fused loop per variable instead of about ten
+    // candle ops, which at these sizes (thousands of weights) is pure per-op overhead.
+    m: Vec<Vec<f32>>,
+    v: Vec<Vec<f32>>,
 }
 
 impl Adam {
     pub fn new(vars: &[(String, Var)], eps: f64) -> Result<Self> {
-        let zeros = |(_, v): &(String, Var)| v.as_tensor().zeros_like();
+        let zeros = |(_, v): &(String, Var)| vec![0.0f32; v.as_tensor().elem_count()];
         Ok(Adam {
             beta1: 0.9,
             beta2: 0.999,
             eps,
             t: 0,
-            m: vars.iter().map(zeros).collect::<Result<_>>()?,
-            v: vars.iter().map(zeros).collect::<Result<_>>()?,
+            m: vars.iter().map(zeros).collect(),
+            v: vars.iter().map(zeros).collect(),
         })
     }
 
@@ -36,34 +38,34 @@ impl Adam {
     ) -> Result<()> {
         self.t += 1;
         let t = self.t as i32;
-        let c1 = 1.0 / (1.0 - self.beta1.powi(t));
-        let c2 = 1.0 / (1.0 - self.beta2.powi(t));
+        let (b1, b2) = (self.beta1 as f32, self.beta2 as f32);
+        let c1 = (1.0 / (1.0 - self.beta1.powi(t))) as f32;
+        let c2 = (1.0 / (1.0 - self.beta2.powi(t))) as f32;
+        let (lr, eps) = (lr as f32, self.eps as f32);
         for (i, ((_, var), g)) in vars.iter().zip(grads).enumerate() {
             let Some(g) = g else { continue };
-            self.m[i] = self.m[i]
-                .affine(self.beta1, 0.0)?
-                .add(&g.affine(1.0 - self.beta1, 0.0)?)?;
-            self.v[i] = self.v[i]
-                .affine(self.beta2, 0.0)?
-                .add(&g.sqr()?.affine(1.0 - self.beta2, 0.0)?)?;
-            let m_hat = self.m[i].affine(c1, 0.0)?;
-            let v_hat = self.v[i].affine(c2, 0.0)?;
-            let update = m_hat.div(&v_hat.sqrt()?.affine(1.0, self.eps)?)?;
-            var.set(&var.as_tensor().sub(&update.affine(lr, 0.0)?)?)?;
+            let g: Vec<f32> = g.flatten_all()?.to_vec1()?;
+            let mut w: Vec<f32> = var.as_tensor().flatten_all()?.to_vec1()?;
+            let (m, v) = (&mut self.m[i], &mut self.v[i]);
+            for k in 0..w.len() {
+                m[k] = b1 * m[k] + (1.0 - b1) * g[k];
+                v[k] = b2 * v[k] + (1.0 - b2) * g[k] * g[k];
+                w[k] -= lr * (m[k] * c1) / ((v[k] * c2).sqrt() + eps);
+            }
+            var.set(&Tensor::from_vec(
+                w,
+                var.as_tensor().shape(),
+                var.as_tensor().device(),
+            )?)?;
         }
         Ok(())
     }
 
     pub fn write_to(&self, vars: &[(String, Var)], bag: &mut TensorBag) -> Result<()> {
-        for (i, (name, _)) in vars.iter().enumerate() {
-            for (kind, t) in [("m", &self.m[i]), ("v", &self.v[i])] {
-                let shape = t.dims().to_vec();
-                bag.insert_f32(
-                    format!("adam.{kind}.{name}"),
-                    shape,
-                    t.flatten_all()?.to_vec1()?,
-                );
-            }
+        for (i, (name, var)) in vars.iter().enumerate() {
+            let shape = var.as_tensor().dims().to_vec();
+            bag.insert_f32(format!("adam.m.{name}"), shape.clone(), self.m[i].clone());
+            bag.insert_f32(format!("adam.v.{name}"), shape, self.v[i].clone());
         }
         bag.insert_f64("adam.t", vec![1], vec![self.t as f64]);
         Ok(())
@@ -74,19 +76,10 @@ impl Adam {
         vars: &[(String, Var)],
         bag: &TensorBag,
     ) -> std::result::Result<(), TensorError> {
-        let dev = candle_core::Device::Cpu;
         for (i, (name, var)) in vars.iter().enumerate() {
             let shape = var.as_tensor().dims().to_vec();
-            for kind in ["m", "v"] {
-                let data = bag.f32(&format!("adam.{kind}.{name}"), &shape)?;
-                let t = Tensor::from_slice(data, shape.as_slice(), &dev)
-                    .map_err(|e| TensorError::Format(e.to_string()))?;
-                if kind == "m" {
-                    self.m[i] = t;
-                } else {
-                    self.v[i] = t;
-                }
-            }
+            self.m[i] = bag.f32(&format!("adam.m.{name}"), &shape)?.to_vec();
+            self.v[i] = bag.f32(&format!("adam.v.{name}"), &shape)?.to_vec();
         }
         self.t = bag.f64("adam.t", &[1])?[0] as u64;
         Ok(())
