@@ -11,15 +11,10 @@ use std::time::{Duration, Instant};
 /// Where `cargo build --release --workspace --bins` put the binaries: `PUSHBACK_BIN_DIR`, else
 /// the directory above this test executable's `deps/`.
 pub fn bin(name: &str) -> PathBuf {
-    let dir = std::env::var_os("PUSHBACK_BIN_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            let exe = std::env::current_exe().expect("test executable path");
-            exe.parent()
-                .and_then(Path::parent)
-                .expect("target/<profile>/deps/<test>")
-                .to_path_buf()
-        });
+    let dir = std::env::var_os("PUSHBACK_BIN_DIR").map(PathBuf::from).unwrap_or_else(|| {
+        let exe = std::env::current_exe().expect("test executable path");
+        exe.parent().and_then(Path::parent).expect("target/<profile>/deps/<test>").to_path_buf()
+    });
     let p = dir.join(name);
     assert!(
         p.exists(),
@@ -42,11 +37,7 @@ impl Proc {
 
     /// Sends a signal by name (e.g. "INT", "TERM", "KILL").
     pub fn signal(&self, sig: &str) {
-        let ok = Command::new("kill")
-            .arg(format!("-{sig}"))
-            .arg(self.pid().to_string())
-            .status()
-            .map(|s| s.success());
+        let ok = Command::new("kill").arg(format!("-{sig}")).arg(self.pid().to_string()).status().map(|s| s.success());
         assert!(matches!(ok, Ok(true)), "kill -{sig} {} failed", self.pid());
     }
 
@@ -110,25 +101,13 @@ pub fn start_learner(run: &Path, args: &[&str]) -> (Proc, String) {
         .spawn()
         .expect("starting pushback learner");
     let out = lines(child.stdout.take().expect("stdout was piped"));
-    let mut proc = Proc {
-        child,
-        name: "learner".into(),
-    };
-    let line = out
-        .recv_timeout(Duration::from_secs(60))
-        .unwrap_or_else(|_| {
-            let code = proc.wait_exit(Duration::from_millis(10));
-            panic!("the learner printed no address (exit code {code:?})")
-        });
-    let url = line
-        .rsplit(' ')
-        .next()
-        .expect("an address at the end of the line")
-        .to_string();
-    assert!(
-        url.starts_with("http://127.0.0.1:"),
-        "unexpected learner line: {line}"
-    );
+    let mut proc = Proc { child, name: "learner".into() };
+    let line = out.recv_timeout(Duration::from_secs(60)).unwrap_or_else(|_| {
+        let code = proc.wait_exit(Duration::from_millis(10));
+        panic!("the learner printed no address (exit code {code:?})")
+    });
+    let url = line.rsplit(' ').next().expect("an address at the end of the line").to_string();
+    assert!(url.starts_with("http://127.0.0.1:"), "unexpected learner line: {line}");
     (proc, url)
 }
 
@@ -143,10 +122,7 @@ pub fn start_actor(url: &str, envs: u32) -> Proc {
         .stderr(Stdio::piped())
         .spawn()
         .expect("starting pushback-actor");
-    Proc {
-        child,
-        name: "actor".into(),
-    }
+    Proc { child, name: "actor".into() }
 }
 
 /// The highest `version=N` an actor logged as "weights swapped", reading what has arrived.
@@ -154,41 +130,23 @@ pub fn max_swapped_version(lines: &mpsc::Receiver<String>, seen: &mut Vec<String
     seen.extend(lines.try_iter());
     seen.iter()
         .filter(|l| l.contains("weights swapped"))
-        .filter_map(|l| {
-            l.split("version=")
-                .nth(1)?
-                .split_whitespace()
-                .next()?
-                .parse()
-                .ok()
-        })
+        .filter_map(|l| l.split("version=").nth(1)?.split_whitespace().next()?.parse().ok())
         .max()
         .unwrap_or(0)
 }
 
 /// Parses a CSV written by the learner into a header and rows of strings.
 pub fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
-    let text =
-        std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
     let mut it = text.lines();
-    let header = it
-        .next()
-        .unwrap_or_default()
-        .split(',')
-        .map(String::from)
-        .collect();
-    let rows = it
-        .map(|l| l.split(',').map(String::from).collect())
-        .collect();
+    let header = it.next().unwrap_or_default().split(',').map(String::from).collect();
+    let rows = it.map(|l| l.split(',').map(String::from).collect()).collect();
     (header, rows)
 }
 
 /// The column `name` of a CSV as strings.
 pub fn column(header: &[String], rows: &[Vec<String>], name: &str) -> Vec<String> {
-    let i = header
-        .iter()
-        .position(|h| h == name)
-        .unwrap_or_else(|| panic!("no column {name}"));
+    let i = header.iter().position(|h| h == name).unwrap_or_else(|| panic!("no column {name}"));
     rows.iter().map(|r| r[i].clone()).collect()
 }
 

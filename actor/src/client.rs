@@ -101,11 +101,7 @@ pub struct Actor {
 
 impl Actor {
     pub fn new(opts: ActorOptions) -> Self {
-        Actor {
-            opts,
-            kept: None,
-            registered: false,
-        }
+        Actor { opts, kept: None, registered: false }
     }
 
     /// Runs until training is done or `stop` turns true. Errors are fatal ones only (e.g. the
@@ -145,40 +141,24 @@ impl Actor {
     }
 
     fn parent_gone(&self) -> bool {
-        self.opts
-            .parent_pid
-            .is_some_and(|pid| !std::path::Path::new(&format!("/proc/{pid}")).exists())
+        self.opts.parent_pid.is_some_and(|pid| !std::path::Path::new(&format!("/proc/{pid}")).exists())
     }
 
     async fn session(&mut self) -> Result<Exit, Failure> {
         let channel = Channel::from_shared(self.opts.learner.clone())
-            .map_err(|e| {
-                Failure::Fatal(anyhow::anyhow!(
-                    "bad learner URL {}: {e}",
-                    self.opts.learner
-                ))
-            })?
+            .map_err(|e| Failure::Fatal(anyhow::anyhow!("bad learner URL {}: {e}", self.opts.learner)))?
             .connect_timeout(Duration::from_secs(3))
             .connect()
             .await
-            .map_err(|e| {
-                Failure::Retry(anyhow::anyhow!("connecting to {}: {e}", self.opts.learner))
-            })?;
+            .map_err(|e| Failure::Retry(anyhow::anyhow!("connecting to {}: {e}", self.opts.learner)))?;
         let mut client = TrainerClient::new(channel)
             .max_decoding_message_size(MAX_MESSAGE_BYTES)
             .max_encoding_message_size(MAX_MESSAGE_BYTES);
-        let rc = client
-            .get_run_config(proto::GetRunConfigRequest {})
-            .await?
-            .into_inner();
-        let task: Task = rc
-            .task
-            .parse()
-            .map_err(|e: String| Failure::Fatal(anyhow::anyhow!("the learner runs {e}")))?;
+        let rc = client.get_run_config(proto::GetRunConfigRequest {}).await?.into_inner();
+        let task: Task =
+            rc.task.parse().map_err(|e: String| Failure::Fatal(anyhow::anyhow!("the learner runs {e}")))?;
         let env_cfg: EnvConfig = toml::from_str(&rc.env_config_toml).map_err(|e| {
-            Failure::Fatal(anyhow::anyhow!(
-                "the learner's env config does not parse in this build: {e}"
-            ))
+            Failure::Fatal(anyhow::anyhow!("the learner's env config does not parse in this build: {e}"))
         })?;
         let k = self.opts.envs.unwrap_or(rc.envs_per_actor).max(1);
         let key = (rc.task.clone(), rc.env_config_toml.clone());
@@ -204,9 +184,9 @@ impl Actor {
             })
             .await
             .map_err(|s| match s.code() {
-                Code::FailedPrecondition | Code::InvalidArgument => Failure::Fatal(
-                    anyhow::anyhow!("the learner refused registration: {}", s.message()),
-                ),
+                Code::FailedPrecondition | Code::InvalidArgument => {
+                    Failure::Fatal(anyhow::anyhow!("the learner refused registration: {}", s.message()))
+                }
                 _ => Failure::from(s),
             })?
             .into_inner();
@@ -219,25 +199,19 @@ impl Actor {
         let _span = tracing::info_span!("rollout", actor_id = actor.0).entered();
         tracing::info!(task = %rc.task, envs = k, sync = rc.sync, "registered");
 
-        let mut weights = client
-            .subscribe_weights(proto::SubscribeWeightsRequest { actor_id: actor.0 })
-            .await?
-            .into_inner();
-        let (wtx, mut wrx) =
-            mpsc::channel::<Result<(proto::WeightsUpdate, PolicySnapshot), Failure>>(4);
+        let mut weights =
+            client.subscribe_weights(proto::SubscribeWeightsRequest { actor_id: actor.0 }).await?.into_inner();
+        let (wtx, mut wrx) = mpsc::channel::<Result<(proto::WeightsUpdate, PolicySnapshot), Failure>>(4);
         let forwarder = tokio::spawn(async move {
             loop {
                 let item = match weights.message().await {
                     Ok(Some(w)) => match PolicySnapshot::from_bytes(&w.safetensors) {
                         Ok(snap) => Ok((w, snap)),
-                        Err(e) => Err(Failure::Retry(anyhow::anyhow!(
-                            "weights v{} do not decode: {e}",
-                            w.policy_version
-                        ))),
+                        Err(e) => {
+                            Err(Failure::Retry(anyhow::anyhow!("weights v{} do not decode: {e}", w.policy_version)))
+                        }
                     },
-                    Ok(None) => Err(Failure::Retry(anyhow::anyhow!(
-                        "the learner closed the weight stream"
-                    ))),
+                    Ok(None) => Err(Failure::Retry(anyhow::anyhow!("the learner closed the weight stream"))),
                     Err(s) => Err(Failure::from(s)),
                 };
                 let end = item.is_err();
@@ -250,11 +224,7 @@ impl Actor {
 
         let (btx, brx) = mpsc::channel::<proto::TrajectoryBatch>(1);
         let mut up_client = client.clone();
-        let mut upload = tokio::spawn(async move {
-            up_client
-                .upload_trajectories(ReceiverStream::new(brx))
-                .await
-        });
+        let mut upload = tokio::spawn(async move { up_client.upload_trajectories(ReceiverStream::new(brx)).await });
         let _upload_guard = AbortOnDropRef(upload.abort_handle());
 
         let mut policy: Option<(PolicyVersion, InferencePolicy)> = None;
@@ -288,9 +258,7 @@ impl Actor {
                     tracing::info!(version = w.policy_version, "training done");
                     return Ok(Exit::TrainingDone);
                 }
-                if snap.params.spec.obs_dim != spec.obs_dim()
-                    || snap.params.spec.act_dim != spec.act_dim()
-                {
+                if snap.params.spec.obs_dim != spec.obs_dim() || snap.params.spec.act_dim != spec.act_dim() {
                     return Err(Failure::Fatal(anyhow::anyhow!(
                         "weights v{} have shapes that do not fit this env",
                         w.policy_version
@@ -302,18 +270,10 @@ impl Actor {
                     policy = Some((v, InferencePolicy::new(snap)));
                 }
             }
-            let (version, net) = policy
-                .as_mut()
-                .expect("the wait above ends only with weights");
+            let (version, net) = policy.as_mut().expect("the wait above ends only with weights");
             let version = *version;
-            let kept = self
-                .kept
-                .as_mut()
-                .expect("rollouts exist after registration");
-            let batch = tokio::task::block_in_place(|| {
-                kept.rollouts
-                    .collect(net, rc.n_steps as usize, actor, version)
-            });
+            let kept = self.kept.as_mut().expect("rollouts exist after registration");
+            let batch = tokio::task::block_in_place(|| kept.rollouts.collect(net, rc.n_steps as usize, actor, version));
             tokio::select! {
                 sent = btx.send(batch.into()) => {
                     if sent.is_err() {
@@ -332,11 +292,7 @@ fn upload_failure(
 ) -> Failure {
     match res {
         Ok(Ok(_)) => Failure::Retry(anyhow::anyhow!("the learner ended the upload stream")),
-        Ok(Err(s)) => Failure::Retry(anyhow::anyhow!(
-            "upload refused: {}: {}",
-            code_name(s.code()),
-            s.message()
-        )),
+        Ok(Err(s)) => Failure::Retry(anyhow::anyhow!("upload refused: {}: {}", code_name(s.code()), s.message())),
         Err(e) => Failure::Retry(anyhow::Error::new(e).context("upload task")),
     }
 }
@@ -361,8 +317,7 @@ impl Drop for AbortOnDropRef {
 pub async fn run_until_signal(opts: ActorOptions) -> anyhow::Result<Exit> {
     let (stop_tx, stop_rx) = watch::channel(false);
     tokio::spawn(async move {
-        let mut term =
-            tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+        let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
         tokio::select! {
             _ = tokio::signal::ctrl_c() => {}
             _ = async { match term.as_mut() { Some(t) => { t.recv().await; } None => std::future::pending().await } } => {}

@@ -6,11 +6,7 @@ use pushback_actor::client::{ActorOptions, Exit, run_until_signal};
 use std::process::ExitCode;
 
 #[derive(Parser, Debug)]
-#[command(
-    name = "pushback-actor",
-    version,
-    about = "Pushback actor: steps envs and streams trajectories to a learner"
-)]
+#[command(name = "pushback-actor", version, about = "Pushback actor: steps envs and streams trajectories to a learner")]
 struct Args {
     /// Learner URL, e.g. http://127.0.0.1:50051
     #[arg(long, env = "PUSHBACK_LEARNER")]
@@ -30,18 +26,12 @@ fn main() -> ExitCode {
         unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
     }
     tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     let args = Args::parse();
-    let rt = match tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-    {
+    let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build() {
         Ok(rt) => rt,
         Err(e) => {
             eprintln!("pushback-actor: cannot start the async runtime: {e}");

@@ -146,8 +146,7 @@ impl Rollouts {
                     let z: f32 = StandardNormal.sample(&mut self.rng);
                     self.act_buf[k] = mean[k] + std[k] * z;
                 }
-                b.log_probs
-                    .push(gaussian_log_prob(&self.act_buf, mean, &log_std));
+                b.log_probs.push(gaussian_log_prob(&self.act_buf, mean, &log_std));
                 b.actions.extend_from_slice(&self.act_buf);
                 let out = s.env.step(&self.act_buf);
                 let mut end = out.end;
@@ -170,20 +169,13 @@ impl Rollouts {
                 s.length += 1;
                 s.ret += reward;
                 b.rewards.push(reward);
-                b.terminated.push(matches!(
-                    end,
-                    Some(EpisodeEnd::Terminated | EpisodeEnd::NonFinite)
-                ));
+                b.terminated.push(matches!(end, Some(EpisodeEnd::Terminated | EpisodeEnd::NonFinite)));
                 b.truncated.push(end == Some(EpisodeEnd::Truncated));
                 if let Some(end) = end {
                     if end == EpisodeEnd::Truncated {
                         b.truncated_observations.extend_from_slice(&s.obs);
                     }
-                    b.episodes.push(EpisodeRecord {
-                        length: s.length,
-                        episode_return: s.ret,
-                        end,
-                    });
+                    b.episodes.push(EpisodeRecord { length: s.length, episode_return: s.ret, end });
                     s.reset();
                 }
             }
@@ -209,15 +201,8 @@ mod tests {
     fn setup(seed: u64) -> (Rollouts, InferencePolicy) {
         let cfg = EnvConfig::default();
         let envs = (0..3).map(|_| make_env(Task::Cartpole, &cfg)).collect();
-        let spec = PolicySpec {
-            obs_dim: 4,
-            act_dim: 1,
-            hidden: 8,
-        };
-        let snap = PolicySnapshot {
-            params: PolicyParams::init(spec, 0.0, 1),
-            obs_norm: ObsNormalizer::new(4, 10.0),
-        };
+        let spec = PolicySpec { obs_dim: 4, act_dim: 1, hidden: 8 };
+        let snap = PolicySnapshot { params: PolicyParams::init(spec, 0.0, 1), obs_norm: ObsNormalizer::new(4, 10.0) };
         (Rollouts::new(envs, Seed(seed)), InferencePolicy::new(snap))
     }
 
@@ -230,19 +215,12 @@ mod tests {
         assert_eq!(back, b);
         assert!(b.episodes.len() >= 3, "random cart-pole episodes are short");
         assert_eq!(
-            b.episodes
-                .iter()
-                .filter(|e| e.end == EpisodeEnd::Terminated)
-                .count(),
+            b.episodes.iter().filter(|e| e.end == EpisodeEnd::Terminated).count(),
             b.terminated.iter().filter(|&&t| t).count()
         );
         let (mut r2, mut p2) = setup(5);
         assert_eq!(r2.collect(&mut p2, 200, ActorId(1), PolicyVersion(0)), b);
         let (mut r3, mut p3) = setup(6);
-        assert_ne!(
-            r3.collect(&mut p3, 200, ActorId(1), PolicyVersion(0))
-                .observations,
-            b.observations
-        );
+        assert_ne!(r3.collect(&mut p3, 200, ActorId(1), PolicyVersion(0)).observations, b.observations);
     }
 }

@@ -117,6 +117,8 @@ pub struct LearnerConfig {
 #[serde(deny_unknown_fields, default)]
 pub struct EnvConfig {
     pub cartpole: CartPoleConfig,
+    pub nao: NaoConfig,
+    pub stand: StandConfig,
 }
 
 impl EnvConfig {
@@ -124,6 +126,83 @@ impl EnvConfig {
     /// hash.
     pub fn canonical_toml(&self) -> String {
         toml::to_string(self).expect("env config is plain data and always serialises")
+    }
+}
+
+/// The NAO-sized biped: physics, motors, sensors, falls (see `env::nao`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NaoConfig {
+    /// Physics step, s. 10 ms (2 per control step): standing holds within 0.3° at 10 ms and
+    /// costs half of 5 ms; see `pushback bench env --task stand` and docs/humanoid.md.
+    pub physics_dt: f32,
+    /// Control step, s: the RoboCup 3D simulator's 20 ms cycle; one env step.
+    pub control_dt: f32,
+    /// rapier solver iterations per physics step.
+    pub solver_iterations: usize,
+    /// Coulomb friction of the robot and the ground (combined by rapier's average rule).
+    pub friction: f32,
+    /// Leg motor stiffness, N·m/rad (ForceBased: torque = k (target − θ) − d θ̇).
+    pub leg_stiffness: f32,
+    /// Leg motor damping, N·m·s/rad.
+    pub leg_damping: f32,
+    /// Leg motor torque limit, N·m.
+    pub leg_torque_limit: f32,
+    /// Arm and head motor stiffness, N·m/rad.
+    pub arm_stiffness: f32,
+    /// Arm and head motor damping, N·m·s/rad.
+    pub arm_damping: f32,
+    /// Arm and head motor torque limit, N·m.
+    pub arm_torque_limit: f32,
+    /// Joint speed limit, deg/s (RoboCup 3D: 351.77): targets move toward commands at most this fast.
+    pub max_joint_speed_deg: f32,
+    /// A fall: the torso origin below this height, m.
+    pub fall_height: f32,
+    /// A fall: the torso's up axis tilted more than this from vertical, degrees.
+    pub fall_tilt_deg: f32,
+    /// Uniform noise on the initial joint angles, ± degrees.
+    pub reset_noise_deg: f32,
+    /// Multiplier of the per-sensor Gaussian noise scales (gyro 0.01 rad/s, accelerometer
+    /// 0.05 m/s², foot force 0.1 N, centre of pressure 1 mm, joints 1 mrad, CoM height 1 mm);
+    /// 0 turns noise off.
+    pub sensor_noise: f32,
+}
+
+impl Default for NaoConfig {
+    fn default() -> Self {
+        NaoConfig {
+            physics_dt: 0.01,
+            control_dt: 0.02,
+            solver_iterations: 4,
+            friction: 1.0,
+            leg_stiffness: 60.0,
+            leg_damping: 1.5,
+            leg_torque_limit: 10.0,
+            arm_stiffness: 20.0,
+            arm_damping: 0.5,
+            arm_torque_limit: 4.0,
+            max_joint_speed_deg: 351.77,
+            fall_height: 0.2,
+            fall_tilt_deg: 50.0,
+            reset_noise_deg: 0.5,
+            sensor_noise: 0.0,
+        }
+    }
+}
+
+/// The `stand` task: the robot in its standing pose, ankle-strategy residual actions.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StandConfig {
+    /// Truncation after this many control steps (3000 = 60 s).
+    pub time_limit_steps: u32,
+    /// Residual per unit action on each ankle joint, rad.
+    pub action_scale: f32,
+}
+
+impl Default for StandConfig {
+    fn default() -> Self {
+        StandConfig { time_limit_steps: 3000, action_scale: 0.25 }
     }
 }
 
@@ -252,6 +331,10 @@ impl Config {
                 c.ppo.n_steps = 256;
                 c.ppo.num_minibatches = 8;
             }
+            Task::Stand => {
+                c.ppo.n_steps = 512;
+                c.ppo.num_minibatches = 16;
+            }
         }
         c
     }
@@ -260,17 +343,12 @@ impl Config {
     pub fn from_toml_layered(text: &str, default_task: Task) -> Result<Config, String> {
         let file: toml::Table = toml::from_str(text).map_err(|e| e.to_string())?;
         let task = match file.get("task") {
-            Some(t) => t
-                .as_str()
-                .ok_or("`task` must be a string")?
-                .parse::<Task>()?,
+            Some(t) => t.as_str().ok_or("`task` must be a string")?.parse::<Task>()?,
             None => default_task,
         };
         let base = toml::Table::try_from(Config::preset(task)).map_err(|e| e.to_string())?;
         let merged = merge(base, file);
-        merged
-            .try_into()
-            .map_err(|e: toml::de::Error| e.to_string())
+        merged.try_into().map_err(|e: toml::de::Error| e.to_string())
     }
 
     pub fn to_toml(&self) -> String {
@@ -278,12 +356,7 @@ impl Config {
     }
 
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let err = |field, reason: &str| {
-            Err(ConfigError {
-                field,
-                reason: reason.into(),
-            })
-        };
+        let err = |field, reason: &str| Err(ConfigError { field, reason: reason.into() });
         let p = &self.ppo;
         if p.n_steps == 0 {
             return err("ppo.n_steps", "must be at least 1");
@@ -335,10 +408,7 @@ impl Config {
         }
         let c = &self.env.cartpole;
         if !(c.physics_dt > 0.0 && c.control_dt >= c.physics_dt) {
-            return err(
-                "env.cartpole.physics_dt",
-                "needs 0 < physics_dt <= control_dt",
-            );
+            return err("env.cartpole.physics_dt", "needs 0 < physics_dt <= control_dt");
         }
         Ok(())
     }

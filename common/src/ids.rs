@@ -2,9 +2,7 @@
 use serde::{Deserialize, Serialize};
 
 /// A policy version: 0 is the initial random policy; each PPO update adds one.
-#[derive(
-    Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize,
-)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 pub struct PolicyVersion(pub u64);
 
 impl PolicyVersion {
@@ -37,9 +35,7 @@ impl Seed {
     /// A child seed for stream `index`, decorrelated from the parent by SplitMix64 finalisation,
     /// so seeds 1, 2, 3 … do not give overlapping streams.
     pub fn derive(self, index: u64) -> Seed {
-        Seed(splitmix64(
-            splitmix64(self.0) ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15),
-        ))
+        Seed(splitmix64(splitmix64(self.0) ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15)))
     }
 }
 

@@ -55,12 +55,7 @@ pub struct ObsNormalizer {
 impl ObsNormalizer {
     /// Baselines starts with count = 1e-4 so the first update dominates the prior.
     pub fn new(obs_dim: usize, clip: f64) -> Self {
-        ObsNormalizer {
-            mean: vec![0.0; obs_dim],
-            var: vec![1.0; obs_dim],
-            count: 1e-4,
-            clip,
-        }
+        ObsNormalizer { mean: vec![0.0; obs_dim], var: vec![1.0; obs_dim], count: 1e-4, clip }
     }
 
     /// Folds a batch of raw observations (rows of `obs_dim`) into the statistics.
@@ -76,8 +71,7 @@ impl ObsNormalizer {
             let batch_var = col.map(|v| (v - batch_mean).powi(2)).sum::<f64>() / n;
             let delta = batch_mean - self.mean[k];
             let total = self.count + n;
-            let m2 =
-                self.var[k] * self.count + batch_var * n + delta * delta * self.count * n / total;
+            let m2 = self.var[k] * self.count + batch_var * n + delta * delta * self.count * n / total;
             self.mean[k] += delta * n / total;
             self.var[k] = m2 / total;
         }
@@ -129,11 +123,7 @@ impl PolicyParams {
             tensors.insert_f32(format!("{name}.weight"), vec![fan_out, fan_in], w);
             tensors.insert_f32(format!("{name}.bias"), vec![fan_out], vec![0.0; fan_out]);
         }
-        tensors.insert_f32(
-            LOG_STD,
-            vec![spec.act_dim],
-            vec![log_std_init; spec.act_dim],
-        );
+        tensors.insert_f32(LOG_STD, vec![spec.act_dim], vec![log_std_init; spec.act_dim]);
         PolicyParams { spec, tensors }
     }
 
@@ -151,17 +141,9 @@ impl PolicyParams {
     /// Reads the parameters from a bag, inferring and checking every shape.
     pub fn from_bag(bag: &TensorBag) -> Result<Self, TensorError> {
         let w0 = bag.shape("pi.fc0.weight")?;
-        let (hidden, obs_dim) = (
-            w0[0],
-            *w0.get(1)
-                .ok_or_else(|| TensorError::Missing("pi.fc0.weight dim 1".into()))?,
-        );
+        let (hidden, obs_dim) = (w0[0], *w0.get(1).ok_or_else(|| TensorError::Missing("pi.fc0.weight dim 1".into()))?);
         let act_dim = bag.shape(LOG_STD)?[0];
-        let spec = PolicySpec {
-            obs_dim,
-            act_dim,
-            hidden,
-        };
+        let spec = PolicySpec { obs_dim, act_dim, hidden };
         let mut tensors = TensorBag::default();
         for (name, shape) in Self::shapes(spec) {
             let data = bag.f32(&name, &shape)?.to_vec();
@@ -204,14 +186,8 @@ impl PolicySnapshot {
 /// PyTorch's `orthogonal_` / Baselines' `ortho_init`: QR of a Gaussian matrix, sign-corrected.
 fn orthogonal(rows: usize, cols: usize, gain: f64, rng: &mut ChaCha8Rng) -> Vec<f32> {
     // Work on the tall orientation (n ≥ m), orthonormalise its m columns by Gram–Schmidt.
-    let (n, m, transpose) = if rows >= cols {
-        (rows, cols, false)
-    } else {
-        (cols, rows, true)
-    };
-    let mut a: Vec<Vec<f64>> = (0..m)
-        .map(|_| (0..n).map(|_| StandardNormal.sample(rng)).collect())
-        .collect();
+    let (n, m, transpose) = if rows >= cols { (rows, cols, false) } else { (cols, rows, true) };
+    let mut a: Vec<Vec<f64>> = (0..m).map(|_| (0..n).map(|_| StandardNormal.sample(rng)).collect()).collect();
     for j in 0..m {
         let (done, rest) = a.split_at_mut(j);
         let aj = &mut rest[0];
@@ -310,10 +286,7 @@ impl ActorCritic {
             let (name, fan_in, fan_out, _) = l[i];
             let (head, tail) = name.split_once('.').expect("layer names are head.tail");
             let vb = vb.pp(head).pp(tail);
-            Ok(Linear::new(
-                vb.get((fan_out, fan_in), "weight")?,
-                Some(vb.get(fan_out, "bias")?),
-            ))
+            Ok(Linear::new(vb.get((fan_out, fan_in), "weight")?, Some(vb.get(fan_out, "bias")?)))
         };
         Ok(ActorCritic {
             pi: [lin(0)?, lin(1)?, lin(2)?],
@@ -342,20 +315,14 @@ impl ActorCritic {
         let std = self.log_std.exp()?;
         let z = actions.sub(mean)?.broadcast_div(&std)?;
         let quad = z.sqr()?.sum(1)?.affine(-0.5, 0.0)?;
-        let norm = self
-            .log_std
-            .sum_all()?
-            .affine(-1.0, -0.5 * act_dim * (2.0 * std::f64::consts::PI).ln())?;
+        let norm = self.log_std.sum_all()?.affine(-1.0, -0.5 * act_dim * (2.0 * std::f64::consts::PI).ln())?;
         quad.broadcast_add(&norm)
     }
 
     /// Entropy of the diagonal Gaussian (a scalar: it does not depend on the state).
     pub fn entropy(&self) -> CandleResult<Tensor> {
         let act_dim = self.log_std.dim(0)? as f64;
-        self.log_std.sum_all()?.affine(
-            1.0,
-            0.5 * act_dim * (1.0 + (2.0 * std::f64::consts::PI).ln()),
-        )
+        self.log_std.sum_all()?.affine(1.0, 0.5 * act_dim * (1.0 + (2.0 * std::f64::consts::PI).ln()))
     }
 }
 
@@ -388,15 +355,8 @@ impl Dense {
     /// `out[r, j] = act(b[j] + Σ_i w[j, i] x[r, i])` for row-major x [rows, fan_in].
     fn apply(&self, x: &[f32], out: &mut [f32], tanh: bool) {
         let fan_out = self.b.len();
-        for (xr, or) in x
-            .chunks_exact(self.fan_in)
-            .zip(out.chunks_exact_mut(fan_out))
-        {
-            for ((o, wr), b) in or
-                .iter_mut()
-                .zip(self.w.chunks_exact(self.fan_in))
-                .zip(&self.b)
-            {
+        for (xr, or) in x.chunks_exact(self.fan_in).zip(out.chunks_exact_mut(fan_out)) {
+            for ((o, wr), b) in or.iter_mut().zip(self.w.chunks_exact(self.fan_in)).zip(&self.b) {
                 let acc = b + dot(xr, wr);
                 *o = if tanh { fast_tanh(acc) } else { acc };
             }
@@ -408,12 +368,7 @@ impl Dense {
 fn dot(a: &[f32], b: &[f32]) -> f32 {
     let mut acc = [0.0f32; 8];
     let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
-    let tail: f32 = ca
-        .remainder()
-        .iter()
-        .zip(cb.remainder())
-        .map(|(x, y)| x * y)
-        .sum();
+    let tail: f32 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| x * y).sum();
     for (x, y) in ca.zip(cb) {
         for k in 0..8 {
             acc[k] += x[k] * y[k];
@@ -448,15 +403,7 @@ impl InferencePolicy {
         };
         let (pi, vf) = (head("pi"), head("vf"));
         let log_std = p.get(LOG_STD).to_vec();
-        InferencePolicy {
-            snapshot,
-            pi,
-            vf,
-            log_std,
-            scratch_a: Vec::new(),
-            scratch_b: Vec::new(),
-            norm: Vec::new(),
-        }
+        InferencePolicy { snapshot, pi, vf, log_std, scratch_a: Vec::new(), scratch_b: Vec::new(), norm: Vec::new() }
     }
 
     pub fn spec(&self) -> PolicySpec {
@@ -476,10 +423,7 @@ impl InferencePolicy {
         self.snapshot.obs_norm.normalize(raw_obs, &mut self.norm);
         self.scratch_a.resize(b * s.hidden, 0.0);
         self.scratch_b.resize(b * s.hidden, 0.0);
-        for (layers, out, width) in [
-            (&self.pi, &mut *means, s.act_dim),
-            (&self.vf, &mut *values, 1),
-        ] {
+        for (layers, out, width) in [(&self.pi, &mut *means, s.act_dim), (&self.vf, &mut *values, 1)] {
             layers[0].apply(&self.norm, &mut self.scratch_a, true);
             layers[1].apply(&self.scratch_a, &mut self.scratch_b, true);
             layers[2].apply(&self.scratch_b, &mut out[..b * width], false);
@@ -505,28 +449,17 @@ mod tests {
     #[test]
     fn hand_forward_matches_candle() {
         for hidden in [8, 64] {
-            let spec = PolicySpec {
-                obs_dim: 39,
-                act_dim: 10,
-                hidden,
-            };
+            let spec = PolicySpec { obs_dim: 39, act_dim: 10, hidden };
             let mut params = PolicyParams::init(spec, -0.5, 3);
             // Make the output heads non-trivial so the comparison is not of near-zeros.
             let out = params.tensors.0.get_mut("pi.out.weight").unwrap();
             if let crate::tensors::Data::F32(v) = &mut out.data {
-                v.iter_mut()
-                    .enumerate()
-                    .for_each(|(i, x)| *x += (i as f32 * 0.37).sin() * 0.3);
+                v.iter_mut().enumerate().for_each(|(i, x)| *x += (i as f32 * 0.37).sin() * 0.3);
             }
             let mut norm = ObsNormalizer::new(39, 10.0);
-            let raw: Vec<f32> = (0..5 * 39)
-                .map(|i| ((i * 7919) % 113) as f32 / 17.0 - 3.0)
-                .collect();
+            let raw: Vec<f32> = (0..5 * 39).map(|i| ((i * 7919) % 113) as f32 / 17.0 - 3.0).collect();
             norm.update(&raw);
-            let mut inf = InferencePolicy::new(PolicySnapshot {
-                params: params.clone(),
-                obs_norm: norm.clone(),
-            });
+            let mut inf = InferencePolicy::new(PolicySnapshot { params: params.clone(), obs_norm: norm.clone() });
             let (mut m, mut v) = (vec![0.0; 5 * 10], vec![0.0; 5]);
             inf.forward(&raw, &mut m, &mut v);
 
@@ -534,19 +467,10 @@ mod tests {
             let mut normed = vec![0.0; raw.len()];
             norm.normalize(&raw, &mut normed);
             let x = Tensor::from_slice(&normed, (5, 39), &Device::Cpu).unwrap();
-            let cm: Vec<f32> = net
-                .mean(&x)
-                .unwrap()
-                .flatten_all()
-                .unwrap()
-                .to_vec1()
-                .unwrap();
+            let cm: Vec<f32> = net.mean(&x).unwrap().flatten_all().unwrap().to_vec1().unwrap();
             let cv: Vec<f32> = net.value(&x).unwrap().to_vec1().unwrap();
             for (a, b) in m.iter().zip(&cm).chain(v.iter().zip(&cv)) {
-                assert!(
-                    (a - b).abs() < 1e-5,
-                    "hand {a} vs candle {b} (hidden {hidden})"
-                );
+                assert!((a - b).abs() < 1e-5, "hand {a} vs candle {b} (hidden {hidden})");
             }
             // Log-probs agree too.
             let acts: Vec<f32> = (0..50).map(|i| (i as f32 * 0.11).cos()).collect();
@@ -554,8 +478,7 @@ mod tests {
             let tm = Tensor::from_slice(&cm, (5, 10), &Device::Cpu).unwrap();
             let clp: Vec<f32> = net.log_prob(&tm, &ta).unwrap().to_vec1().unwrap();
             for r in 0..5 {
-                let lp =
-                    gaussian_log_prob(&acts[r * 10..][..10], &cm[r * 10..][..10], inf.log_std());
+                let lp = gaussian_log_prob(&acts[r * 10..][..10], &cm[r * 10..][..10], inf.log_std());
                 assert!((lp - clp[r]).abs() < 1e-4, "{lp} vs {}", clp[r]);
             }
         }
@@ -597,16 +520,9 @@ mod tests {
                 assert!((dot - want).abs() < 1e-5);
             }
         }
-        let p = PolicySpec {
-            obs_dim: 4,
-            act_dim: 1,
-            hidden: 8,
-        };
+        let p = PolicySpec { obs_dim: 4, act_dim: 1, hidden: 8 };
         assert_eq!(PolicyParams::init(p, 0.0, 9), PolicyParams::init(p, 0.0, 9));
-        assert_ne!(
-            PolicyParams::init(p, 0.0, 9),
-            PolicyParams::init(p, 0.0, 10)
-        );
+        assert_ne!(PolicyParams::init(p, 0.0, 9), PolicyParams::init(p, 0.0, 10));
     }
 
     #[test]
@@ -627,15 +543,8 @@ mod tests {
 
     #[test]
     fn snapshot_bytes_round_trip() {
-        let spec = PolicySpec {
-            obs_dim: 4,
-            act_dim: 1,
-            hidden: 8,
-        };
-        let s = PolicySnapshot {
-            params: PolicyParams::init(spec, 0.0, 1),
-            obs_norm: ObsNormalizer::new(4, 10.0),
-        };
+        let spec = PolicySpec { obs_dim: 4, act_dim: 1, hidden: 8 };
+        let s = PolicySnapshot { params: PolicyParams::init(spec, 0.0, 1), obs_norm: ObsNormalizer::new(4, 10.0) };
         assert_eq!(PolicySnapshot::from_bytes(&s.to_bytes()).unwrap(), s);
     }
 }

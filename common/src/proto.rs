@@ -4,8 +4,7 @@
 tonic::include_proto!("pushback.v1");
 
 /// Encoded `FileDescriptorSet` of `pushback.v1`, for gRPC server reflection.
-pub const FILE_DESCRIPTOR_SET: &[u8] =
-    tonic::include_file_descriptor_set!("pushback_v1_descriptor");
+pub const FILE_DESCRIPTOR_SET: &[u8] = tonic::include_file_descriptor_set!("pushback_v1_descriptor");
 
 /// Largest gRPC message either side encodes or decodes, in bytes.
 ///

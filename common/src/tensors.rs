@@ -27,11 +27,7 @@ pub enum TensorError {
     Missing(String),
     /// A tensor has the wrong shape or dtype.
     #[error("tensor `{name}`: expected {expected}, found {found}")]
-    Mismatch {
-        name: String,
-        expected: String,
-        found: String,
-    },
+    Mismatch { name: String, expected: String, found: String },
 }
 
 /// Tensors by name, serialised in name order so the bytes are deterministic.
@@ -41,24 +37,12 @@ pub struct TensorBag(pub BTreeMap<String, NamedTensor>);
 impl TensorBag {
     pub fn insert_f32(&mut self, name: impl Into<String>, shape: Vec<usize>, data: Vec<f32>) {
         debug_assert_eq!(shape.iter().product::<usize>(), data.len());
-        self.0.insert(
-            name.into(),
-            NamedTensor {
-                shape,
-                data: Data::F32(data),
-            },
-        );
+        self.0.insert(name.into(), NamedTensor { shape, data: Data::F32(data) });
     }
 
     pub fn insert_f64(&mut self, name: impl Into<String>, shape: Vec<usize>, data: Vec<f64>) {
         debug_assert_eq!(shape.iter().product::<usize>(), data.len());
-        self.0.insert(
-            name.into(),
-            NamedTensor {
-                shape,
-                data: Data::F64(data),
-            },
-        );
+        self.0.insert(name.into(), NamedTensor { shape, data: Data::F64(data) });
     }
 
     pub fn to_bytes(&self) -> Vec<u8> {
@@ -76,13 +60,11 @@ impl TensorBag {
         let views: Vec<(String, TensorView<'_>)> = raw
             .iter()
             .map(|(n, d, s, b)| {
-                let view = TensorView::new(*d, s.clone(), b)
-                    .expect("shape and byte length agree by construction");
+                let view = TensorView::new(*d, s.clone(), b).expect("shape and byte length agree by construction");
                 (n.clone(), view)
             })
             .collect();
-        safetensors::serialize(views, None)
-            .expect("in-memory serialisation of valid views cannot fail")
+        safetensors::serialize(views, None).expect("in-memory serialisation of valid views cannot fail")
     }
 
     pub fn from_bytes(bytes: &[u8]) -> Result<TensorBag, TensorError> {
@@ -117,9 +99,7 @@ impl TensorBag {
     }
 
     fn get(&self, name: &str) -> Result<&NamedTensor, TensorError> {
-        self.0
-            .get(name)
-            .ok_or_else(|| TensorError::Missing(name.into()))
+        self.0.get(name).ok_or_else(|| TensorError::Missing(name.into()))
     }
 
     /// The f32 tensor `name`, checked against `shape`.
@@ -172,17 +152,8 @@ mod tests {
         assert_eq!(bytes, b.to_bytes(), "serialisation is deterministic");
         let back = TensorBag::from_bytes(&bytes).unwrap();
         assert_eq!(back, b);
-        assert!(matches!(
-            back.f32("a.w", &[3, 2]),
-            Err(TensorError::Mismatch { .. })
-        ));
-        assert!(matches!(
-            back.f32("zzz", &[1]),
-            Err(TensorError::Missing(_))
-        ));
-        assert!(matches!(
-            TensorBag::from_bytes(b"junk"),
-            Err(TensorError::Format(_))
-        ));
+        assert!(matches!(back.f32("a.w", &[3, 2]), Err(TensorError::Mismatch { .. })));
+        assert!(matches!(back.f32("zzz", &[1]), Err(TensorError::Missing(_))));
+        assert!(matches!(TensorBag::from_bytes(b"junk"), Err(TensorError::Format(_))));
     }
 }

@@ -63,11 +63,7 @@ pub enum BatchError {
     },
     /// A value is NaN or infinite.
     #[error("`{field}`[{index}] is not finite ({value})")]
-    NonFinite {
-        field: &'static str,
-        index: usize,
-        value: f32,
-    },
+    NonFinite { field: &'static str, index: usize, value: f32 },
     /// A step is flagged both terminated and truncated.
     #[error("step {index} is flagged both terminated and truncated")]
     BothEnds { index: usize },
@@ -80,18 +76,8 @@ impl TryFrom<proto::TrajectoryBatch> for Batch {
     type Error = BatchError;
 
     fn try_from(m: proto::TrajectoryBatch) -> Result<Self, Self::Error> {
-        let (t, e, o, a) = (
-            m.n_steps as usize,
-            m.num_envs as usize,
-            m.obs_dim as usize,
-            m.act_dim as usize,
-        );
-        for (name, v) in [
-            ("n_steps", t),
-            ("num_envs", e),
-            ("obs_dim", o),
-            ("act_dim", a),
-        ] {
+        let (t, e, o, a) = (m.n_steps as usize, m.num_envs as usize, m.obs_dim as usize, m.act_dim as usize);
+        for (name, v) in [("n_steps", t), ("num_envs", e), ("obs_dim", o), ("act_dim", a)] {
             if v == 0 {
                 return Err(BatchError::ZeroDim(name));
             }
@@ -101,15 +87,7 @@ impl TryFrom<proto::TrajectoryBatch> for Batch {
             if found == expected {
                 Ok(())
             } else {
-                Err(BatchError::Length {
-                    field,
-                    expected,
-                    found,
-                    n_steps: t,
-                    num_envs: e,
-                    obs_dim: o,
-                    act_dim: a,
-                })
+                Err(BatchError::Length { field, expected, found, n_steps: t, num_envs: e, obs_dim: o, act_dim: a })
             }
         };
         check_len("observations", m.observations.len(), t * e * o)?;
@@ -120,11 +98,7 @@ impl TryFrom<proto::TrajectoryBatch> for Batch {
         check_len("terminated", m.terminated.len(), t * e)?;
         check_len("truncated", m.truncated.len(), t * e)?;
         check_len("final_observations", m.final_observations.len(), e * o)?;
-        check_len(
-            "truncated_observations",
-            m.truncated_observations.len(),
-            n_trunc * o,
-        )?;
+        check_len("truncated_observations", m.truncated_observations.len(), n_trunc * o)?;
         for (field, v) in [
             ("observations", &m.observations),
             ("actions", &m.actions),
@@ -135,11 +109,7 @@ impl TryFrom<proto::TrajectoryBatch> for Batch {
             ("truncated_observations", &m.truncated_observations),
         ] {
             if let Some((index, &value)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
-                return Err(BatchError::NonFinite {
-                    field,
-                    index,
-                    value,
-                });
+                return Err(BatchError::NonFinite { field, index, value });
             }
         }
         if let Some(index) = (0..t * e).find(|&i| m.terminated[i] && m.truncated[i]) {
@@ -147,10 +117,8 @@ impl TryFrom<proto::TrajectoryBatch> for Batch {
         }
         let mut episodes = Vec::with_capacity(m.episodes.len());
         for (index, ep) in m.episodes.into_iter().enumerate() {
-            let end = EpisodeEnd::parse(&ep.end).ok_or_else(|| BatchError::EpisodeEnd {
-                index,
-                end: ep.end.clone(),
-            })?;
+            let end =
+                EpisodeEnd::parse(&ep.end).ok_or_else(|| BatchError::EpisodeEnd { index, end: ep.end.clone() })?;
             if !ep.episode_return.is_finite() {
                 return Err(BatchError::NonFinite {
                     field: "episodes.episode_return",
@@ -158,11 +126,7 @@ impl TryFrom<proto::TrajectoryBatch> for Batch {
                     value: ep.episode_return,
                 });
             }
-            episodes.push(EpisodeRecord {
-                length: ep.length,
-                episode_return: ep.episode_return,
-                end,
-            });
+            episodes.push(EpisodeRecord { length: ep.length, episode_return: ep.episode_return, end });
         }
         Ok(Batch {
             actor_id: ActorId(m.actor_id),
@@ -245,11 +209,7 @@ mod tests {
             truncated,
             final_observations: vec![0.0; e * o],
             truncated_observations: vec![0.0; o],
-            episodes: vec![proto::EpisodeSummary {
-                length: 7,
-                episode_return: 7.0,
-                end: "truncated".into(),
-            }],
+            episodes: vec![proto::EpisodeSummary { length: 7, episode_return: 7.0, end: "truncated".into() }],
             non_finite_steps: 0,
         }
     }
@@ -265,41 +225,16 @@ mod tests {
     fn each_defect_is_named() {
         let mut m = good();
         m.observations.pop();
-        assert!(matches!(
-            Batch::try_from(m),
-            Err(BatchError::Length {
-                field: "observations",
-                ..
-            })
-        ));
+        assert!(matches!(Batch::try_from(m), Err(BatchError::Length { field: "observations", .. })));
         let mut m = good();
         m.rewards[2] = f32::NAN;
-        assert!(matches!(
-            Batch::try_from(m),
-            Err(BatchError::NonFinite {
-                field: "rewards",
-                index: 2,
-                ..
-            })
-        ));
+        assert!(matches!(Batch::try_from(m), Err(BatchError::NonFinite { field: "rewards", index: 2, .. })));
         let mut m = good();
         m.actions[0] = f32::INFINITY;
-        assert!(matches!(
-            Batch::try_from(m),
-            Err(BatchError::NonFinite {
-                field: "actions",
-                ..
-            })
-        ));
+        assert!(matches!(Batch::try_from(m), Err(BatchError::NonFinite { field: "actions", .. })));
         let mut m = good();
         m.truncated_observations.clear();
-        assert!(matches!(
-            Batch::try_from(m),
-            Err(BatchError::Length {
-                field: "truncated_observations",
-                ..
-            })
-        ));
+        assert!(matches!(Batch::try_from(m), Err(BatchError::Length { field: "truncated_observations", .. })));
         let mut m = good();
         m.terminated[3] = true;
         assert_eq!(Batch::try_from(m), Err(BatchError::BothEnds { index: 3 }));

@@ -30,20 +30,14 @@ pub struct Manifest {
 pub enum CheckpointError {
     /// Reading or writing the checkpoint directory failed.
     #[error("checkpoint I/O at {path}: {source}")]
-    Io {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    Io { path: PathBuf, source: std::io::Error },
     /// No complete checkpoint exists in the directory.
     #[error("no complete checkpoint in {0}")]
     NoneFound(PathBuf),
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
-    move |source| CheckpointError::Io {
-        path: path.to_path_buf(),
-        source,
-    }
+    move |source| CheckpointError::Io { path: path.to_path_buf(), source }
 }
 
 fn fnv(bytes: &[u8]) -> u64 {
@@ -54,32 +48,20 @@ fn fnv(bytes: &[u8]) -> u64 {
 
 /// Writes `bytes` to `path` atomically: temp file, fsync, rename, fsync of the directory.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
-    let dir = path
-        .parent()
-        .expect("checkpoint paths have a parent directory");
-    let tmp = path.with_extension(format!(
-        "{}.tmp",
-        path.extension().and_then(|e| e.to_str()).unwrap_or("")
-    ));
+    let dir = path.parent().expect("checkpoint paths have a parent directory");
+    let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
     {
         let mut f = fs::File::create(&tmp).map_err(io(&tmp))?;
         f.write_all(bytes).map_err(io(&tmp))?;
         f.sync_all().map_err(io(&tmp))?;
     }
     fs::rename(&tmp, path).map_err(io(path))?;
-    fs::File::open(dir)
-        .and_then(|d| d.sync_all())
-        .map_err(io(dir))?;
+    fs::File::open(dir).and_then(|d| d.sync_all()).map_err(io(dir))?;
     Ok(())
 }
 
 /// Saves one checkpoint and prunes all but the newest `keep` complete ones.
-pub fn save(
-    dir: &Path,
-    state: &TensorBag,
-    mut manifest: Manifest,
-    keep: usize,
-) -> Result<PathBuf, CheckpointError> {
+pub fn save(dir: &Path, state: &TensorBag, mut manifest: Manifest, keep: usize) -> Result<PathBuf, CheckpointError> {
     fs::create_dir_all(dir).map_err(io(dir))?;
     let stem = format!("ckpt-{:010}", manifest.policy_version);
     let bytes = state.to_bytes();
@@ -107,10 +89,7 @@ fn manifests(dir: &Path) -> Result<Vec<PathBuf>, CheckpointError> {
             .collect(),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
         Err(e) => {
-            return Err(CheckpointError::Io {
-                path: dir.into(),
-                source: e,
-            });
+            return Err(CheckpointError::Io { path: dir.into(), source: e });
         }
     };
     v.sort();
@@ -144,10 +123,7 @@ pub fn load_latest(dir: &Path) -> Result<(Manifest, TensorBag), CheckpointError>
 
 fn prune(dir: &Path, keep: usize) -> Result<(), CheckpointError> {
     for p in manifests(dir)?.into_iter().skip(keep) {
-        if let Some(m) = fs::read(&p)
-            .ok()
-            .and_then(|b| serde_json::from_slice::<Manifest>(&b).ok())
-        {
+        if let Some(m) = fs::read(&p).ok().and_then(|b| serde_json::from_slice::<Manifest>(&b).ok()) {
             let _ = fs::remove_file(dir.join(m.tensors_file));
         }
         let _ = fs::remove_file(&p);
@@ -191,10 +167,7 @@ mod tests {
     fn newest_complete_wins_and_corrupt_is_skipped() {
         let dir = std::env::temp_dir().join(format!("pushback-ckpt-{}", std::process::id()));
         let _ = fs::remove_dir_all(&dir);
-        assert!(matches!(
-            load_latest(&dir),
-            Err(CheckpointError::NoneFound(_))
-        ));
+        assert!(matches!(load_latest(&dir), Err(CheckpointError::NoneFound(_))));
         save(&dir, &bag(1.0), manifest(1), 5).unwrap();
         save(&dir, &bag(2.0), manifest(2), 5).unwrap();
         let (m, b) = load_latest(&dir).unwrap();

@@ -71,13 +71,7 @@ impl LearnerCore {
         Ok(Self::resumed(cfg, ppo, PolicyVersion(0), 0, 0))
     }
 
-    pub fn resumed(
-        cfg: Config,
-        ppo: Ppo,
-        version: PolicyVersion,
-        timesteps: u64,
-        iteration: u64,
-    ) -> Self {
+    pub fn resumed(cfg: Config, ppo: Ppo, version: PolicyVersion, timesteps: u64, iteration: u64) -> Self {
         LearnerCore {
             cfg,
             ppo,
@@ -135,15 +129,12 @@ impl LearnerCore {
         let complete = match self.cfg.mode {
             Mode::Sync => {
                 live.len() >= min_actors.max(1)
-                    && live.iter().all(|a| {
-                        self.pending
-                            .iter()
-                            .any(|b| b.actor_id == a.id && b.policy_version == self.version)
-                    })
+                    && live
+                        .iter()
+                        .all(|a| self.pending.iter().any(|b| b.actor_id == a.id && b.policy_version == self.version))
             }
             Mode::Async => {
-                let want = self.cfg.ppo.n_steps as usize
-                    * live.iter().map(|a| a.num_envs).sum::<usize>().max(1);
+                let want = self.cfg.ppo.n_steps as usize * live.iter().map(|a| a.num_envs).sum::<usize>().max(1);
                 self.pending.iter().map(Batch::steps).sum::<usize>() >= want
             }
         };
@@ -179,9 +170,7 @@ impl LearnerCore {
         let lags: Vec<f64> = batches.iter().map(|b| self.lag(b) as f64).collect();
         let lr = self.learning_rate();
         let rollout = self.ppo.prepare(&batches)?;
-        let stats = self
-            .ppo
-            .update(&rollout, lr, Seed(self.cfg.seed).derive(self.iteration).0)?;
+        let stats = self.ppo.update(&rollout, lr, Seed(self.cfg.seed).derive(self.iteration).0)?;
         self.ppo.update_obs_norm(&rollout.observations);
         let steps = rollout.len();
         self.timesteps += steps as u64;
@@ -196,11 +185,7 @@ impl LearnerCore {
             steps,
             batches: batches.len(),
             learning_rate: lr,
-            lag_min: if lags.is_empty() {
-                0.0
-            } else {
-                lags.iter().copied().fold(f64::INFINITY, f64::min)
-            },
+            lag_min: if lags.is_empty() { 0.0 } else { lags.iter().copied().fold(f64::INFINITY, f64::min) },
             lag_mean: lags.iter().sum::<f64>() / n,
             lag_max: lags.iter().copied().fold(0.0, f64::max),
             partial,
@@ -209,10 +194,7 @@ impl LearnerCore {
 
     pub fn episode_stats(&self) -> EpisodeStats {
         if self.window.is_empty() {
-            return EpisodeStats {
-                total: self.total_episodes,
-                ..Default::default()
-            };
+            return EpisodeStats { total: self.total_episodes, ..Default::default() };
         }
         let mut lens: Vec<f64> = self.window.iter().map(|e| f64::from(e.length)).collect();
         lens.sort_by(f64::total_cmp);
@@ -222,12 +204,7 @@ impl LearnerCore {
             length_mean: lens.iter().sum::<f64>() / n,
             length_p50: q(0.5),
             length_p95: q(0.95),
-            return_mean: self
-                .window
-                .iter()
-                .map(|e| f64::from(e.episode_return))
-                .sum::<f64>()
-                / n,
+            return_mean: self.window.iter().map(|e| f64::from(e.episode_return)).sum::<f64>() / n,
             total: self.total_episodes,
         }
     }
@@ -271,53 +248,26 @@ mod tests {
     }
 
     fn core(mode: Mode) -> LearnerCore {
-        let mut cfg = Config {
-            mode,
-            ..Config::default()
-        };
+        let mut cfg = Config { mode, ..Config::default() };
         cfg.ppo.n_steps = 8;
         cfg.ppo.num_minibatches = 2;
         cfg.ppo.update_epochs = 1;
-        LearnerCore::new(
-            cfg,
-            PolicySpec {
-                obs_dim: 4,
-                act_dim: 1,
-                hidden: 8,
-            },
-        )
-        .unwrap()
+        LearnerCore::new(cfg, PolicySpec { obs_dim: 4, act_dim: 1, hidden: 8 }).unwrap()
     }
 
     #[test]
     fn sync_waits_for_every_live_actor_then_versions_advance() {
         let mut c = core(Mode::Sync);
-        let live = [
-            LiveActor {
-                id: ActorId(1),
-                num_envs: 2,
-            },
-            LiveActor {
-                id: ActorId(2),
-                num_envs: 2,
-            },
-        ];
+        let live = [LiveActor { id: ActorId(1), num_envs: 2 }, LiveActor { id: ActorId(2), num_envs: 2 }];
         let b1 = batch(1, 0, &c.cfg);
         assert_eq!(c.ingest(b1).0, Ingest::Queued);
         assert_eq!(c.ready(&live, 1, false), None, "actor 2 has not reported");
-        assert_eq!(
-            c.ready(&live, 1, true),
-            Some(true),
-            "timeout gives a partial update"
-        );
+        assert_eq!(c.ready(&live, 1, true), Some(true), "timeout gives a partial update");
         let b2 = batch(2, 0, &c.cfg);
         c.ingest(b2);
         assert_eq!(c.ready(&live, 1, false), Some(false));
         let r = c.update(false).unwrap();
-        assert_eq!(
-            (r.version, r.batches, r.steps, r.timesteps),
-            (PolicyVersion(1), 2, 32, 32)
-        );
+        assert_eq!((r.version, r.batches, r.steps, r.timesteps), (PolicyVersion(1), 2, 32, 32));
         // An old-version batch is stale in sync mode.
         let old = batch(1, 0, &c.cfg);
         assert_eq!(c.ingest(old).0, Ingest::Stale { lag: 1 });
@@ -329,19 +279,12 @@ mod tests {
         let mut c = core(Mode::Async);
         c.cfg.max_policy_lag = 1;
         c.version = PolicyVersion(5);
-        let live = [LiveActor {
-            id: ActorId(1),
-            num_envs: 2,
-        }];
+        let live = [LiveActor { id: ActorId(1), num_envs: 2 }];
         let stale = batch(1, 3, &c.cfg);
         assert_eq!(c.ingest(stale).0, Ingest::Stale { lag: 2 });
         let ok = batch(1, 4, &c.cfg);
         assert_eq!(c.ingest(ok).0, Ingest::Queued);
-        assert_eq!(
-            c.ready(&live, 1, false),
-            Some(false),
-            "8 steps × 2 envs reached"
-        );
+        assert_eq!(c.ready(&live, 1, false), Some(false), "8 steps × 2 envs reached");
         let r = c.update(false).unwrap();
         assert_eq!((r.lag_min, r.lag_max), (1.0, 1.0));
     }

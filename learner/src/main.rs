@@ -34,28 +34,16 @@ fn main() -> ExitCode {
         unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
     }
     let args = Cli::parse();
-    let quiet_default = matches!(
-        args.command,
-        Command::Local(_) | Command::Monitor(_) | Command::Bench(_)
-    );
+    let quiet_default = matches!(args.command, Command::Local(_) | Command::Monitor(_) | Command::Bench(_));
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
-                if quiet_default {
-                    "warn".into()
-                } else {
-                    "info".into()
-                }
-            }),
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| if quiet_default { "warn".into() } else { "info".into() }),
         )
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
-    let rt = match tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-    {
+    let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build() {
         Ok(rt) => rt,
         Err(e) => {
             eprintln!("pushback: cannot start the async runtime: {e}");

@@ -31,13 +31,9 @@ pub struct CsvLog {
 impl CsvLog {
     /// Opens `path` for appending, writing `header` if the file is new or empty.
     pub fn open(path: &Path, header: &[&str]) -> std::io::Result<Self> {
-        let fresh = std::fs::metadata(path)
-            .map(|m| m.len() == 0)
-            .unwrap_or(true);
+        let fresh = std::fs::metadata(path).map(|m| m.len() == 0).unwrap_or(true);
         let f = OpenOptions::new().create(true).append(true).open(path)?;
-        let mut log = CsvLog {
-            out: BufWriter::new(f),
-        };
+        let mut log = CsvLog { out: BufWriter::new(f) };
         if fresh {
             writeln!(log.out, "{}", header.join(","))?;
             log.out.flush()?;

@@ -13,9 +13,7 @@ use pushback_common::config::Config;
 use pushback_common::env::spec_for;
 use pushback_common::ids::PolicyVersion;
 use pushback_common::policy::PolicySpec;
-use pushback_common::proto::{
-    self, MAX_MESSAGE_BYTES, monitor_server::MonitorServer, trainer_server::TrainerServer,
-};
+use pushback_common::proto::{self, MAX_MESSAGE_BYTES, monitor_server::MonitorServer, trainer_server::TrainerServer};
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -53,24 +51,13 @@ pub struct Learner {
 
 impl Learner {
     pub async fn start(opts: LearnerOptions) -> anyhow::Result<Learner> {
-        let LearnerOptions {
-            cfg,
-            run_dir,
-            listen,
-            min_actors,
-            resume,
-        } = opts;
+        let LearnerOptions { cfg, run_dir, listen, min_actors, resume } = opts;
         cfg.validate().context("invalid config")?;
         let ckpt_dir = run_dir.join("checkpoints");
-        std::fs::create_dir_all(&ckpt_dir)
-            .with_context(|| format!("creating run directory {}", run_dir.display()))?;
+        std::fs::create_dir_all(&ckpt_dir).with_context(|| format!("creating run directory {}", run_dir.display()))?;
         let spec = spec_for(cfg.task, &cfg.env);
         let spec_hash = spec.hash();
-        let pspec = PolicySpec {
-            obs_dim: spec.obs_dim(),
-            act_dim: spec.act_dim(),
-            hidden: cfg.ppo.hidden as usize,
-        };
+        let pspec = PolicySpec { obs_dim: spec.obs_dim(), act_dim: spec.act_dim(), hidden: cfg.ppo.hidden as usize };
 
         let core = match (checkpoint::load_latest(&ckpt_dir), resume) {
             (Ok((m, bag)), ResumePolicy::Auto | ResumePolicy::Require) => {
@@ -83,20 +70,9 @@ impl Learner {
                         cfg.task
                     );
                 }
-                let ppo =
-                    Ppo::from_state(&bag, cfg.ppo.clone()).context("loading checkpoint tensors")?;
-                tracing::info!(
-                    version = m.policy_version,
-                    timesteps = m.timesteps,
-                    "resuming from checkpoint"
-                );
-                LearnerCore::resumed(
-                    cfg.clone(),
-                    ppo,
-                    PolicyVersion(m.policy_version),
-                    m.timesteps,
-                    m.iteration,
-                )
+                let ppo = Ppo::from_state(&bag, cfg.ppo.clone()).context("loading checkpoint tensors")?;
+                tracing::info!(version = m.policy_version, timesteps = m.timesteps, "resuming from checkpoint");
+                LearnerCore::resumed(cfg.clone(), ppo, PolicyVersion(m.policy_version), m.timesteps, m.iteration)
             }
             (Ok((m, _)), ResumePolicy::Refuse) => bail!(
                 "{} already holds a checkpoint (policy version {}); pass --resume {} to continue it or choose another --run",
@@ -104,22 +80,15 @@ impl Learner {
                 m.policy_version,
                 run_dir.display()
             ),
-            (Err(_), ResumePolicy::Require) => bail!(
-                "--resume {}: no complete checkpoint in {}",
-                run_dir.display(),
-                ckpt_dir.display()
-            ),
-            (Err(_), _) => {
-                LearnerCore::new(cfg.clone(), pspec).context("initialising the policy")?
+            (Err(_), ResumePolicy::Require) => {
+                bail!("--resume {}: no complete checkpoint in {}", run_dir.display(), ckpt_dir.display())
             }
+            (Err(_), _) => LearnerCore::new(cfg.clone(), pspec).context("initialising the policy")?,
         };
-        std::fs::write(run_dir.join("config.toml"), cfg.to_toml())
-            .context("writing config.toml")?;
+        std::fs::write(run_dir.join("config.toml"), cfg.to_toml()).context("writing config.toml")?;
         tracing::info!(config = %cfg.to_toml(), "resolved config");
 
-        let listener = tokio::net::TcpListener::bind(listen)
-            .await
-            .with_context(|| format!("binding {listen}"))?;
+        let listener = tokio::net::TcpListener::bind(listen).await.with_context(|| format!("binding {listen}"))?;
         let addr = listener.local_addr()?;
         let (shared, rx) = Shared::new(SharedInit {
             cfg,
@@ -138,19 +107,11 @@ impl Learner {
             progress: CsvLog::open(&run_dir.join("progress.csv"), runlog::PROGRESS_COLUMNS)?,
             episodes: CsvLog::open(&run_dir.join("episodes.csv"), runlog::EPISODE_COLUMNS)?,
         };
-        let trainer = std::thread::Builder::new()
-            .name("trainer".into())
-            .spawn(move || trainer.run())?;
+        let trainer = std::thread::Builder::new().name("trainer".into()).spawn(move || trainer.run())?;
 
         let (server, shutdown_tx) = spawn_grpc(shared.clone(), listener).await?;
         tracing::info!(%addr, "learner listening");
-        Ok(Learner {
-            addr,
-            shared,
-            server: Some(server),
-            trainer: Some(trainer),
-            shutdown: Some(shutdown_tx),
-        })
+        Ok(Learner { addr, shared, server: Some(server), trainer: Some(trainer), shutdown: Some(shutdown_tx) })
     }
 
     pub fn url(&self) -> String {
@@ -177,13 +138,7 @@ impl Learner {
         if let Some(trainer) = self.trainer.take() {
             if !trainer.is_finished() {
                 let (tx, rx) = oneshot::channel();
-                if self
-                    .shared
-                    .to_trainer
-                    .send(TrainerMsg::Stop(tx))
-                    .await
-                    .is_ok()
-                {
+                if self.shared.to_trainer.send(TrainerMsg::Stop(tx)).await.is_ok() {
                     let _ = rx.await;
                 }
             }
@@ -219,17 +174,10 @@ impl Learner {
 pub async fn spawn_grpc(
     shared: Arc<Shared>,
     listener: tokio::net::TcpListener,
-) -> anyhow::Result<(
-    tokio::task::JoinHandle<Result<(), tonic::transport::Error>>,
-    oneshot::Sender<()>,
-)> {
+) -> anyhow::Result<(tokio::task::JoinHandle<Result<(), tonic::transport::Error>>, oneshot::Sender<()>)> {
     let (health_reporter, health) = tonic_health::server::health_reporter();
-    health_reporter
-        .set_serving::<TrainerServer<TrainerSvc>>()
-        .await;
-    health_reporter
-        .set_serving::<MonitorServer<MonitorSvc>>()
-        .await;
+    health_reporter.set_serving::<TrainerServer<TrainerSvc>>().await;
+    health_reporter.set_serving::<MonitorServer<MonitorSvc>>().await;
     let reflection = tonic_reflection::server::Builder::configure()
         .register_encoded_file_descriptor_set(proto::FILE_DESCRIPTOR_SET)
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
@@ -245,11 +193,8 @@ pub async fn spawn_grpc(
         .add_service(MonitorServer::new(MonitorSvc(shared)))
         .add_service(health)
         .add_service(reflection);
-    let server = tokio::spawn(router.serve_with_incoming_shutdown(
-        TcpListenerStream::new(listener),
-        async {
-            let _ = shutdown_rx.await;
-        },
-    ));
+    let server = tokio::spawn(router.serve_with_incoming_shutdown(TcpListenerStream::new(listener), async {
+        let _ = shutdown_rx.await;
+    }));
     Ok((server, shutdown_tx))
 }

@@ -95,9 +95,7 @@ impl Trainer for TrainerSvc {
     ) -> Result<Response<proto::RegisterResponse>, Status> {
         let s = &self.0;
         let req = req.into_inner();
-        let spec = req
-            .spec
-            .ok_or_else(|| Status::invalid_argument("register request has no env spec"))?;
+        let spec = req.spec.ok_or_else(|| Status::invalid_argument("register request has no env spec"))?;
         if spec.task != s.spec.task
             || spec.obs_dim as usize != s.spec.obs_dim()
             || spec.act_dim as usize != s.spec.act_dim()
@@ -130,10 +128,7 @@ impl Trainer for TrainerSvc {
         let id = {
             let mut reg = s.registry.lock().expect("registry lock");
             if reg.actors.len() >= s.cfg.learner.max_actors as usize {
-                return Err(Status::resource_exhausted(format!(
-                    "{} actors registered, the limit",
-                    reg.actors.len()
-                )));
+                return Err(Status::resource_exhausted(format!("{} actors registered, the limit", reg.actors.len())));
             }
             reg.add(req.num_envs)
         };
@@ -188,9 +183,7 @@ impl Trainer for TrainerSvc {
         {
             let mut reg = shared.registry.lock().expect("registry lock");
             let Some(a) = reg.actors.get_mut(&id) else {
-                return Err(Status::failed_precondition(format!(
-                    "{id} is not registered; register first"
-                )));
+                return Err(Status::failed_precondition(format!("{id} is not registered; register first")));
             };
             a.subscriptions += 1;
         }
@@ -233,10 +226,7 @@ impl Trainer for TrainerSvc {
 
 #[tonic::async_trait]
 impl Monitor for MonitorSvc {
-    async fn status(
-        &self,
-        _: Request<proto::StatusRequest>,
-    ) -> Result<Response<proto::StatusSnapshot>, Status> {
+    async fn status(&self, _: Request<proto::StatusRequest>) -> Result<Response<proto::StatusSnapshot>, Status> {
         let mut snap = self.0.status.lock().expect("status lock").clone();
         snap.connected_actors = self.0.live_actors().len() as u32;
         snap.uptime_seconds = self.0.started.elapsed().as_secs_f64();
@@ -245,10 +235,7 @@ impl Monitor for MonitorSvc {
 
     type WatchStream = Boxed<proto::UpdateMetrics>;
 
-    async fn watch(
-        &self,
-        _: Request<proto::WatchRequest>,
-    ) -> Result<Response<Self::WatchStream>, Status> {
+    async fn watch(&self, _: Request<proto::WatchRequest>) -> Result<Response<Self::WatchStream>, Status> {
         let mut rx = self.0.metrics.subscribe();
         let (tx, out) = mpsc::channel(16);
         tokio::spawn(async move {

@@ -37,22 +37,13 @@ pub struct Registry {
 
 impl Registry {
     pub fn starting_after(last: u64) -> Self {
-        Registry {
-            next_id: last,
-            actors: BTreeMap::new(),
-        }
+        Registry { next_id: last, actors: BTreeMap::new() }
     }
 
     pub fn add(&mut self, num_envs: u32) -> ActorId {
         self.next_id += 1;
         let id = ActorId(self.next_id);
-        self.actors.insert(
-            id,
-            ActorEntry {
-                num_envs,
-                subscriptions: 0,
-            },
-        );
+        self.actors.insert(id, ActorEntry { num_envs, subscriptions: 0 });
         id
     }
 
@@ -60,10 +51,7 @@ impl Registry {
         self.actors
             .iter()
             .filter(|(_, a)| a.subscriptions > 0)
-            .map(|(&id, a)| LiveActor {
-                id,
-                num_envs: a.num_envs as usize,
-            })
+            .map(|(&id, a)| LiveActor { id, num_envs: a.num_envs as usize })
             .collect()
     }
 }
@@ -100,14 +88,7 @@ pub struct SharedInit {
 impl Shared {
     /// The shared state and the receiving end of the trainer's queue.
     pub fn new(init: SharedInit) -> (Arc<Shared>, mpsc::Receiver<TrainerMsg>) {
-        let SharedInit {
-            cfg,
-            spec,
-            min_actors,
-            version,
-            timesteps,
-            first_actor_id,
-        } = init;
+        let SharedInit { cfg, spec, min_actors, version, timesteps, first_actor_id } = init;
         let (to_trainer, rx) = mpsc::channel(cfg.learner.queue_batches);
         let (weights, _) = watch::channel(Arc::new(proto::WeightsUpdate::default()));
         let (metrics, _) = broadcast::channel(64);
@@ -138,12 +119,7 @@ impl Shared {
     }
 
     pub fn count_drop(&self, reason: &str) {
-        *self
-            .drops
-            .lock()
-            .expect("drop counter lock")
-            .entry(reason.to_string())
-            .or_default() += 1;
+        *self.drops.lock().expect("drop counter lock").entry(reason.to_string()).or_default() += 1;
     }
 
     pub fn drop_counts(&self) -> Vec<proto::DropCount> {
@@ -151,10 +127,7 @@ impl Shared {
             .lock()
             .expect("drop counter lock")
             .iter()
-            .map(|(reason, &count)| proto::DropCount {
-                reason: reason.clone(),
-                count,
-            })
+            .map(|(reason, &count)| proto::DropCount { reason: reason.clone(), count })
             .collect()
     }
 

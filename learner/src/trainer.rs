@@ -41,20 +41,13 @@ impl Trainer {
                 self.finish()?;
                 return Ok(());
             }
-            let msg = self
-                .handle
-                .block_on(async { tokio::time::timeout(POLL, self.rx.recv()).await });
+            let msg = self.handle.block_on(async { tokio::time::timeout(POLL, self.rx.recv()).await });
             match msg {
                 Ok(Some(TrainerMsg::Batch(b))) => {
                     let actor = b.actor_id.0;
                     let (outcome, eps) = self.core.ingest(*b);
                     for e in &eps {
-                        let row = runlog::episode_row(
-                            self.core.timesteps,
-                            actor,
-                            e,
-                            self.core.cfg.task.name(),
-                        );
+                        let row = runlog::episode_row(self.core.timesteps, actor, e, self.core.cfg.task.name());
                         self.episodes.row(&row).context("writing episodes.csv")?;
                     }
                     match outcome {
@@ -72,11 +65,7 @@ impl Trainer {
                     let r = self.checkpoint().map(|_| ());
                     let ok = r.is_ok();
                     let _ = reply.send(r);
-                    return if ok {
-                        Ok(())
-                    } else {
-                        Err(anyhow::anyhow!("final checkpoint failed"))
-                    };
+                    return if ok { Ok(()) } else { Err(anyhow::anyhow!("final checkpoint failed")) };
                 }
                 Ok(None) => return Ok(()),
             }
@@ -84,11 +73,7 @@ impl Trainer {
             let live = self.shared.live_actors();
             // `min_actors` gates only the first update, so start-up waits for the fleet but a
             // lost actor later does not stall training until the timeout.
-            let min_actors = if updates == 0 {
-                self.shared.min_actors
-            } else {
-                1
-            };
+            let min_actors = if updates == 0 { self.shared.min_actors } else { 1 };
             if let Some(partial) = self.core.ready(&live, min_actors, timed_out) {
                 updates += 1;
                 if partial {
@@ -100,8 +85,7 @@ impl Trainer {
                 }
                 let t0 = Instant::now();
                 let report = {
-                    let _s = tracing::info_span!("ppo_update", iteration = self.core.iteration + 1)
-                        .entered();
+                    let _s = tracing::info_span!("ppo_update", iteration = self.core.iteration + 1).entered();
                     self.core.update(partial).context("PPO update")?
                 };
                 let update_seconds = t0.elapsed().as_secs_f64();
@@ -110,13 +94,7 @@ impl Trainer {
                 last_update = Instant::now();
                 let sps = report.steps as f64 / dt;
                 self.publish_weights()?;
-                self.publish_metrics(
-                    &report,
-                    sps,
-                    live.len(),
-                    started.elapsed().as_secs_f64(),
-                    update_seconds,
-                )?;
+                self.publish_metrics(&report, sps, live.len(), started.elapsed().as_secs_f64(), update_seconds)?;
                 let every = self.core.cfg.learner.checkpoint_every.max(1);
                 if report.iteration % every == 0 && !self.core.done() {
                     self.checkpoint()?;
@@ -133,9 +111,7 @@ impl Trainer {
             safetensors: snap.to_bytes().into(),
             training_done: self.core.done(),
         };
-        self.shared
-            .version
-            .store(self.core.version.0, Ordering::Release);
+        self.shared.version.store(self.core.version.0, Ordering::Release);
         self.shared.weights.send_replace(Arc::new(update));
         Ok(())
     }
@@ -225,24 +201,15 @@ impl Trainer {
             tensors_bytes: 0,
             tensors_fnv1a: 0,
         };
-        let p = checkpoint::save(
-            &self.checkpoint_dir,
-            &state,
-            manifest,
-            self.core.cfg.learner.keep_checkpoints,
-        )
-        .context("writing checkpoint")?;
+        let p = checkpoint::save(&self.checkpoint_dir, &state, manifest, self.core.cfg.learner.keep_checkpoints)
+            .context("writing checkpoint")?;
         tracing::info!(path = %p.display(), version = self.core.version.0, "checkpoint written");
         Ok(p)
     }
 
     fn finish(&mut self) -> anyhow::Result<()> {
         self.checkpoint()?;
-        self.shared
-            .status
-            .lock()
-            .expect("status lock")
-            .training_done = true;
+        self.shared.status.lock().expect("status lock").training_done = true;
         self.publish_weights()?;
         let _ = self.shared.done.send(true);
         tracing::info!(timesteps = self.core.timesteps, "training done");

@@ -22,12 +22,7 @@ fn spec_msg() -> proto::EnvSpec {
 
 /// A well-formed batch of the default cart-pole run for `actor`.
 fn good_batch(actor: u64, spec: &proto::EnvSpec) -> proto::TrajectoryBatch {
-    let (t, e, o, a) = (
-        Config::default().ppo.n_steps as usize,
-        1usize,
-        spec.obs_dim as usize,
-        spec.act_dim as usize,
-    );
+    let (t, e, o, a) = (Config::default().ppo.n_steps as usize, 1usize, spec.obs_dim as usize, spec.act_dim as usize);
     proto::TrajectoryBatch {
         actor_id: actor,
         policy_version: 0,
@@ -54,10 +49,7 @@ async fn upload(
     client: &mut TrainerClient<tonic::transport::Channel>,
     b: proto::TrajectoryBatch,
 ) -> Result<proto::UploadSummary, tonic::Status> {
-    client
-        .upload_trajectories(tokio_stream::iter(vec![b]))
-        .await
-        .map(|r| r.into_inner())
+    client.upload_trajectories(tokio_stream::iter(vec![b])).await.map(|r| r.into_inner())
 }
 
 #[test]
@@ -79,11 +71,7 @@ fn malformed_rpcs_get_precise_statuses_and_training_goes_on() {
         let mut wrong = spec.clone();
         wrong.spec_hash ^= 1;
         let err = client
-            .register(proto::RegisterRequest {
-                spec: Some(wrong),
-                build_version: "0.0.0".into(),
-                num_envs: 1,
-            })
+            .register(proto::RegisterRequest { spec: Some(wrong), build_version: "0.0.0".into(), num_envs: 1 })
             .await
             .unwrap_err();
         assert_eq!(err.code(), Code::FailedPrecondition, "{err:?}");
@@ -91,11 +79,7 @@ fn malformed_rpcs_get_precise_statuses_and_training_goes_on() {
 
         // A registered fake actor (never subscribed, so sync updates do not wait for it).
         let reg = client
-            .register(proto::RegisterRequest {
-                spec: Some(spec.clone()),
-                build_version: "test".into(),
-                num_envs: 1,
-            })
+            .register(proto::RegisterRequest { spec: Some(spec.clone()), build_version: "test".into(), num_envs: 1 })
             .await
             .expect("register")
             .into_inner();
@@ -144,34 +128,17 @@ fn malformed_rpcs_get_precise_statuses_and_training_goes_on() {
         let mut b = good_batch(id, &spec);
         b.observations = vec![0.0; 17 * 1024 * 1024];
         let e = upload(&mut client, b).await.unwrap_err();
-        assert!(
-            matches!(e.code(), Code::ResourceExhausted | Code::OutOfRange),
-            "oversize: {e:?}"
-        );
+        assert!(matches!(e.code(), Code::ResourceExhausted | Code::OutOfRange), "oversize: {e:?}");
 
         // Training went on, and none of the bad batches was trained on: the step counter moved
         // only in whole updates of the real actor (n_steps × 4 envs).
-        let after = wait_until(&url, Duration::from_secs(120), |m| {
-            m.policy_version >= before.policy_version + 2
-        })
-        .await;
+        let after = wait_until(&url, Duration::from_secs(120), |m| m.policy_version >= before.policy_version + 2).await;
         let per_update = u64::from(Config::default().ppo.n_steps) * 4;
-        assert_eq!(
-            after.timesteps % per_update,
-            0,
-            "timesteps {} include foreign steps",
-            after.timesteps
-        );
-        let drops: std::collections::HashMap<_, _> = after
-            .dropped_batches
-            .iter()
-            .map(|d| (d.reason.as_str(), d.count))
-            .collect();
+        assert_eq!(after.timesteps % per_update, 0, "timesteps {} include foreign steps", after.timesteps);
+        let drops: std::collections::HashMap<_, _> =
+            after.dropped_batches.iter().map(|d| (d.reason.as_str(), d.count)).collect();
         assert!(drops.get("invalid").copied().unwrap_or(0) >= 4, "{drops:?}");
-        assert!(
-            drops.get("future_version").copied().unwrap_or(0) >= 1,
-            "{drops:?}"
-        );
+        assert!(drops.get("future_version").copied().unwrap_or(0) >= 1, "{drops:?}");
 
         // Standard health and reflection answer generic clients.
         let channel = tonic::transport::Channel::from_shared(url.clone())
@@ -181,15 +148,10 @@ fn malformed_rpcs_get_precise_statuses_and_training_goes_on() {
             .expect("health connects");
         let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
         let h = health
-            .check(tonic_health::pb::HealthCheckRequest {
-                service: "pushback.v1.Trainer".into(),
-            })
+            .check(tonic_health::pb::HealthCheckRequest { service: "pushback.v1.Trainer".into() })
             .await
             .expect("health check")
             .into_inner();
-        assert_eq!(
-            h.status,
-            tonic_health::pb::health_check_response::ServingStatus::Serving as i32
-        );
+        assert_eq!(h.status, tonic_health::pb::health_check_response::ServingStatus::Serving as i32);
     });
 }

@@ -4,21 +4,12 @@ use pushback_common::proto::{self, monitor_client::MonitorClient};
 use std::time::Duration;
 
 pub fn rt() -> tokio::runtime::Runtime {
-    tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .expect("a tokio runtime")
+    tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().expect("a tokio runtime")
 }
 
 pub async fn status(url: &str) -> proto::StatusSnapshot {
-    let mut c = MonitorClient::connect(url.to_string())
-        .await
-        .expect("monitor connects");
-    c.status(proto::StatusRequest {})
-        .await
-        .expect("status")
-        .into_inner()
+    let mut c = MonitorClient::connect(url.to_string()).await.expect("monitor connects");
+    c.status(proto::StatusRequest {}).await.expect("status").into_inner()
 }
 
 /// Waits on the monitor's update stream until `pred` holds (checking the snapshot first), at
@@ -29,19 +20,9 @@ pub async fn wait_until(
     pred: impl Fn(&proto::UpdateMetrics) -> bool,
 ) -> proto::UpdateMetrics {
     let fut = async {
-        let mut c = MonitorClient::connect(url.to_string())
-            .await
-            .expect("monitor connects");
-        let mut stream = c
-            .watch(proto::WatchRequest {})
-            .await
-            .expect("watch")
-            .into_inner();
-        let snap = c
-            .status(proto::StatusRequest {})
-            .await
-            .expect("status")
-            .into_inner();
+        let mut c = MonitorClient::connect(url.to_string()).await.expect("monitor connects");
+        let mut stream = c.watch(proto::WatchRequest {}).await.expect("watch").into_inner();
+        let snap = c.status(proto::StatusRequest {}).await.expect("status").into_inner();
         if let Some(m) = snap.last_update
             && pred(&m)
         {
@@ -54,7 +35,5 @@ pub async fn wait_until(
         }
         panic!("the update stream ended before the condition held");
     };
-    tokio::time::timeout(limit, fut)
-        .await
-        .expect("condition not reached in time")
+    tokio::time::timeout(limit, fut).await.expect("condition not reached in time")
 }

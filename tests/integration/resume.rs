@@ -15,10 +15,7 @@ fn local(args: &[&str]) -> Proc {
         .stderr(Stdio::inherit())
         .spawn()
         .expect("starting pushback local");
-    Proc {
-        child,
-        name: "local".into(),
-    }
+    Proc { child, name: "local".into() }
 }
 
 fn newest_manifest(run: &std::path::Path) -> serde_json::Value {
@@ -33,9 +30,7 @@ fn newest_manifest(run: &std::path::Path) -> serde_json::Value {
 }
 
 fn adam_steps(run: &std::path::Path, manifest: &serde_json::Value) -> f64 {
-    let f = run
-        .join("checkpoints")
-        .join(manifest["tensors_file"].as_str().expect("file name"));
+    let f = run.join("checkpoints").join(manifest["tensors_file"].as_str().expect("file name"));
     let bag = TensorBag::from_bytes(&std::fs::read(f).expect("read tensors")).expect("safetensors");
     bag.f64("adam.t", &[1]).expect("adam.t")[0]
 }
@@ -45,49 +40,20 @@ fn ctrl_c_checkpoints_and_resume_continues_counters() {
     let dir = temp_dir("resume");
     let run = dir.join("run");
     let run_s = run.to_str().expect("utf-8 path");
-    let mut p = local(&[
-        "--actors",
-        "1",
-        "--envs-per-actor",
-        "2",
-        "--steps",
-        "100000000",
-        "--run",
-        run_s,
-    ]);
+    let mut p = local(&["--actors", "1", "--envs-per-actor", "2", "--steps", "100000000", "--run", run_s]);
     // Wait (bounded) for a few updates in progress.csv, then interrupt.
     let deadline = Instant::now() + Duration::from_secs(120);
-    while std::fs::read_to_string(run.join("progress.csv"))
-        .map(|t| t.lines().count())
-        .unwrap_or(0)
-        < 4
-    {
+    while std::fs::read_to_string(run.join("progress.csv")).map(|t| t.lines().count()).unwrap_or(0) < 4 {
         assert!(Instant::now() < deadline, "no progress rows");
         std::thread::sleep(Duration::from_millis(50));
     }
     p.signal("INT");
-    assert_eq!(
-        p.wait_exit(Duration::from_secs(60)),
-        Some(0),
-        "Ctrl-C exits 0"
-    );
+    assert_eq!(p.wait_exit(Duration::from_secs(60)), Some(0), "Ctrl-C exits 0");
     let m1 = newest_manifest(&run);
     let (h, rows) = read_csv(&run.join("progress.csv"));
-    let last_version: u64 = column(&h, &rows, "policy_version")
-        .last()
-        .unwrap()
-        .parse()
-        .unwrap();
-    let last_steps: u64 = column(&h, &rows, "timesteps")
-        .last()
-        .unwrap()
-        .parse()
-        .unwrap();
-    assert_eq!(
-        m1["policy_version"].as_u64(),
-        Some(last_version),
-        "the interrupt checkpoint is the newest update"
-    );
+    let last_version: u64 = column(&h, &rows, "policy_version").last().unwrap().parse().unwrap();
+    let last_steps: u64 = column(&h, &rows, "timesteps").last().unwrap().parse().unwrap();
+    assert_eq!(m1["policy_version"].as_u64(), Some(last_version), "the interrupt checkpoint is the newest update");
     assert_eq!(m1["timesteps"].as_u64(), Some(last_steps));
     let t1 = adam_steps(&run, &m1);
     assert!(t1 > 0.0);
@@ -105,36 +71,15 @@ fn ctrl_c_checkpoints_and_resume_continues_counters() {
     let mut r = local(&["--resume", run_s, "--steps", &target.to_string()]);
     assert_eq!(r.wait_exit(Duration::from_secs(120)), Some(0));
     let (h, rows) = read_csv(&run.join("progress.csv"));
-    let versions: Vec<u64> = column(&h, &rows, "policy_version")
-        .iter()
-        .map(|v| v.parse().unwrap())
-        .collect();
-    let steps: Vec<u64> = column(&h, &rows, "timesteps")
-        .iter()
-        .map(|v| v.parse().unwrap())
-        .collect();
-    assert_eq!(
-        versions[n1],
-        last_version + 1,
-        "the policy version continues"
-    );
-    assert_eq!(
-        steps[n1],
-        last_steps + 512,
-        "the timestep counter continues (1 actor × 2 envs × 256 steps per update)"
-    );
+    let versions: Vec<u64> = column(&h, &rows, "policy_version").iter().map(|v| v.parse().unwrap()).collect();
+    let steps: Vec<u64> = column(&h, &rows, "timesteps").iter().map(|v| v.parse().unwrap()).collect();
+    assert_eq!(versions[n1], last_version + 1, "the policy version continues");
+    assert_eq!(steps[n1], last_steps + 512, "the timestep counter continues (1 actor × 2 envs × 256 steps per update)");
     let m2 = newest_manifest(&run);
-    assert_eq!(
-        m2["policy_version"].as_u64(),
-        Some(*versions.last().unwrap())
-    );
+    assert_eq!(m2["policy_version"].as_u64(), Some(*versions.last().unwrap()));
     let updates = (versions.len() - n1) as f64;
     let mb = 8.0 * 10.0; // cart-pole preset: 8 minibatches × 10 epochs per update
-    assert_eq!(
-        adam_steps(&run, &m2),
-        t1 + updates * mb,
-        "Adam's step count continues"
-    );
+    assert_eq!(adam_steps(&run, &m2), t1 + updates * mb, "Adam's step count continues");
 }
 
 #[test]
@@ -157,20 +102,12 @@ fn one_actor_sync_runs_repeat_their_losses() {
         ]);
         assert_eq!(p.wait_exit(Duration::from_secs(120)), Some(0));
         let (h, rows) = read_csv(&run.join("progress.csv"));
-        let cols: Vec<Vec<String>> = [
-            "losses/policy_loss",
-            "losses/value_loss",
-            "losses/approx_kl",
-            "eplenmean",
-        ]
-        .iter()
-        .map(|c| column(&h, &rows, c))
-        .collect();
+        let cols: Vec<Vec<String>> = ["losses/policy_loss", "losses/value_loss", "losses/approx_kl", "eplenmean"]
+            .iter()
+            .map(|c| column(&h, &rows, c))
+            .collect();
         losses.push(cols);
     }
     assert_eq!(losses[0][0].len(), 8);
-    assert_eq!(
-        losses[0], losses[1],
-        "same seed, sync, one actor: identical losses"
-    );
+    assert_eq!(losses[0], losses[1], "same seed, sync, one actor: identical losses");
 }

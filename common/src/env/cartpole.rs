@@ -36,23 +36,13 @@ impl CartPole {
     pub fn new(cfg: CartPoleConfig, env_config: &EnvConfig) -> Self {
         let spec = EnvSpec {
             task: "cartpole".into(),
-            obs_names: ["cart_x", "cart_vx", "pole_angle", "pole_angvel"]
-                .map(String::from)
-                .to_vec(),
+            obs_names: ["cart_x", "cart_vx", "pole_angle", "pole_angvel"].map(String::from).to_vec(),
             action_names: vec!["cart_target_velocity".into()],
             env_config_toml: env_config.canonical_toml(),
             dynamics_version: DYNAMICS_VERSION,
         };
         let (world, cart, pole, rail) = build_world(&cfg);
-        let mut env = CartPole {
-            cfg,
-            spec,
-            world,
-            cart,
-            pole,
-            rail,
-            steps: 0,
-        };
+        let mut env = CartPole { cfg, spec, world, cart, pole, rail, steps: 0 };
         env.reset(Seed(0));
         env
     }
@@ -68,21 +58,10 @@ impl CartPole {
 /// (`MassProperties::from_cuboid` takes a density, not a mass.)
 fn box_mass(mass: f32, h: Vector) -> MassProperties {
     let i = |a: f32, b: f32| mass * (4.0 * a * a + 4.0 * b * b) / 12.0;
-    MassProperties::new(
-        Vector::ZERO,
-        mass,
-        Vector::new(i(h.y, h.z), i(h.x, h.z), i(h.x, h.y)),
-    )
+    MassProperties::new(Vector::ZERO, mass, Vector::new(i(h.y, h.z), i(h.x, h.z), i(h.x, h.y)))
 }
 
-fn build_world(
-    cfg: &CartPoleConfig,
-) -> (
-    PhysicsWorld,
-    RigidBodyHandle,
-    RigidBodyHandle,
-    MultibodyJointHandle,
-) {
+fn build_world(cfg: &CartPoleConfig) -> (PhysicsWorld, RigidBodyHandle, RigidBodyHandle, MultibodyJointHandle) {
     let mut world = PhysicsWorld::new();
     world.integration_parameters.dt = cfg.physics_dt;
     world.gravity = Vector::new(0.0, 0.0, -9.81);
@@ -110,12 +89,9 @@ fn build_world(
     let rail = world
         .insert_multibody_joint(ground, cart, rail_joint)
         .expect("a fixed ground and a free cart always form a valid multibody");
-    let hinge = RevoluteJointBuilder::new(Vector::Y)
-        .local_anchor1(Vector::ZERO)
-        .local_anchor2(Vector::new(0.0, 0.0, -l));
-    world
-        .insert_multibody_joint(cart, pole, hinge)
-        .expect("the pole hangs off the cart, a tree");
+    let hinge =
+        RevoluteJointBuilder::new(Vector::Y).local_anchor1(Vector::ZERO).local_anchor2(Vector::new(0.0, 0.0, -l));
+    world.insert_multibody_joint(cart, pole, hinge).expect("the pole hangs off the cart, a tree");
     (world, cart, pole, rail)
 }
 
@@ -135,11 +111,7 @@ impl Env for CartPole {
         let r = self.cfg.init_range;
         let mut draw = || rng.random_range(-r..=r);
         let (x, theta, vx, omega) = (draw(), draw(), draw(), draw());
-        let (mb, _) = self
-            .world
-            .multibody_joints
-            .get_mut(self.rail)
-            .expect("the rail joint was just inserted");
+        let (mb, _) = self.world.multibody_joints.get_mut(self.rail).expect("the rail joint was just inserted");
         // Settle the root type (the ground is fixed) before touching coordinates; then the
         // generalised coordinates are exactly [rail x, hinge angle about +y].
         mb.forward_kinematics(&self.world.bodies, true);
@@ -157,19 +129,11 @@ impl Env for CartPole {
 
     fn step(&mut self, action: &[f32]) -> StepOutcome {
         let a = action.first().copied().unwrap_or(0.0);
-        let a = if a.is_finite() {
-            a.clamp(-1.0, 1.0)
-        } else {
-            0.0
-        };
+        let a = if a.is_finite() { a.clamp(-1.0, 1.0) } else { 0.0 };
         if let Some((mb, link)) = self.world.multibody_joints.get_mut(self.rail)
             && let Some(link) = mb.link_mut(link)
         {
-            link.joint.data.set_motor_velocity(
-                JointAxis::LinX,
-                a * self.cfg.max_speed,
-                self.cfg.motor_damping,
-            );
+            link.joint.data.set_motor_velocity(JointAxis::LinX, a * self.cfg.max_speed, self.cfg.motor_damping);
         }
         let substeps = (self.cfg.control_dt / self.cfg.physics_dt).round().max(1.0) as usize;
         for _ in 0..substeps {
@@ -180,9 +144,7 @@ impl Env for CartPole {
         self.observe(&mut obs);
         let end = if obs.iter().any(|v| !v.is_finite()) {
             Some(EpisodeEnd::NonFinite)
-        } else if obs[2].abs() > self.cfg.angle_limit_deg.to_radians()
-            || obs[0].abs() > self.cfg.x_limit
-        {
+        } else if obs[2].abs() > self.cfg.angle_limit_deg.to_radians() || obs[0].abs() > self.cfg.x_limit {
             Some(EpisodeEnd::Terminated)
         } else if self.steps >= self.cfg.time_limit_steps {
             Some(EpisodeEnd::Truncated)
@@ -195,11 +157,7 @@ impl Env for CartPole {
     fn observe(&self, out: &mut [f32]) {
         // Read the generalised state directly: exact, and valid right after a reset (before a
         // step has copied velocities into the rigid bodies).
-        let (mb, _) = self
-            .world
-            .multibody_joints
-            .get(self.rail)
-            .expect("the rail joint exists");
+        let (mb, _) = self.world.multibody_joints.get(self.rail).expect("the rail joint exists");
         let v = mb.generalized_velocity();
         out[0] = self.world.bodies[self.cart].translation().x;
         out[1] = v[0];
@@ -236,10 +194,7 @@ mod tests {
     fn pole_falls_without_control() {
         let mut e = env();
         let (n, _) = rollout(&mut e, 3, 0.0);
-        assert!(
-            n < 200,
-            "an unactuated pole should fall well before the time limit, lasted {n}"
-        );
+        assert!(n < 200, "an unactuated pole should fall well before the time limit, lasted {n}");
     }
 
     #[test]
@@ -262,10 +217,7 @@ mod tests {
         }
         e.observe(&mut obs);
         assert!(obs[1] > 0.1, "cart should move toward +x, vx = {}", obs[1]);
-        assert!(
-            obs[2] < start,
-            "pole should lean back (−angle) when the cart accelerates"
-        );
+        assert!(obs[2] < start, "pole should lean back (−angle) when the cart accelerates");
     }
 
     #[test]

@@ -6,6 +6,9 @@
 //! episode's seed.
 
 pub mod cartpole;
+pub mod nao;
+pub mod sensors;
+pub mod stand;
 
 use crate::config::EnvConfig;
 use crate::ids::Seed;
@@ -71,14 +74,17 @@ pub trait Env: Send {
 pub enum Task {
     /// A rapier3d cart-pole: the PPO sanity task and fast smoke test.
     Cartpole,
+    /// The NAO-sized biped in its standing pose; ankle-strategy residual actions.
+    Stand,
 }
 
 impl Task {
-    pub const ALL: [Task; 1] = [Task::Cartpole];
+    pub const ALL: [Task; 2] = [Task::Cartpole, Task::Stand];
 
     pub fn name(self) -> &'static str {
         match self {
             Task::Cartpole => "cartpole",
+            Task::Stand => "stand",
         }
     }
 }
@@ -87,13 +93,10 @@ impl std::str::FromStr for Task {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Task::ALL
-            .into_iter()
-            .find(|t| t.name().eq_ignore_ascii_case(s))
-            .ok_or_else(|| {
-                let known: Vec<_> = Task::ALL.iter().map(|t| t.name()).collect();
-                format!("unknown task `{s}`; known tasks: {}", known.join(", "))
-            })
+        Task::ALL.into_iter().find(|t| t.name().eq_ignore_ascii_case(s)).ok_or_else(|| {
+            let known: Vec<_> = Task::ALL.iter().map(|t| t.name()).collect();
+            format!("unknown task `{s}`; known tasks: {}", known.join(", "))
+        })
     }
 }
 
@@ -107,6 +110,7 @@ impl std::fmt::Display for Task {
 pub fn make_env(task: Task, config: &EnvConfig) -> Box<dyn Env> {
     match task {
         Task::Cartpole => Box::new(cartpole::CartPole::new(config.cartpole.clone(), config)),
+        Task::Stand => Box::new(stand::Stand::new(config)),
     }
 }
 

@@ -8,11 +8,9 @@ use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use prost::Message;
 use pushback_common::config::{Config, Mode, PpoConfig};
-use pushback_common::env::{Task, make_env, spec_for};
+use pushback_common::env::{Env, Task, make_env, spec_for};
 use pushback_common::ids::Seed;
-use pushback_common::policy::{
-    InferencePolicy, ObsNormalizer, PolicyParams, PolicySnapshot, PolicySpec,
-};
+use pushback_common::policy::{InferencePolicy, ObsNormalizer, PolicyParams, PolicySnapshot, PolicySpec};
 use pushback_common::proto::{self, MAX_MESSAGE_BYTES, trainer_client::TrainerClient};
 use rand::{Rng, SeedableRng};
 use std::time::{Duration, Instant};
@@ -59,18 +57,10 @@ pub async fn run(a: BenchArgs) -> anyhow::Result<()> {
 }
 
 fn bench_ppo() -> anyhow::Result<()> {
-    let spec = PolicySpec {
-        obs_dim: 39,
-        act_dim: 10,
-        hidden: 64,
-    };
+    let spec = PolicySpec { obs_dim: 39, act_dim: 10, hidden: 64 };
     let n = 4096;
     let epochs = 4;
-    let cfg = PpoConfig {
-        num_minibatches: (n / 256) as u32,
-        update_epochs: epochs,
-        ..PpoConfig::default()
-    };
+    let cfg = PpoConfig { num_minibatches: (n / 256) as u32, update_epochs: epochs, ..PpoConfig::default() };
     let mut ppo = Ppo::new(spec, cfg, 1)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
     let mut draw = |k: usize| -> Vec<f32> { (0..k).map(|_| rng.random_range(-1.0..1.0)).collect() };
@@ -94,28 +84,17 @@ fn bench_ppo() -> anyhow::Result<()> {
         "bench ppo: 64-unit net, obs 39, act 10, batch {n}, minibatch 256, {epochs} epochs, RAYON_NUM_THREADS={}",
         std::env::var("RAYON_NUM_THREADS").unwrap_or_default()
     );
-    println!(
-        "  samples·epoch/s: median {:.0}, min {:.0}, max {:.0} (5 updates)",
-        rates[2], rates[0], rates[4]
-    );
+    println!("  samples·epoch/s: median {:.0}, min {:.0}, max {:.0} (5 updates)", rates[2], rates[0], rates[4]);
     Ok(())
 }
 
 fn bench_inference() -> anyhow::Result<()> {
-    println!(
-        "bench inference: hand-written f32 forward (what actors run), 10,000 timed calls each, obs 39, act 10"
-    );
+    println!("bench inference: hand-written f32 forward (what actors run), 10,000 timed calls each, obs 39, act 10");
     for hidden in [8usize, 64] {
         for batch in [1usize, 8] {
-            let spec = PolicySpec {
-                obs_dim: 39,
-                act_dim: 10,
-                hidden,
-            };
-            let snap = PolicySnapshot {
-                params: PolicyParams::init(spec, 0.0, 1),
-                obs_norm: ObsNormalizer::new(39, 10.0),
-            };
+            let spec = PolicySpec { obs_dim: 39, act_dim: 10, hidden };
+            let snap =
+                PolicySnapshot { params: PolicyParams::init(spec, 0.0, 1), obs_norm: ObsNormalizer::new(39, 10.0) };
             let mut p = InferencePolicy::new(snap);
             let obs: Vec<f32> = (0..batch * 39).map(|i| (i as f32 * 0.1).sin()).collect();
             let (mut m, mut v) = (vec![0.0; batch * 10], vec![0.0; batch]);
@@ -173,9 +152,7 @@ async fn bench_ingest(a: &BenchArgs) -> anyhow::Result<()> {
     let mut tasks = Vec::new();
     let mut bytes_per_step = 0.0;
     for _ in 0..a.actors {
-        let mut client = TrainerClient::connect(url.clone())
-            .await?
-            .max_encoding_message_size(MAX_MESSAGE_BYTES);
+        let mut client = TrainerClient::connect(url.clone()).await?.max_encoding_message_size(MAX_MESSAGE_BYTES);
         let reg = client
             .register(proto::RegisterRequest {
                 spec: Some(proto::EnvSpec {
@@ -189,21 +166,13 @@ async fn bench_ingest(a: &BenchArgs) -> anyhow::Result<()> {
             })
             .await?
             .into_inner();
-        let batch = synthetic_batch(
-            reg.actor_id,
-            spec.hash(),
-            envs as usize,
-            t_steps as usize,
-            spec.obs_dim(),
-            spec.act_dim(),
-        );
+        let batch =
+            synthetic_batch(reg.actor_id, spec.hash(), envs as usize, t_steps as usize, spec.obs_dim(), spec.act_dim());
         bytes_per_step = batch.encoded_len() as f64 / f64::from(envs * t_steps);
         tasks.push(tokio::spawn(async move {
             let (tx, rx) = tokio::sync::mpsc::channel(4);
             let up = tokio::spawn(async move {
-                client
-                    .upload_trajectories(tokio_stream::wrappers::ReceiverStream::new(rx))
-                    .await
+                client.upload_trajectories(tokio_stream::wrappers::ReceiverStream::new(rx)).await
             });
             while Instant::now() < deadline {
                 if tx.send(batch.clone()).await.is_err() {
@@ -211,11 +180,7 @@ async fn bench_ingest(a: &BenchArgs) -> anyhow::Result<()> {
                 }
             }
             drop(tx);
-            up.await
-                .ok()
-                .and_then(|r| r.ok())
-                .map(|r| r.into_inner().steps_accepted)
-                .unwrap_or(0)
+            up.await.ok().and_then(|r| r.ok()).map(|r| r.into_inner().steps_accepted).unwrap_or(0)
         }));
     }
     let t0 = Instant::now();
@@ -227,11 +192,8 @@ async fn bench_ingest(a: &BenchArgs) -> anyhow::Result<()> {
     let _ = stop.send(());
     let _ = tokio::time::timeout(Duration::from_secs(2), server).await;
     drop(shared);
-    let drained = tokio::time::timeout(Duration::from_secs(2), drain)
-        .await
-        .ok()
-        .and_then(|r| r.ok())
-        .unwrap_or(accepted);
+    let drained =
+        tokio::time::timeout(Duration::from_secs(2), drain).await.ok().and_then(|r| r.ok()).unwrap_or(accepted);
     println!(
         "bench ingest: {} synthetic actors × {envs} envs × {t_steps} steps per batch, cart-pole dims (obs {}, act {}), loopback, validation on, {:.1} s",
         a.actors,
@@ -249,14 +211,7 @@ async fn bench_ingest(a: &BenchArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn synthetic_batch(
-    actor: u64,
-    hash: u64,
-    e: usize,
-    t: usize,
-    o: usize,
-    a: usize,
-) -> proto::TrajectoryBatch {
+fn synthetic_batch(actor: u64, hash: u64, e: usize, t: usize, o: usize, a: usize) -> proto::TrajectoryBatch {
     let n = t * e;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(actor);
     let mut draw = |k: usize| -> Vec<f32> { (0..k).map(|_| rng.random_range(-1.0..1.0)).collect() };
@@ -288,23 +243,14 @@ fn envs_alone(task: Task, k: usize, steps: usize) -> f64 {
     let cfg = Config::preset(task);
     let envs = (0..k).map(|_| make_env(task, &cfg.env)).collect();
     let mut r = pushback_actor::rollout::Rollouts::new(envs, Seed(1));
-    let spec = PolicySpec {
-        obs_dim: r.spec().obs_dim(),
-        act_dim: r.spec().act_dim(),
-        hidden: cfg.ppo.hidden as usize,
-    };
+    let spec = PolicySpec { obs_dim: r.spec().obs_dim(), act_dim: r.spec().act_dim(), hidden: cfg.ppo.hidden as usize };
     let mut p = InferencePolicy::new(PolicySnapshot {
         params: PolicyParams::init(spec, 0.0, 1),
         obs_norm: ObsNormalizer::new(spec.obs_dim, 10.0),
     });
     let t = Instant::now();
     let n_steps = steps / k;
-    let _ = r.collect(
-        &mut p,
-        n_steps,
-        pushback_common::ids::ActorId(1),
-        pushback_common::ids::PolicyVersion(0),
-    );
+    let _ = r.collect(&mut p, n_steps, pushback_common::ids::ActorId(1), pushback_common::ids::PolicyVersion(0));
     (n_steps * k) as f64 / t.elapsed().as_secs_f64()
 }
 
@@ -314,13 +260,8 @@ async fn bench_e2e(a: &BenchArgs) -> anyhow::Result<()> {
     local::actor_binary().context("the e2e bench starts real actor processes")?;
     let k = 8usize;
     let alone = tokio::task::spawn_blocking(move || envs_alone(Task::Cartpole, k, 200_000)).await?;
-    println!(
-        "bench e2e: task {}, {k} envs per actor, {} steps per run, RAYON_NUM_THREADS=1",
-        a.task, a.steps
-    );
-    println!(
-        "  envs alone (rollout loop with inference, no network), one core: {alone:.0} steps/s"
-    );
+    println!("bench e2e: task {}, {k} envs per actor, {} steps per run, RAYON_NUM_THREADS=1", a.task, a.steps);
+    println!("  envs alone (rollout loop with inference, no network), one core: {alone:.0} steps/s");
     for mode in [Mode::Sync, Mode::Async] {
         for actors in [1u32, 2] {
             let mut cfg = Config::preset(a.task);
@@ -347,7 +288,39 @@ async fn bench_e2e(a: &BenchArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Standing still with zero actions for `steps` control steps at physics step `dt`:
+/// (control steps/s, max torso tilt in degrees, fell).
+fn stand_probe(dt: f32, steps: usize) -> (f64, f64, bool) {
+    let mut cfg = Config::preset(Task::Stand);
+    cfg.env.nao.physics_dt = dt;
+    let mut env = pushback_common::env::stand::Stand::new(&cfg.env);
+    env.reset(Seed(1));
+    let mut max_tilt = 0.0f64;
+    let t = Instant::now();
+    let mut fell = false;
+    for _ in 0..steps {
+        let out = env.step(&[0.0; 4]);
+        max_tilt = max_tilt.max(f64::from(env.tilt().to_degrees()));
+        if out.end.is_some() {
+            fell = out.end != Some(pushback_common::env::EpisodeEnd::Truncated);
+            break;
+        }
+    }
+    (steps as f64 / t.elapsed().as_secs_f64(), max_tilt, fell)
+}
+
 fn bench_env(task: Task) -> anyhow::Result<()> {
+    if task == Task::Stand {
+        println!("bench env: stand, zero action, 1000 control steps per physics step (multibody joints):");
+        for dt in [0.002f32, 0.005, 0.01, 0.02] {
+            let (sps, tilt, fell) = stand_probe(dt, 1000);
+            println!(
+                "  physics step {:>4.1} ms: {sps:.0} control steps/s, max tilt {tilt:.2}°{}",
+                dt * 1000.0,
+                if fell { ", FELL" } else { "" }
+            );
+        }
+    }
     let cfg = Config::preset(task);
     let mut env = make_env(task, &cfg.env);
     let act_dim = env.spec().act_dim();
@@ -370,13 +343,7 @@ fn bench_env(task: Task) -> anyhow::Result<()> {
         }
     }
     let secs = t.elapsed().as_secs_f64();
-    println!(
-        "bench env: task {task}, one env, one thread, random actions, {steps} control steps ({episodes} resets)"
-    );
-    println!(
-        "  {:.0} control steps/s ({:.2} µs/step)",
-        steps as f64 / secs,
-        secs * 1e6 / steps as f64
-    );
+    println!("bench env: task {task}, one env, one thread, random actions, {steps} control steps ({episodes} resets)");
+    println!("  {:.0} control steps/s ({:.2} µs/step)", steps as f64 / secs, secs * 1e6 / steps as f64);
     Ok(())
 }

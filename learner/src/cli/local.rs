@@ -50,10 +50,7 @@ pub fn actor_binary() -> anyhow::Result<PathBuf> {
             return Ok(p);
         }
     }
-    bail!(
-        "cannot find the pushback-actor binary (looked beside {} and on PATH; set PUSHBACK_ACTOR_BIN)",
-        exe.display()
-    )
+    bail!("cannot find the pushback-actor binary (looked beside {} and on PATH; set PUSHBACK_ACTOR_BIN)", exe.display())
 }
 
 pub async fn run(a: LocalArgs) -> anyhow::Result<()> {
@@ -62,26 +59,16 @@ pub async fn run(a: LocalArgs) -> anyhow::Result<()> {
         (None, Some(dir)) => (dir.clone(), ResumePolicy::Refuse),
         (None, None) => {
             let task = a.config.task.map(|t| t.name()).unwrap_or("cartpole");
-            let secs = std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map(|d| d.as_secs())
-                .unwrap_or(0);
-            (
-                PathBuf::from(format!("runs/{task}-{secs}")),
-                ResumePolicy::Refuse,
-            )
+            let secs =
+                std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+            (PathBuf::from(format!("runs/{task}-{secs}")), ResumePolicy::Refuse)
         }
     };
     let saved = run_dir.join("config.toml");
     if resume == ResumePolicy::Require && !saved.exists() {
-        bail!(
-            "--resume {}: no config.toml there; is it a run directory?",
-            run_dir.display()
-        );
+        bail!("--resume {}: no config.toml there; is it a run directory?", run_dir.display());
     }
-    let mut cfg = a
-        .config
-        .resolve((resume == ResumePolicy::Require).then_some(saved.as_path()))?;
+    let mut cfg = a.config.resolve((resume == ResumePolicy::Require).then_some(saved.as_path()))?;
     if let Some(n) = a.actors {
         cfg.actors = n;
     }
@@ -95,11 +82,7 @@ pub async fn run(a: LocalArgs) -> anyhow::Result<()> {
     let m = out.status.last_update.clone().unwrap_or_default();
     println!(
         "{} at {} steps, policy version {}, mean episode length {:.1} (last {} episodes), run directory {}",
-        if out.interrupted {
-            "interrupted; checkpoint written"
-        } else {
-            "done"
-        },
+        if out.interrupted { "interrupted; checkpoint written" } else { "done" },
         out.status.timesteps,
         out.status.policy_version,
         m.episode_length_mean,
@@ -149,8 +132,7 @@ pub async fn train(
     }
     let mut children = Vec::new();
     for i in 0..cfg.actors {
-        let log = std::fs::File::create(run_dir.join(format!("actor-{i}.log")))
-            .context("creating actor log")?;
+        let log = std::fs::File::create(run_dir.join(format!("actor-{i}.log"))).context("creating actor log")?;
         let child = Command::new(&actor_bin)
             .args([
                 "--learner",
@@ -170,11 +152,7 @@ pub async fn train(
         children.push(child);
     }
 
-    let bar = if show_progress {
-        ProgressBar::new(cfg.total_timesteps)
-    } else {
-        ProgressBar::hidden()
-    };
+    let bar = if show_progress { ProgressBar::new(cfg.total_timesteps) } else { ProgressBar::hidden() };
     bar.set_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} steps · {per_sec} · ETA {eta} · {msg}")
             .expect("a valid template"),
@@ -212,21 +190,13 @@ pub async fn train(
     learner.stop().await?;
     let update_seconds = *update_total.lock().expect("update time lock");
     end_children(&mut children).await;
-    Ok(LocalOutcome {
-        interrupted,
-        status,
-        wall_seconds,
-        update_seconds,
-    })
+    Ok(LocalOutcome { interrupted, status, wall_seconds, update_seconds })
 }
 
 /// Gives children a moment to exit on their own (they stop on `training_done`), then kills.
 async fn end_children(children: &mut [Child]) {
     for c in children.iter_mut() {
-        if tokio::time::timeout(Duration::from_secs(3), c.wait())
-            .await
-            .is_err()
-        {
+        if tokio::time::timeout(Duration::from_secs(3), c.wait()).await.is_err() {
             let _ = c.kill().await;
         }
     }

@@ -36,20 +36,16 @@ impl ConfigArgs {
     pub fn resolve(&self, base: Option<&Path>) -> anyhow::Result<Config> {
         let mut cfg = match base {
             Some(p) => {
-                let text = std::fs::read_to_string(p)
-                    .with_context(|| format!("reading {}", p.display()))?;
-                Config::from_toml_layered(&text, Task::Cartpole)
-                    .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
+                let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+                Config::from_toml_layered(&text, Task::Cartpole).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
             }
             None => Config::preset(self.task.unwrap_or(Task::Cartpole)),
         };
         if let Some(p) = &self.config {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("reading config file {}", p.display()))?;
+            let text = std::fs::read_to_string(p).with_context(|| format!("reading config file {}", p.display()))?;
             let base_toml = cfg.to_toml();
             let mut merged: toml::Table = toml::from_str(&base_toml).expect("our own TOML parses");
-            let over: toml::Table =
-                toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+            let over: toml::Table = toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
             if let (Some(t), None) = (over.get("task"), self.task) {
                 // A file naming another task starts from that task's preset.
                 let task: Task = t
@@ -58,8 +54,7 @@ impl ConfigArgs {
                     .parse()
                     .map_err(|e: String| anyhow::anyhow!("{}: {e}", p.display()))?;
                 if task != cfg.task {
-                    merged = toml::from_str(&Config::preset(task).to_toml())
-                        .expect("our own TOML parses");
+                    merged = toml::from_str(&Config::preset(task).to_toml()).expect("our own TOML parses");
                 }
             }
             for (k, v) in over {

@@ -21,11 +21,8 @@ pub struct MonitorArgs {
 }
 
 pub fn metrics_json(m: &proto::UpdateMetrics) -> serde_json::Value {
-    let drops: serde_json::Map<String, serde_json::Value> = m
-        .dropped_batches
-        .iter()
-        .map(|d| (d.reason.clone(), json!(d.count)))
-        .collect();
+    let drops: serde_json::Map<String, serde_json::Value> =
+        m.dropped_batches.iter().map(|d| (d.reason.clone(), json!(d.count))).collect();
     json!({
         "iteration": m.iteration,
         "timesteps": m.timesteps,
@@ -96,10 +93,7 @@ fn draw(s: &proto::StatusSnapshot, m: Option<&proto::UpdateMetrics>) {
             ("explained var", format!("{:.3}", m.explained_variance)),
             (
                 "policy lag",
-                format!(
-                    "min {:.0} · mean {:.2} · max {:.0}",
-                    m.policy_lag_min, m.policy_lag_mean, m.policy_lag_max
-                ),
+                format!("min {:.0} · mean {:.2} · max {:.0}", m.policy_lag_min, m.policy_lag_mean, m.policy_lag_max),
             ),
             (
                 "dropped",
@@ -128,11 +122,7 @@ pub async fn run(a: MonitorArgs) -> anyhow::Result<()> {
     let mut client = MonitorClient::connect(a.learner.clone())
         .await
         .with_context(|| format!("cannot reach the learner at {}", a.learner))?;
-    let status = client
-        .status(proto::StatusRequest {})
-        .await
-        .context("status")?
-        .into_inner();
+    let status = client.status(proto::StatusRequest {}).await.context("status")?.into_inner();
     if a.json {
         println!("{}", status_json(&status));
     } else {
@@ -141,11 +131,7 @@ pub async fn run(a: MonitorArgs) -> anyhow::Result<()> {
     if a.once {
         return Ok(());
     }
-    let mut stream = client
-        .watch(proto::WatchRequest {})
-        .await
-        .context("watch")?
-        .into_inner();
+    let mut stream = client.watch(proto::WatchRequest {}).await.context("watch")?.into_inner();
     while let Some(m) = stream.message().await.context("the update stream broke")? {
         if a.json {
             println!("{}", metrics_json(&m));

@@ -30,12 +30,7 @@ impl Adam {
     }
 
     /// One step with step size `lr`; `grads[i]` belongs to `vars[i]` (None: no gradient).
-    pub fn step(
-        &mut self,
-        vars: &[(String, Var)],
-        grads: &[Option<Tensor>],
-        lr: f64,
-    ) -> Result<()> {
+    pub fn step(&mut self, vars: &[(String, Var)], grads: &[Option<Tensor>], lr: f64) -> Result<()> {
         self.t += 1;
         let t = self.t as i32;
         let (b1, b2) = (self.beta1 as f32, self.beta2 as f32);
@@ -52,11 +47,7 @@ impl Adam {
                 v[k] = b2 * v[k] + (1.0 - b2) * g[k] * g[k];
                 w[k] -= lr * (m[k] * c1) / ((v[k] * c2).sqrt() + eps);
             }
-            var.set(&Tensor::from_vec(
-                w,
-                var.as_tensor().shape(),
-                var.as_tensor().device(),
-            )?)?;
+            var.set(&Tensor::from_vec(w, var.as_tensor().shape(), var.as_tensor().device())?)?;
         }
         Ok(())
     }
@@ -71,11 +62,7 @@ impl Adam {
         Ok(())
     }
 
-    pub fn read_from(
-        &mut self,
-        vars: &[(String, Var)],
-        bag: &TensorBag,
-    ) -> std::result::Result<(), TensorError> {
+    pub fn read_from(&mut self, vars: &[(String, Var)], bag: &TensorBag) -> std::result::Result<(), TensorError> {
         for (i, (name, var)) in vars.iter().enumerate() {
             let shape = var.as_tensor().dims().to_vec();
             self.m[i] = bag.f32(&format!("adam.m.{name}"), &shape)?.to_vec();
@@ -100,16 +87,12 @@ mod tests {
         let g = Tensor::new(&[0.5f32, -3.0], &Device::Cpu).unwrap();
         adam.step(&vars, &[Some(g)], 0.1).unwrap();
         let w: Vec<f32> = var.as_tensor().to_vec1().unwrap();
-        assert!(
-            (w[0] - 0.9).abs() < 1e-5 && (w[1] + 1.9).abs() < 1e-5,
-            "{w:?}"
-        );
+        assert!((w[0] - 0.9).abs() < 1e-5 && (w[1] + 1.9).abs() < 1e-5, "{w:?}");
     }
 
     #[test]
     fn state_round_trips() {
-        let var =
-            Var::from_tensor(&Tensor::new(&[1.0f32, 2.0, 3.0], &Device::Cpu).unwrap()).unwrap();
+        let var = Var::from_tensor(&Tensor::new(&[1.0f32, 2.0, 3.0], &Device::Cpu).unwrap()).unwrap();
         let vars = vec![("w".to_string(), var)];
         let mut a = Adam::new(&vars, 1e-5).unwrap();
         let g = Tensor::new(&[0.1f32, 0.2, 0.3], &Device::Cpu).unwrap();

@@ -21,16 +21,8 @@ pub struct GaeInput<'a> {
 pub fn gae(input: &GaeInput<'_>, gamma: f64, lambda: f64) -> Vec<f32> {
     let n = input.rewards.len();
     let e = input.num_envs;
-    assert!(
-        e > 0 && n.is_multiple_of(e),
-        "GAE input length {n} is not a multiple of num_envs {e}"
-    );
-    for len in [
-        input.values.len(),
-        input.next_values.len(),
-        input.terminated.len(),
-        input.truncated.len(),
-    ] {
+    assert!(e > 0 && n.is_multiple_of(e), "GAE input length {n} is not a multiple of num_envs {e}");
+    for len in [input.values.len(), input.next_values.len(), input.terminated.len(), input.truncated.len()] {
         assert_eq!(len, n, "GAE inputs must all have T × E entries");
     }
     let mut adv = vec![0.0f32; n];
@@ -39,13 +31,8 @@ pub fn gae(input: &GaeInput<'_>, gamma: f64, lambda: f64) -> Vec<f32> {
         for (env, carry) in carry.iter_mut().enumerate() {
             let i = t * e + env;
             let not_term = if input.terminated[i] { 0.0 } else { 1.0 };
-            let not_done = if input.terminated[i] || input.truncated[i] {
-                0.0
-            } else {
-                1.0
-            };
-            let delta = f64::from(input.rewards[i])
-                + gamma * not_term * f64::from(input.next_values[i])
+            let not_done = if input.terminated[i] || input.truncated[i] { 0.0 } else { 1.0 };
+            let delta = f64::from(input.rewards[i]) + gamma * not_term * f64::from(input.next_values[i])
                 - f64::from(input.values[i]);
             *carry = delta + gamma * lambda * not_done * *carry;
             adv[i] = *carry as f32;
@@ -60,19 +47,9 @@ mod tests {
     use proptest::prelude::*;
 
     /// Explicit-sum oracle: A_t = Σ_{l≥0} (γλ)^l δ_{t+l}, summed until the episode ends.
-    fn oracle(
-        r: &[f64],
-        v: &[f64],
-        nv: &[f64],
-        term: &[bool],
-        trunc: &[bool],
-        g: f64,
-        l: f64,
-    ) -> Vec<f64> {
+    fn oracle(r: &[f64], v: &[f64], nv: &[f64], term: &[bool], trunc: &[bool], g: f64, l: f64) -> Vec<f64> {
         let n = r.len();
-        let delta: Vec<f64> = (0..n)
-            .map(|i| r[i] + g * if term[i] { 0.0 } else { nv[i] } - v[i])
-            .collect();
+        let delta: Vec<f64> = (0..n).map(|i| r[i] + g * if term[i] { 0.0 } else { nv[i] } - v[i]).collect();
         (0..n)
             .map(|t| {
                 let mut sum = 0.0;
@@ -155,52 +132,25 @@ mod tests {
         // Step 1 terminates: A_1 = 1 − 0.5 = 0.5; A_0 = (1 + 0.45 − 0.5) + 0.9·0.5 = 1.4.
         let (term, trunc) = input(&[false, true, false], &[false, false, false]);
         let a = gae(
-            &GaeInput {
-                rewards: &r,
-                values: &v,
-                next_values: &nv,
-                terminated: term,
-                truncated: trunc,
-                num_envs: 1,
-            },
+            &GaeInput { rewards: &r, values: &v, next_values: &nv, terminated: term, truncated: trunc, num_envs: 1 },
             0.9,
             1.0,
         );
-        assert!(
-            (a[1] - 0.5).abs() < 1e-6 && (a[0] - 1.4).abs() < 1e-6,
-            "{a:?}"
-        );
+        assert!((a[1] - 0.5).abs() < 1e-6 && (a[0] - 1.4).abs() < 1e-6, "{a:?}");
         // Step 1 truncates instead: it bootstraps, A_1 = 1 + 0.45 − 0.5 = 0.95, still no flow from step 2.
         let (term, trunc) = input(&[false, false, false], &[false, true, false]);
         let a = gae(
-            &GaeInput {
-                rewards: &r,
-                values: &v,
-                next_values: &nv,
-                terminated: term,
-                truncated: trunc,
-                num_envs: 1,
-            },
+            &GaeInput { rewards: &r, values: &v, next_values: &nv, terminated: term, truncated: trunc, num_envs: 1 },
             0.9,
             1.0,
         );
-        assert!(
-            (a[1] - 0.95).abs() < 1e-6 && (a[0] - (0.95 + 0.9 * 0.95)).abs() < 1e-6,
-            "{a:?}"
-        );
+        assert!((a[1] - 0.95).abs() < 1e-6 && (a[0] - (0.95 + 0.9 * 0.95)).abs() < 1e-6, "{a:?}");
         // Two envs interleaved do not mix.
         let r2 = [1.0, 0.0, 1.0, 0.0];
         let z = [0.0; 4];
         let f = [false; 4];
         let a = gae(
-            &GaeInput {
-                rewards: &r2,
-                values: &z,
-                next_values: &z,
-                terminated: &f,
-                truncated: &f,
-                num_envs: 2,
-            },
+            &GaeInput { rewards: &r2, values: &z, next_values: &z, terminated: &f, truncated: &f, num_envs: 2 },
             0.5,
             1.0,
         );

@@ -38,38 +38,23 @@ pub fn ppo_loss(x: &LossInput<'_>, c: LossCoefs) -> Result<LossParts> {
     let log_ratio = x.new_log_prob.sub(x.old_log_prob)?;
     let ratio = log_ratio.exp()?;
     let unclipped = x.advantages.neg()?.mul(&ratio)?;
-    let clipped = x
-        .advantages
-        .neg()?
-        .mul(&ratio.clamp(1.0 - c.clip_coef, 1.0 + c.clip_coef)?)?;
+    let clipped = x.advantages.neg()?.mul(&ratio.clamp(1.0 - c.clip_coef, 1.0 + c.clip_coef)?)?;
     let pg = unclipped.maximum(&clipped)?.mean_all()?;
 
     let v_err = x.new_value.sub(x.returns)?.sqr()?;
     let v_loss = if c.clip_vloss {
-        let delta = x
-            .new_value
-            .sub(x.old_value)?
-            .clamp(-c.clip_coef, c.clip_coef)?;
+        let delta = x.new_value.sub(x.old_value)?.clamp(-c.clip_coef, c.clip_coef)?;
         let v_clipped = x.old_value.add(&delta)?;
-        v_err
-            .maximum(&v_clipped.sub(x.returns)?.sqr()?)?
-            .mean_all()?
-            .affine(0.5, 0.0)?
+        v_err.maximum(&v_clipped.sub(x.returns)?.sqr()?)?.mean_all()?.affine(0.5, 0.0)?
     } else {
         v_err.mean_all()?.affine(0.5, 0.0)?
     };
-    let total = pg
-        .add(&v_loss.affine(c.vf_coef, 0.0)?)?
-        .sub(&x.entropy.affine(c.ent_coef, 0.0)?)?;
+    let total = pg.add(&v_loss.affine(c.vf_coef, 0.0)?)?.sub(&x.entropy.affine(c.ent_coef, 0.0)?)?;
 
     // Diagnostics without gradients: k3 KL estimator (Schulman's "approximating KL"), clip share.
     let lr = log_ratio.detach();
     let r = ratio.detach();
-    let approx_kl = r
-        .affine(1.0, -1.0)?
-        .sub(&lr)?
-        .mean_all()?
-        .to_scalar::<f32>()?;
+    let approx_kl = r.affine(1.0, -1.0)?.sub(&lr)?.mean_all()?.to_scalar::<f32>()?;
     let clip_fraction = r
         .affine(1.0, -1.0)?
         .abs()?
@@ -98,12 +83,7 @@ mod tests {
     }
 
     fn coefs(clip: f64) -> LossCoefs {
-        LossCoefs {
-            clip_coef: clip,
-            clip_vloss: true,
-            vf_coef: 0.5,
-            ent_coef: 0.0,
-        }
+        LossCoefs { clip_coef: clip, clip_vloss: true, vf_coef: 0.5, ent_coef: 0.0 }
     }
 
     proptest! {
@@ -171,10 +151,6 @@ mod tests {
             coefs(0.2),
         )
         .unwrap();
-        assert!(
-            (p.value_loss - 0.5 * 2.8f64.powi(2)).abs() < 1e-4,
-            "{}",
-            p.value_loss
-        );
+        assert!((p.value_loss - 0.5 * 2.8f64.powi(2)).abs() < 1e-4, "{}", p.value_loss);
     }
 }

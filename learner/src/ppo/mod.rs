@@ -12,9 +12,7 @@ use candle_nn::VarBuilder;
 use gae::{GaeInput, gae};
 use loss::{LossCoefs, LossInput, ppo_loss};
 use pushback_common::config::PpoConfig;
-use pushback_common::policy::{
-    ActorCritic, ObsNormalizer, PolicyParams, PolicySnapshot, PolicySpec,
-};
+use pushback_common::policy::{ActorCritic, ObsNormalizer, PolicyParams, PolicySnapshot, PolicySpec};
 use pushback_common::tensors::{TensorBag, TensorError};
 use pushback_common::wire::Batch;
 use rand::SeedableRng;
@@ -77,34 +75,18 @@ impl Ppo {
         Self::from_params(&params, obs_norm, cfg)
     }
 
-    fn from_params(
-        params: &PolicyParams,
-        obs_norm: ObsNormalizer,
-        cfg: PpoConfig,
-    ) -> CandleResult<Self> {
+    fn from_params(params: &PolicyParams, obs_norm: ObsNormalizer, cfg: PpoConfig) -> CandleResult<Self> {
         let dev = Device::Cpu;
         let mut vars = Vec::new();
         let mut map = std::collections::HashMap::new();
         for (name, shape) in PolicyParams::shapes(params.spec) {
-            let var = Var::from_tensor(&Tensor::from_slice(
-                params.get(&name),
-                shape.as_slice(),
-                &dev,
-            )?)?;
+            let var = Var::from_tensor(&Tensor::from_slice(params.get(&name), shape.as_slice(), &dev)?)?;
             map.insert(name.clone(), var.as_tensor().clone());
             vars.push((name, var));
         }
         let net = ActorCritic::new(params.spec, VarBuilder::from_tensors(map, DType::F32, &dev))?;
         let adam = Adam::new(&vars, cfg.adam_eps)?;
-        Ok(Ppo {
-            cfg,
-            spec: params.spec,
-            vars,
-            net,
-            adam,
-            obs_norm,
-            dev,
-        })
+        Ok(Ppo { cfg, spec: params.spec, vars, net, adam, obs_norm, dev })
     }
 
     /// Current weights and normalisation, as broadcast to actors.
@@ -117,13 +99,7 @@ impl Ppo {
                 var.as_tensor().flatten_all()?.to_vec1()?,
             );
         }
-        Ok(PolicySnapshot {
-            params: PolicyParams {
-                spec: self.spec,
-                tensors,
-            },
-            obs_norm: self.obs_norm.clone(),
-        })
+        Ok(PolicySnapshot { params: PolicyParams { spec: self.spec, tensors }, obs_norm: self.obs_norm.clone() })
     }
 
     /// Everything a resume needs: weights, Adam moments and step, normalisation statistics.
@@ -139,8 +115,7 @@ impl Ppo {
     pub fn from_state(bag: &TensorBag, cfg: PpoConfig) -> Result<Self, TensorError> {
         let params = PolicyParams::from_bag(bag)?;
         let obs_norm = ObsNormalizer::read_from(bag, params.spec.obs_dim)?;
-        let mut ppo = Self::from_params(&params, obs_norm, cfg)
-            .map_err(|e| TensorError::Format(e.to_string()))?;
+        let mut ppo = Self::from_params(&params, obs_norm, cfg).map_err(|e| TensorError::Format(e.to_string()))?;
         ppo.adam.read_from(&ppo.vars, bag)?;
         Ok(ppo)
     }
@@ -152,11 +127,7 @@ impl Ppo {
     fn normalized(&self, raw: &[f32]) -> CandleResult<Tensor> {
         let mut out = vec![0.0f32; raw.len()];
         self.obs_norm.normalize(raw, &mut out);
-        Tensor::from_vec(
-            out,
-            (raw.len() / self.spec.obs_dim, self.spec.obs_dim),
-            &self.dev,
-        )
+        Tensor::from_vec(out, (raw.len() / self.spec.obs_dim, self.spec.obs_dim), &self.dev)
     }
 
     /// Values of raw observations under the current network and normalisation.
@@ -207,8 +178,7 @@ impl Ppo {
                 self.cfg.gamma,
                 self.cfg.gae_lambda,
             );
-            r.returns
-                .extend(adv.iter().zip(&b.values).map(|(a, v)| a + v));
+            r.returns.extend(adv.iter().zip(&b.values).map(|(a, v)| a + v));
             r.advantages.extend(adv);
             r.observations.extend_from_slice(&b.observations);
             r.actions.extend_from_slice(&b.actions);
@@ -228,10 +198,8 @@ impl Ppo {
     /// `seed` fixes the shuffles.
     pub fn update(&mut self, r: &Rollout, lr: f64, seed: u64) -> CandleResult<UpdateStats> {
         let n = r.len();
-        let mut stats = UpdateStats {
-            explained_variance: explained_variance(&r.old_values, &r.returns),
-            ..Default::default()
-        };
+        let mut stats =
+            UpdateStats { explained_variance: explained_variance(&r.old_values, &r.returns), ..Default::default() };
         if n == 0 {
             return Ok(stats);
         }
@@ -288,11 +256,8 @@ impl Ppo {
                     coefs,
                 )?;
                 let grads = parts.total.backward()?;
-                let mut gs: Vec<Option<Tensor>> = self
-                    .vars
-                    .iter()
-                    .map(|(_, v)| grads.get(v.as_tensor()).cloned())
-                    .collect();
+                let mut gs: Vec<Option<Tensor>> =
+                    self.vars.iter().map(|(_, v)| grads.get(v.as_tensor()).cloned()).collect();
                 let mut sq = 0.0f64;
                 for g in gs.iter().flatten() {
                     sq += f64::from(g.sqr()?.sum_all()?.to_scalar::<f32>()?);
@@ -368,18 +333,12 @@ mod tests {
             n_steps: t,
             obs_dim: spec.obs_dim,
             act_dim: spec.act_dim,
-            observations: (0..n * spec.obs_dim)
-                .map(|i| (i as f32 * 0.37).sin())
-                .collect(),
-            actions: (0..n * spec.act_dim)
-                .map(|i| (i as f32 * 0.11).cos())
-                .collect(),
+            observations: (0..n * spec.obs_dim).map(|i| (i as f32 * 0.37).sin()).collect(),
+            actions: (0..n * spec.act_dim).map(|i| (i as f32 * 0.11).cos()).collect(),
             log_probs: vec![-1.0; n],
             values: vec![0.0; n],
             // Reward = first observation: a learnable target for the value function.
-            rewards: (0..n)
-                .map(|i| (i as f32 * spec.obs_dim as f32 * 0.37).sin())
-                .collect(),
+            rewards: (0..n).map(|i| (i as f32 * spec.obs_dim as f32 * 0.37).sin()).collect(),
             terminated: vec![false; n],
             truncated,
             final_observations: vec![0.1; e * spec.obs_dim],
@@ -391,17 +350,8 @@ mod tests {
 
     #[test]
     fn update_is_deterministic_and_reduces_value_loss() {
-        let spec = PolicySpec {
-            obs_dim: 4,
-            act_dim: 2,
-            hidden: 16,
-        };
-        let cfg = PpoConfig {
-            num_minibatches: 4,
-            update_epochs: 4,
-            gamma: 0.0,
-            ..PpoConfig::default()
-        };
+        let spec = PolicySpec { obs_dim: 4, act_dim: 2, hidden: 16 };
+        let cfg = PpoConfig { num_minibatches: 4, update_epochs: 4, gamma: 0.0, ..PpoConfig::default() };
         let b = toy_batch(spec, 32, 4);
         let run = || {
             let mut p = Ppo::new(spec, cfg.clone(), 7).unwrap();
@@ -414,29 +364,18 @@ mod tests {
         };
         let a = run();
         assert_eq!(a, run(), "same seed, same losses");
-        assert!(
-            a[4] < a[0],
-            "value loss should fall on a fixed target: {a:?}"
-        );
+        assert!(a[4] < a[0], "value loss should fall on a fixed target: {a:?}");
     }
 
     #[test]
     fn state_round_trip_preserves_weights_and_adam() {
-        let spec = PolicySpec {
-            obs_dim: 4,
-            act_dim: 2,
-            hidden: 8,
-        };
+        let spec = PolicySpec { obs_dim: 4, act_dim: 2, hidden: 8 };
         let mut p = Ppo::new(spec, PpoConfig::default(), 1).unwrap();
         let r = p.prepare(&[toy_batch(spec, 8, 2)]).unwrap();
         p.update(&r, 1e-3, 0).unwrap();
         p.update_obs_norm(&r.observations);
         let bag = p.state().unwrap();
-        let q = Ppo::from_state(
-            &TensorBag::from_bytes(&bag.to_bytes()).unwrap(),
-            PpoConfig::default(),
-        )
-        .unwrap();
+        let q = Ppo::from_state(&TensorBag::from_bytes(&bag.to_bytes()).unwrap(), PpoConfig::default()).unwrap();
         assert_eq!(q.state().unwrap(), bag);
         assert_eq!(q.adam_steps(), p.adam_steps());
     }

@@ -1,0 +1,417 @@
+//! The `stand` task: the NAO in its standing pose. Actions are the ankle strategy's four
+//! residuals (left ankle pitch and roll, right ankle pitch and roll), θ = θ_stand + a · scale.
+//! Reward 1 per control step alive (the paper's eq. 2 with R_factor 1); the episode terminates
+//! at a fall and truncates at `time_limit_steps`.
+
+use super::nao::{self, Nao, joint_index};
+use super::sensors::{self, FootAccum, SensorInput};
+use super::{Env, EpisodeEnd, StepOutcome};
+use crate::config::{EnvConfig, NaoConfig, StandConfig};
+use crate::ids::Seed;
+use crate::spec::EnvSpec;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use rapier3d::prelude::*;
+
+const DYNAMICS_VERSION: u32 = 1;
+const ACTION_JOINTS: [&str; 4] = ["l_ankle_pitch", "l_ankle_roll", "r_ankle_pitch", "r_ankle_roll"];
+
+pub struct Stand {
+    cfg: NaoConfig,
+    task: StandConfig,
+    spec: EnvSpec,
+    pub robot: Nao,
+    pose: [f32; 22],
+    rng: ChaCha8Rng,
+    feet: [FootAccum; 2],
+    prev_vel: Vector,
+    obs: Vec<f32>,
+    steps: u32,
+    action_idx: [usize; 4],
+}
+
+impl Stand {
+    pub fn new(env: &EnvConfig) -> Self {
+        let spec = EnvSpec {
+            task: "stand".into(),
+            obs_names: sensors::obs_names(),
+            action_names: ACTION_JOINTS.map(String::from).to_vec(),
+            env_config_toml: env.canonical_toml(),
+            dynamics_version: DYNAMICS_VERSION,
+        };
+        let pose = nao::standing_pose();
+        let mut s = Stand {
+            robot: Nao::new(&env.nao, &pose),
+            cfg: env.nao.clone(),
+            task: env.stand.clone(),
+            spec,
+            pose,
+            rng: ChaCha8Rng::seed_from_u64(0),
+            feet: [FootAccum::default(); 2],
+            prev_vel: Vector::ZERO,
+            obs: vec![0.0; sensors::OBS_DIM],
+            steps: 0,
+            action_idx: ACTION_JOINTS.map(joint_index),
+        };
+        s.reset(Seed(0));
+        s
+    }
+
+    fn refresh_obs(&mut self) {
+        let noise_on = self.cfg.sensor_noise > 0.0;
+        let scale = self.cfg.sensor_noise;
+        let rng = &mut self.rng;
+        let mut draw = |_k: usize| -> f32 {
+            let z: f32 = StandardNormal.sample(rng);
+            z * scale
+        };
+        let input = SensorInput {
+            feet: self.feet,
+            prev_torso_vel: self.prev_vel,
+            control_dt: self.cfg.control_dt,
+            noise: if noise_on { Some(&mut draw) } else { None },
+        };
+        sensors::observe(&self.robot, input, &mut self.obs);
+    }
+
+    /// Torso tilt from vertical, radians.
+    pub fn tilt(&self) -> f32 {
+        let up = self.robot.world.bodies[self.robot.bodies[nao::TORSO]].rotation() * Vector::Z;
+        up.z.clamp(-1.0, 1.0).acos()
+    }
+
+    fn fallen(&self) -> bool {
+        let z = self.robot.world.bodies[self.robot.bodies[nao::TORSO]].translation().z;
+        z < self.cfg.fall_height || self.tilt() > self.cfg.fall_tilt_deg.to_radians()
+    }
+}
+
+impl Env for Stand {
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    fn reset(&mut self, seed: Seed) {
+        self.rng = ChaCha8Rng::seed_from_u64(seed.0);
+        let r = self.cfg.reset_noise_deg.to_radians();
+        let mut pose = nao::standing_pose();
+        if r > 0.0 {
+            for p in pose.iter_mut() {
+                *p += self.rng.random_range(-r..=r);
+            }
+        }
+        self.pose = nao::standing_pose();
+        self.robot = Nao::new(&self.cfg, &pose);
+        self.feet = [FootAccum::default(); 2];
+        self.prev_vel = Vector::ZERO;
+        self.steps = 0;
+        self.refresh_obs();
+    }
+
+    fn step(&mut self, action: &[f32]) -> StepOutcome {
+        let mut goal = self.pose;
+        for (i, &k) in self.action_idx.iter().enumerate() {
+            let a = action.get(i).copied().unwrap_or(0.0);
+            let a = if a.is_finite() { a.clamp(-1.0, 1.0) } else { 0.0 };
+            goal[k] += a * self.task.action_scale;
+        }
+        self.prev_vel = self.robot.world.bodies[self.robot.bodies[nao::TORSO]].linvel();
+        let substeps = (self.cfg.control_dt / self.cfg.physics_dt).round().max(1.0) as usize;
+        let max_speed = self.cfg.max_joint_speed_deg.to_radians();
+        self.feet = [FootAccum::default(); 2];
+        for _ in 0..substeps {
+            self.robot.command(&goal, max_speed, self.cfg.physics_dt);
+            self.robot.world.step();
+            sensors::accumulate_foot(&self.robot, nao::L_FOOT, &mut self.feet[0]);
+            sensors::accumulate_foot(&self.robot, nao::R_FOOT, &mut self.feet[1]);
+        }
+        self.steps += 1;
+        self.refresh_obs();
+        let end = if self.obs.iter().any(|v| !v.is_finite()) {
+            Some(EpisodeEnd::NonFinite)
+        } else if self.fallen() {
+            Some(EpisodeEnd::Terminated)
+        } else if self.steps >= self.task.time_limit_steps {
+            Some(EpisodeEnd::Truncated)
+        } else {
+            None
+        };
+        StepOutcome { reward: if end == Some(EpisodeEnd::Terminated) { 0.0 } else { 1.0 }, end }
+    }
+
+    fn observe(&self, out: &mut [f32]) {
+        out.copy_from_slice(&self.obs);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::nao::{BODIES, JOINTS, L_FOOT, R_FOOT, SOLE_CENTRE_X, SOLE_HALF, TORSO};
+
+    fn env() -> Stand {
+        Stand::new(&EnvConfig::default())
+    }
+
+    fn foot_xy(e: &Stand, foot: usize) -> (f32, f32) {
+        let t = e.robot.world.bodies[e.robot.bodies[foot]].translation();
+        (t.x, t.y)
+    }
+
+    #[test]
+    fn stands_for_a_minute_without_falling_tilting_or_sliding() {
+        let mut e = env();
+        e.reset(Seed(1));
+        let feet0 = [foot_xy(&e, L_FOOT), foot_xy(&e, R_FOOT)];
+        let mut max_tilt = 0.0f32;
+        for t in 0..3000 {
+            let out = e.step(&[0.0; 4]);
+            max_tilt = max_tilt.max(e.tilt());
+            if t < 2999 {
+                assert_eq!(out.end, None, "ended at step {t}");
+            } else {
+                assert_eq!(out.end, Some(EpisodeEnd::Truncated), "the time limit truncates at 3000");
+            }
+        }
+        assert!(max_tilt.to_degrees() < 5.0, "max tilt {}°", max_tilt.to_degrees());
+        for (f, (x0, y0)) in [L_FOOT, R_FOOT].into_iter().zip(feet0) {
+            let (x, y) = foot_xy(&e, f);
+            let slide = ((x - x0).powi(2) + (y - y0).powi(2)).sqrt();
+            assert!(slide < 0.01, "foot {} slid {slide} m", BODIES[f].name);
+        }
+    }
+
+    /// Forward kinematics of the model tables alone (no rapier), from the torso's actual pose
+    /// and the joint angles: the oracle for the CoM height.
+    fn kinematic_com(torso: &Pose, angles: &[f32; 22]) -> Vector {
+        let mut pose = [*torso; 23];
+        for (k, j) in JOINTS.iter().enumerate() {
+            let axis = [Vector::X, Vector::Y, Vector::Z][j.axis];
+            let parent = pose[j.parent];
+            let anchor = Vector::new(j.anchor[0], j.anchor[1], j.anchor[2]);
+            let rot = parent.rotation * Rotation::from_axis_angle(axis, angles[k]);
+            pose[j.child] = Pose::from_parts(parent * anchor, rot);
+        }
+        let mut acc = Vector::ZERO;
+        let mut m = 0.0;
+        for (b, p) in BODIES.iter().zip(&pose) {
+            acc += (*p * Vector::new(b.com[0], b.com[1], b.com[2])) * b.mass;
+            m += b.mass;
+        }
+        acc / m
+    }
+
+    #[test]
+    fn sensors_read_true_values_while_standing_still() {
+        let mut e = env();
+        e.reset(Seed(2));
+        for _ in 0..200 {
+            e.step(&[0.0; 4]);
+        }
+        let mut o = vec![0.0; 39];
+        e.observe(&mut o);
+        let gyro = Vector::new(o[0], o[1], o[2]);
+        assert!(gyro.length() < 0.02, "gyro {gyro:?}");
+        let acc = Vector::new(o[3], o[4], o[5]);
+        assert!((acc - Vector::new(0.0, 0.0, 9.81)).length() < 0.3, "accelerometer {acc:?}");
+        let mg = e.robot.mass * 9.81;
+        // Foot frames are level when standing, so the vertical force is the z component.
+        let fz = o[11] + o[17];
+        assert!((fz - mg).abs() < 0.05 * mg, "feet carry {fz} N of {mg} N");
+        for base in [6, 12] {
+            let (x, y) = (o[base], o[base + 1]);
+            assert!(
+                (x - SOLE_CENTRE_X).abs() <= SOLE_HALF[0] && y.abs() <= SOLE_HALF[1],
+                "CoP ({x}, {y}) outside the sole"
+            );
+            assert!((o[base + 2] + nao::FOOT_HEIGHT).abs() < 0.005, "CoP z {} is not on the sole", o[base + 2]);
+        }
+        let torso = *e.robot.world.bodies[e.robot.bodies[TORSO]].position();
+        let want = kinematic_com(&torso, &e.robot.joint_angles());
+        assert!((o[38] - want.z).abs() < 0.01, "CoM height {} vs kinematics {}", o[38], want.z);
+    }
+
+    #[test]
+    fn accelerometer_turns_with_the_torso() {
+        let mut e = env();
+        e.reset(Seed(3));
+        // Lean the torso forward by flexing both hips; let it settle.
+        let mut goal = nao::standing_pose();
+        for name in ["l_hip_pitch", "r_hip_pitch"] {
+            goal[joint_index(name)] = -0.35;
+        }
+        e.pose = goal;
+        for _ in 0..150 {
+            assert_eq!(e.step(&[0.0; 4]).end, None);
+        }
+        let mut o = vec![0.0; 39];
+        e.observe(&mut o);
+        let acc = Vector::new(o[3], o[4], o[5]).normalize();
+        let reading = acc.z.clamp(-1.0, 1.0).acos().to_degrees();
+        let actual = e.tilt().to_degrees();
+        assert!(actual > 10.0, "the torso should lean (tilt {actual}°)");
+        assert!((reading - actual).abs() < 2.0, "accelerometer says {reading}°, torso is at {actual}°");
+    }
+
+    #[test]
+    fn joint_limits_hold_and_steps_do_not_overshoot() {
+        let mut e = env();
+        e.reset(Seed(4));
+        // Arms and head commanded far outside their ranges.
+        let mut goal = nao::standing_pose();
+        for (k, j) in JOINTS.iter().enumerate() {
+            if !j.leg {
+                goal[k] = if k % 2 == 0 { 10.0 } else { -10.0 };
+            }
+        }
+        e.pose = goal;
+        let tol = 2f32.to_radians();
+        for _ in 0..200 {
+            e.step(&[0.0; 4]);
+            for (k, a) in e.robot.joint_angles().iter().enumerate() {
+                let j = &JOINTS[k];
+                assert!(
+                    *a >= j.min_deg.to_radians() - tol && *a <= j.max_deg.to_radians() + tol,
+                    "{} at {a} rad",
+                    j.name
+                );
+            }
+        }
+        // A +1 rad step on the left shoulder roll (0.15 → 1.15 rad, range max 1.326 rad).
+        e.reset(Seed(4));
+        let k = joint_index("l_shoulder_roll");
+        let mut goal = nao::standing_pose();
+        goal[k] += 1.0;
+        e.pose = goal;
+        let mut peak = f32::MIN;
+        for _ in 0..100 {
+            e.step(&[0.0; 4]);
+            peak = peak.max(e.robot.joint_angles()[k]);
+        }
+        let settled = e.robot.joint_angles()[k];
+        assert!(peak <= JOINTS[k].max_deg.to_radians() + tol, "overshot the limit: {peak}");
+        assert!((settled - goal[k]).abs() < 0.05, "settled at {settled}, target {}", goal[k]);
+    }
+
+    #[test]
+    fn a_hard_shove_is_a_fall_detected_soon_after_the_torso_lands() {
+        let mut e = env();
+        e.reset(Seed(5));
+        let torso = e.robot.bodies[TORSO];
+        // 40 N on the torso for 0.1 s: 4 N·s, far more than the ankles can resist.
+        e.robot.world.bodies[torso].add_force(Vector::new(40.0, 0.0, 0.0), true);
+        let mut touched = None;
+        for t in 0..300 {
+            if t == 5 {
+                e.robot.world.bodies[torso].reset_forces(true);
+            }
+            let out = e.step(&[0.0; 4]);
+            let low = e.robot.world.bodies[torso].translation().z < 0.12;
+            if low && touched.is_none() {
+                touched = Some(t);
+            }
+            if out.end == Some(EpisodeEnd::Terminated) {
+                let t0 = touched.unwrap_or(t);
+                assert!(t <= t0 + 10, "fall flagged at {t}, torso down at {t0}");
+                return;
+            }
+        }
+        panic!("a 4 N·s shove did not topple the robot");
+    }
+
+    #[test]
+    fn random_targets_never_emit_non_finite_observations() {
+        let mut e = env();
+        e.reset(Seed(6));
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut o = vec![0.0; 39];
+        let steps: usize =
+            std::env::var("PUSHBACK_RANDOM_TARGET_STEPS").ok().and_then(|v| v.parse().ok()).unwrap_or(200_000);
+        let mut episodes = 0;
+        for t in 0..steps {
+            if t % 25 == 0 {
+                for (k, j) in JOINTS.iter().enumerate() {
+                    e.pose[k] = rng.random_range(j.min_deg.to_radians()..=j.max_deg.to_radians());
+                }
+            }
+            let out = e.step(&[rng.random_range(-1.0..=1.0), rng.random_range(-1.0..=1.0), 0.0, 0.0]);
+            e.observe(&mut o);
+            assert!(out.end == Some(EpisodeEnd::NonFinite) || o.iter().all(|v| v.is_finite()), "step {t}: {o:?}");
+            assert_ne!(out.end, Some(EpisodeEnd::NonFinite), "physics went non-finite at step {t}");
+            if out.end.is_some() {
+                episodes += 1;
+                e.reset(Seed(100 + t as u64));
+            }
+        }
+        assert!(episodes > 0, "random targets should topple the robot now and then");
+    }
+
+    /// Hash of the observation bits every 10 steps over 300 steps of a fixed action pattern.
+    fn checkpoints(seed: u64) -> Vec<u64> {
+        let mut e = env();
+        e.reset(Seed(seed));
+        let mut o = vec![0.0; 39];
+        let mut h = crate::spec::Fnv1a::default();
+        let mut marks = Vec::new();
+        for t in 0..300 {
+            let a = [(t as f32 * 0.05).sin(), 0.3, -0.2, (t as f32 * 0.03).cos()];
+            e.step(&a);
+            e.observe(&mut o);
+            for v in &o {
+                h.write(&v.to_bits().to_le_bytes());
+            }
+            if t % 10 == 9 {
+                marks.push(h.0);
+            }
+        }
+        marks
+    }
+
+    /// The committed trace. Re-bless deliberately with `PUSHBACK_BLESS=1` after a change that
+    /// is meant to alter the dynamics (and bump `DYNAMICS_VERSION`).
+    #[test]
+    fn observation_trace_matches_the_golden_file() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("golden/stand_seed9.txt");
+        let got = checkpoints(9);
+        let text: String = got.iter().enumerate().map(|(i, h)| format!("{} {h:016x}\n", (i + 1) * 10)).collect();
+        if std::env::var_os("PUSHBACK_BLESS").is_some() {
+            std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+            std::fs::write(&path, text).unwrap();
+            return;
+        }
+        let want = std::fs::read_to_string(&path).expect("golden/stand_seed9.txt (bless with PUSHBACK_BLESS=1)");
+        for (g, w) in text.lines().zip(want.lines()) {
+            assert_eq!(g, w, "the stand trace diverges from the golden file first at the step named on the left");
+        }
+        assert_eq!(text.lines().count(), want.lines().count());
+    }
+
+    #[test]
+    fn same_seed_gives_bit_identical_observations() {
+        let trace = |seed| {
+            let mut e = env();
+            e.reset(Seed(seed));
+            let mut o = vec![0.0; 39];
+            let mut h = crate::spec::Fnv1a::default();
+            let mut bits = Vec::new();
+            for t in 0..300 {
+                let a = [(t as f32 * 0.05).sin(), 0.3, -0.2, (t as f32 * 0.03).cos()];
+                e.step(&a);
+                e.observe(&mut o);
+                for v in &o {
+                    h.write(&v.to_bits().to_le_bytes());
+                }
+                bits.push(o.iter().map(|v| v.to_bits()).collect::<Vec<_>>());
+            }
+            (h.0, bits)
+        };
+        let (a, ta) = trace(9);
+        let (b, tb) = trace(9);
+        if a != b {
+            let first = ta.iter().zip(&tb).position(|(x, y)| x != y);
+            panic!("runs diverge first at step {first:?}");
+        }
+        assert_ne!(a, trace(10).0, "another seed gives another trace");
+    }
+}
