@@ -190,6 +190,58 @@ impl Default for NaoConfig {
     }
 }
 
+/// Where the ball comes from (see `env::pusher`; α is the ball velocity's angle to the walking
+/// direction, counter-clockwise).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PushDirection {
+    /// α = 0°: from behind, pushing forward.
+    Back,
+    /// α = 180°: from the front, pushing backward.
+    Front,
+    /// α = +90°: from the right, pushing left.
+    Right,
+    /// α = −90°: from the left, pushing right.
+    Left,
+    /// α drawn uniformly from [−90°, 90°] after each hit (seeded).
+    Uniform,
+}
+
+/// The ball pusher.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PushConfig {
+    pub enabled: bool,
+    /// kg (the RoboCup soccer ball is 0.026).
+    pub ball_mass: f32,
+    /// m (the soccer ball is 0.042).
+    pub ball_radius: f32,
+    /// ‖v_ball‖, m/s.
+    pub speed: f32,
+    /// R_collision: start distance from the CoM, m.
+    pub distance: f32,
+    /// Control steps the ball waits parked between pushes.
+    pub wait_steps: u32,
+    pub direction: PushDirection,
+    /// Ball restitution (bounciness), 0–1.
+    pub restitution: f32,
+}
+
+impl Default for PushConfig {
+    fn default() -> Self {
+        PushConfig {
+            enabled: false,
+            ball_mass: 0.026,
+            ball_radius: 0.042,
+            speed: 20.0,
+            distance: 1.0,
+            wait_steps: 100,
+            direction: PushDirection::Back,
+            restitution: 0.8,
+        }
+    }
+}
+
 /// The `stand` task: the robot in its standing pose, ankle-strategy residual actions.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -198,11 +250,12 @@ pub struct StandConfig {
     pub time_limit_steps: u32,
     /// Residual per unit action on each ankle joint, rad.
     pub action_scale: f32,
+    pub push: PushConfig,
 }
 
 impl Default for StandConfig {
     fn default() -> Self {
-        StandConfig { time_limit_steps: 3000, action_scale: 0.25 }
+        StandConfig { time_limit_steps: 3000, action_scale: 0.25, push: PushConfig::default() }
     }
 }
 

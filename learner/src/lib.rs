@@ -5,6 +5,7 @@ pub mod checkpoint;
 pub mod cli;
 pub mod core;
 pub mod ppo;
+pub mod render;
 pub mod runlog;
 pub mod server;
 pub mod service;

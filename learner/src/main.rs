@@ -25,6 +25,8 @@ enum Command {
     Monitor(cli::monitor::MonitorArgs),
     /// Benchmarks that print figures.
     Bench(cli::bench::BenchArgs),
+    /// An episode as an animated GIF and a PNG filmstrip.
+    Render(cli::render::RenderArgs),
 }
 
 fn main() -> ExitCode {
@@ -34,7 +36,8 @@ fn main() -> ExitCode {
         unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
     }
     let args = Cli::parse();
-    let quiet_default = matches!(args.command, Command::Local(_) | Command::Monitor(_) | Command::Bench(_));
+    let quiet_default =
+        matches!(args.command, Command::Local(_) | Command::Monitor(_) | Command::Bench(_) | Command::Render(_));
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
@@ -56,6 +59,7 @@ fn main() -> ExitCode {
             Command::Learner(a) => cli::learner::run(a).await,
             Command::Monitor(a) => cli::monitor::run(a).await,
             Command::Bench(a) => cli::bench::run(a).await,
+            Command::Render(a) => cli::render::run(a),
         }
     });
     match result {

@@ -7,6 +7,7 @@
 
 pub mod cartpole;
 pub mod nao;
+pub mod pusher;
 pub mod sensors;
 pub mod stand;
 
@@ -66,6 +67,25 @@ pub trait Env: Send {
     fn step(&mut self, action: &[f32]) -> StepOutcome;
     /// Writes the current observation into `out` (length `spec().obs_dim()`).
     fn observe(&self, out: &mut [f32]);
+    /// What a renderer draws; `None` for envs without a picture.
+    fn scene(&self) -> Option<Scene> {
+        None
+    }
+    /// Pushes delivered so far this episode (0 for envs without a pusher).
+    fn hits(&self) -> usize {
+        0
+    }
+}
+
+/// A drawable snapshot: line segments and a ball in world coordinates (m).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Scene {
+    pub segments: Vec<[rapier3d::prelude::Vector; 2]>,
+    /// Centre and radius.
+    pub ball: Option<(rapier3d::prelude::Vector, f32)>,
+    /// The point views follow (the torso).
+    pub focus: rapier3d::prelude::Vector,
+    pub step: u32,
 }
 
 /// The environment presets a run can name.

@@ -55,6 +55,10 @@ pub struct BodyDef {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Class {
     Body,
+    /// Arms: ground only. The ball aims at the CoM, which at its height sits between the hanging
+    /// arms; letting the ball glance off an arm would turn a push of direction α into one along
+    /// the arm's face normal. The pushes reach the trunk, as the paper's trainer intends.
+    Arm,
     LeftLeg,
     RightLeg,
 }
@@ -93,7 +97,8 @@ pub const BODIES: [BodyDef; 23] = {
             1.2171,
             [-0.004, 0.0, 0.043],
             [0.05, 0.07, 0.09],
-            Some(([-0.005, 0.0, 0.045], [0.05, 0.07, 0.09])),
+            // A vertical capsule (radius 0.055, half-height 0.115) down to the CoM's height: see `Nao::new`.
+            Some(([-0.004, 0.0, 0.035], [0.055, 0.055, 0.115])),
             Body,
         ),
         body("neck", 0.05, [0.0, 0.0, 0.02], [0.01, 0.01, 0.02], None, Body),
@@ -105,7 +110,7 @@ pub const BODIES: [BodyDef; 23] = {
             [0.05, 0.0, 0.0],
             [0.05, 0.02, 0.02],
             Some(([0.055, 0.0, 0.0], [0.04, 0.02, 0.02])),
-            Body,
+            Arm,
         ),
         body("l_elbow", 0.035, [0.0, 0.0, 0.0], [0.01, 0.01, 0.01], None, Body),
         body(
@@ -114,7 +119,7 @@ pub const BODIES: [BodyDef; 23] = {
             [0.05, 0.0, 0.0],
             [0.055, 0.02, 0.02],
             Some(([0.06, 0.0, 0.0], [0.05, 0.02, 0.02])),
-            Body,
+            Arm,
         ),
         body("r_shoulder", 0.07, [0.0, 0.0, 0.0], [0.02, 0.02, 0.02], None, Body),
         body(
@@ -123,7 +128,7 @@ pub const BODIES: [BodyDef; 23] = {
             [0.05, 0.0, 0.0],
             [0.05, 0.02, 0.02],
             Some(([0.055, 0.0, 0.0], [0.04, 0.02, 0.02])),
-            Body,
+            Arm,
         ),
         body("r_elbow", 0.035, [0.0, 0.0, 0.0], [0.01, 0.01, 0.01], None, Body),
         body(
@@ -132,7 +137,7 @@ pub const BODIES: [BodyDef; 23] = {
             [0.05, 0.0, 0.0],
             [0.055, 0.02, 0.02],
             Some(([0.06, 0.0, 0.0], [0.05, 0.02, 0.02])),
-            Body,
+            Arm,
         ),
         body("l_hip1", 0.09, [0.0, 0.0, 0.0], [0.02, 0.02, 0.02], None, LeftLeg),
         body("l_hip2", 0.125, [0.0, 0.0, 0.0], [0.02, 0.02, 0.02], None, LeftLeg),
@@ -205,14 +210,18 @@ fn v3(a: [f32; 3]) -> Vector {
 
 /// Collision classes as interaction groups.
 const G_GROUND: Group = Group::GROUP_1;
-const G_BODY: Group = Group::GROUP_2;
-const G_LLEG: Group = Group::GROUP_3;
-const G_RLEG: Group = Group::GROUP_4;
+pub const G_BODY: Group = Group::GROUP_2;
+pub const G_LLEG: Group = Group::GROUP_3;
+pub const G_RLEG: Group = Group::GROUP_4;
 pub const G_BALL: Group = Group::GROUP_5;
+pub const G_ARM: Group = Group::GROUP_6;
+/// Every robot collision class (what the ball may hit).
+pub const G_ROBOT: Group = G_BODY.union(G_LLEG).union(G_RLEG);
 
 fn groups(c: Class) -> InteractionGroups {
     let (member, filter) = match c {
         Class::Body => (G_BODY, G_GROUND | G_BALL),
+        Class::Arm => (G_ARM, G_GROUND),
         Class::LeftLeg => (G_LLEG, G_GROUND | G_BALL | G_RLEG),
         Class::RightLeg => (G_RLEG, G_GROUND | G_BALL | G_LLEG),
     };
@@ -220,7 +229,7 @@ fn groups(c: Class) -> InteractionGroups {
 }
 
 pub fn ground_groups() -> InteractionGroups {
-    InteractionGroups::new(G_GROUND, G_BODY | G_LLEG | G_RLEG, InteractionTestMode::And)
+    InteractionGroups::new(G_GROUND, G_BODY | G_ARM | G_LLEG | G_RLEG, InteractionTestMode::And)
 }
 
 pub fn ball_groups() -> InteractionGroups {
@@ -282,12 +291,16 @@ impl Nao {
             );
             bodies[i] = h;
             if let Some((c, half)) = b.collider {
-                let ch = world.insert_collider(
+                // The torso is a vertical capsule reaching down to the CoM's height, so a ball
+                // aimed at the CoM meets a surface whose normal lies along its flight and the push
+                // goes where it was aimed; a box face would redirect oblique pushes along its normal.
+                let shape = if i == TORSO {
+                    ColliderBuilder::capsule_z(half[2], half[0])
+                } else {
                     ColliderBuilder::cuboid(half[0], half[1], half[2])
-                        .translation(v3(c))
-                        .density(0.0)
-                        .friction(cfg.friction)
-                        .collision_groups(groups(b.class)),
+                };
+                let ch = world.insert_collider(
+                    shape.translation(v3(c)).density(0.0).friction(cfg.friction).collision_groups(groups(b.class)),
                     Some(h),
                 );
                 colliders.push((i, ch));

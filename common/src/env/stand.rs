@@ -4,6 +4,7 @@
 //! at a fall and truncates at `time_limit_steps`.
 
 use super::nao::{self, Nao, joint_index};
+use super::pusher::{Hit, Pusher};
 use super::sensors::{self, FootAccum, SensorInput};
 use super::{Env, EpisodeEnd, StepOutcome};
 use crate::config::{EnvConfig, NaoConfig, StandConfig};
@@ -29,6 +30,9 @@ pub struct Stand {
     obs: Vec<f32>,
     steps: u32,
     action_idx: [usize; 4],
+    pub pusher: Option<Pusher>,
+    /// Pushes of the current episode, as measured.
+    pub hits: Vec<Hit>,
 }
 
 impl Stand {
@@ -53,6 +57,8 @@ impl Stand {
             obs: vec![0.0; sensors::OBS_DIM],
             steps: 0,
             action_idx: ACTION_JOINTS.map(joint_index),
+            pusher: None,
+            hits: Vec::new(),
         };
         s.reset(Seed(0));
         s
@@ -81,6 +87,12 @@ impl Stand {
         up.z.clamp(-1.0, 1.0).acos()
     }
 
+    /// The torso's horizontal forward direction (the walking direction when standing).
+    pub fn heading(&self) -> Vector {
+        let f = self.robot.world.bodies[self.robot.bodies[nao::TORSO]].rotation() * Vector::X;
+        Vector::new(f.x, f.y, 0.0).normalize_or(Vector::X)
+    }
+
     fn fallen(&self) -> bool {
         let z = self.robot.world.bodies[self.robot.bodies[nao::TORSO]].translation().z;
         z < self.cfg.fall_height || self.tilt() > self.cfg.fall_tilt_deg.to_radians()
@@ -103,6 +115,12 @@ impl Env for Stand {
         }
         self.pose = nao::standing_pose();
         self.robot = Nao::new(&self.cfg, &pose);
+        self.pusher = self
+            .task
+            .push
+            .enabled
+            .then(|| Pusher::new(&self.task.push, &mut self.robot.world, &mut self.rng, nao::G_ROBOT));
+        self.hits.clear();
         self.feet = [FootAccum::default(); 2];
         self.prev_vel = Vector::ZERO;
         self.steps = 0;
@@ -120,11 +138,24 @@ impl Env for Stand {
         let substeps = (self.cfg.control_dt / self.cfg.physics_dt).round().max(1.0) as usize;
         let max_speed = self.cfg.max_joint_speed_deg.to_radians();
         self.feet = [FootAccum::default(); 2];
+        let heading = self.heading();
+        let com = self.robot.com();
+        if let Some(p) = self.pusher.as_mut() {
+            p.before_control_step(&mut self.robot.world, com, heading);
+        }
         for _ in 0..substeps {
             self.robot.command(&goal, max_speed, self.cfg.physics_dt);
             self.robot.world.step();
             sensors::accumulate_foot(&self.robot, nao::L_FOOT, &mut self.feet[0]);
             sensors::accumulate_foot(&self.robot, nao::R_FOOT, &mut self.feet[1]);
+            if let Some(p) = self.pusher.as_mut() {
+                p.after_physics_step(&self.robot.world);
+            }
+        }
+        if let Some(p) = self.pusher.as_mut()
+            && let Some(hit) = p.after_control_step(&mut self.robot.world, heading, self.cfg.control_dt, &mut self.rng)
+        {
+            self.hits.push(hit);
         }
         self.steps += 1;
         self.refresh_obs();
@@ -142,6 +173,39 @@ impl Env for Stand {
 
     fn observe(&self, out: &mut [f32]) {
         out.copy_from_slice(&self.obs);
+    }
+
+    fn scene(&self) -> Option<super::Scene> {
+        let r = &self.robot;
+        let at = |b: usize| r.world.bodies[r.bodies[b]].translation();
+        let mut segments: Vec<[Vector; 2]> = nao::JOINTS
+            .iter()
+            .map(|j| [at(j.parent), at(j.child)])
+            .filter(|[a, b]| (*a - *b).length() > 1e-4)
+            .collect();
+        for foot in [nao::L_FOOT, nao::R_FOOT] {
+            let c = r.sole_points(foot);
+            for (a, b) in [(0, 1), (1, 3), (3, 2), (2, 0)] {
+                segments.push([c[a], c[b]]);
+            }
+            segments.push([at(foot), (c[0] + c[1]) * 0.5]);
+        }
+        for arm in [6, 10] {
+            let pose = r.world.bodies[r.bodies[arm]].position();
+            segments.push([at(arm), pose * Vector::new(0.11, 0.0, 0.0)]);
+        }
+        let head = r.world.bodies[r.bodies[nao::HEAD]].position();
+        segments.push([at(nao::HEAD), head * Vector::new(0.0, 0.0, 0.12)]);
+        let ball = self
+            .pusher
+            .as_ref()
+            .filter(|p| p.active())
+            .map(|p| (r.world.bodies[p.ball].translation(), self.task.push.ball_radius));
+        Some(super::Scene { segments, ball, focus: at(nao::TORSO), step: self.steps })
+    }
+
+    fn hits(&self) -> usize {
+        self.hits.len()
     }
 }
 
@@ -345,6 +409,68 @@ mod tests {
             }
         }
         assert!(episodes > 0, "random targets should topple the robot now and then");
+    }
+
+    fn pushed(speed: f32, direction: crate::config::PushDirection, mass: f32) -> Stand {
+        let mut cfg = EnvConfig::default();
+        cfg.stand.push.enabled = true;
+        cfg.stand.push.speed = speed;
+        cfg.stand.push.direction = direction;
+        cfg.stand.push.ball_mass = mass;
+        cfg.stand.push.wait_steps = 40;
+        Stand::new(&cfg)
+    }
+
+    /// Steps until 20 hits or a fall: (hits, fell).
+    fn run_pushes(e: &mut Stand, max_steps: usize) -> (usize, bool) {
+        for _ in 0..max_steps {
+            let out = e.step(&[0.0; 4]);
+            if out.end == Some(EpisodeEnd::Terminated) {
+                return (e.hits.len(), true);
+            }
+            if e.hits.len() >= 20 {
+                break;
+            }
+        }
+        (e.hits.len(), false)
+    }
+
+    #[test]
+    fn weak_pushes_are_survived_and_strong_ones_topple() {
+        use crate::config::PushDirection::*;
+        let mut weak = pushed(3.0, Back, 0.026);
+        weak.reset(Seed(11));
+        let (hits, fell) = run_pushes(&mut weak, 3000);
+        assert!(!fell && hits >= 20, "a 3 m/s soccer ball: {hits} hits, fell {fell}");
+        let mut strong = pushed(40.0, Back, 0.2);
+        strong.reset(Seed(11));
+        let (hits, fell) = run_pushes(&mut strong, 3000);
+        assert!(fell, "a 0.2 kg ball at 40 m/s should topple the robot ({hits} hits)");
+    }
+
+    #[test]
+    fn measured_push_direction_matches_alpha() {
+        use crate::config::PushDirection::*;
+        for dir in [Back, Front, Right, Left, Uniform] {
+            let mut e = pushed(5.0, dir, 0.026);
+            e.reset(Seed(12));
+            let (hits, _) = run_pushes(&mut e, 1500);
+            assert!(hits >= 3, "{dir:?}: only {hits} hits");
+            for h in &e.hits {
+                let err = (h.measured_alpha() - h.alpha + std::f32::consts::PI).rem_euclid(std::f32::consts::TAU)
+                    - std::f32::consts::PI;
+                assert!(
+                    err.abs() < 5f32.to_radians(),
+                    "{dir:?}: α {:.1}°, measured {:.1}°",
+                    h.alpha.to_degrees(),
+                    h.measured_alpha().to_degrees()
+                );
+                assert!(h.impulse.length() > 0.0);
+            }
+            if dir == Uniform {
+                assert!(e.hits.windows(2).any(|w| w[0].alpha != w[1].alpha), "uniform α is redrawn after each hit");
+            }
+        }
     }
 
     /// Hash of the observation bits every 10 steps over 300 steps of a fixed action pattern.

@@ -327,7 +327,7 @@ fn bench_env(task: Task) -> anyhow::Result<()> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
     let mut action = vec![0.0f32; act_dim];
     let mut obs = vec![0.0f32; env.spec().obs_dim()];
-    let steps = 200_000;
+    let steps = if task == Task::Cartpole { 200_000 } else { 20_000 };
     let mut episodes = 0u64;
     env.reset(Seed(0));
     let t = Instant::now();

@@ -4,6 +4,7 @@ pub mod bench;
 pub mod learner;
 pub mod local;
 pub mod monitor;
+pub mod render;
 
 use anyhow::Context;
 use clap::Args;
