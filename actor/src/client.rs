@@ -173,12 +173,7 @@ impl Actor {
         };
         let reg = client
             .register(proto::RegisterRequest {
-                spec: Some(proto::EnvSpec {
-                    task: spec.task.clone(),
-                    obs_dim: spec.obs_dim() as u32,
-                    act_dim: spec.act_dim() as u32,
-                    spec_hash: spec.hash(),
-                }),
+                spec: Some((&spec).into()),
                 build_version: pushback_common::BUILD_VERSION.into(),
                 num_envs: k,
             })

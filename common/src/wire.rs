@@ -151,6 +151,17 @@ impl TryFrom<proto::TrajectoryBatch> for Batch {
     }
 }
 
+impl From<&crate::spec::EnvSpec> for proto::EnvSpec {
+    fn from(s: &crate::spec::EnvSpec) -> Self {
+        proto::EnvSpec {
+            task: s.task.clone(),
+            obs_dim: s.obs_dim() as u32,
+            act_dim: s.act_dim() as u32,
+            spec_hash: s.hash(),
+        }
+    }
+}
+
 impl From<Batch> for proto::TrajectoryBatch {
     fn from(b: Batch) -> Self {
         proto::TrajectoryBatch {

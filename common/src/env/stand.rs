@@ -514,30 +514,34 @@ mod tests {
     }
 
     #[test]
-    fn same_seed_gives_bit_identical_observations() {
-        let trace = |seed| {
-            let mut e = env();
-            e.reset(Seed(seed));
-            let mut o = vec![0.0; 39];
-            let mut h = crate::spec::Fnv1a::default();
-            let mut bits = Vec::new();
-            for t in 0..300 {
-                let a = [(t as f32 * 0.05).sin(), 0.3, -0.2, (t as f32 * 0.03).cos()];
-                e.step(&a);
-                e.observe(&mut o);
-                for v in &o {
-                    h.write(&v.to_bits().to_le_bytes());
-                }
-                bits.push(o.iter().map(|v| v.to_bits()).collect::<Vec<_>>());
-            }
-            (h.0, bits)
-        };
-        let (a, ta) = trace(9);
-        let (b, tb) = trace(9);
-        if a != b {
-            let first = ta.iter().zip(&tb).position(|(x, y)| x != y);
-            panic!("runs diverge first at step {first:?}");
+    fn walk_ready_pose_holds_and_standing_up_from_it_works() {
+        let mut e = env();
+        e.robot = Nao::new(&e.cfg, &nao::walk_ready_pose());
+        e.pose = nao::walk_ready_pose();
+        for t in 0..500 {
+            assert_eq!(e.step(&[0.0; 4]).end, None, "fell in the walk-ready pose at step {t}");
         }
-        assert_ne!(a, trace(10).0, "another seed gives another trace");
+        assert!(e.tilt().to_degrees() < 5.0);
+        let crouched = e.robot.com().z;
+        // Rise to the standing pose over 1 s (at full joint speed the rise throws the robot
+        // backward: a walking engine must ramp it) and hold it.
+        let (from, to) = (nao::walk_ready_pose(), nao::standing_pose());
+        for t in 0..300 {
+            let f = (t as f32 / 50.0).min(1.0);
+            for k in 0..22 {
+                e.pose[k] = from[k] + (to[k] - from[k]) * f;
+            }
+            assert_eq!(e.step(&[0.0; 4]).end, None, "fell while rising at step {t}");
+        }
+        assert!(e.robot.com().z > crouched + 0.01, "the CoM rises when the knees straighten");
+    }
+
+    #[test]
+    fn same_seed_gives_bit_identical_observations() {
+        let (a, b) = (checkpoints(9), checkpoints(9));
+        if let Some(k) = a.iter().zip(&b).position(|(x, y)| x != y) {
+            panic!("runs with one seed diverge first by step {}", (k + 1) * 10);
+        }
+        assert_ne!(a, checkpoints(10), "another seed gives another trace");
     }
 }

@@ -155,12 +155,7 @@ async fn bench_ingest(a: &BenchArgs) -> anyhow::Result<()> {
         let mut client = TrainerClient::connect(url.clone()).await?.max_encoding_message_size(MAX_MESSAGE_BYTES);
         let reg = client
             .register(proto::RegisterRequest {
-                spec: Some(proto::EnvSpec {
-                    task: spec.task.clone(),
-                    obs_dim: spec.obs_dim() as u32,
-                    act_dim: spec.act_dim() as u32,
-                    spec_hash: spec.hash(),
-                }),
+                spec: Some((&spec).into()),
                 build_version: "bench".into(),
                 num_envs: envs,
             })
