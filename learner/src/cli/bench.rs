@@ -233,11 +233,12 @@ fn synthetic_batch(actor: u64, hash: u64, e: usize, t: usize, o: usize, a: usize
 }
 
 /// Control steps/s of `k` envs stepped with the policy's action sampling but no network (the
-/// ceiling of what one actor core can produce).
-fn envs_alone(task: Task, k: usize, steps: usize) -> f64 {
+/// ceiling of what one actor core can produce), and the share of it spent in inference.
+fn envs_alone(task: Task, k: usize, steps: usize) -> (f64, f64) {
     let cfg = Config::preset(task);
     let envs = (0..k).map(|_| make_env(task, &cfg.env)).collect();
     let mut r = pushback_actor::rollout::Rollouts::new(envs, Seed(1));
+    r.timing = true;
     let spec = PolicySpec { obs_dim: r.spec().obs_dim(), act_dim: r.spec().act_dim(), hidden: cfg.ppo.hidden as usize };
     let mut p = InferencePolicy::new(PolicySnapshot {
         params: PolicyParams::init(spec, 0.0, 1),
@@ -246,7 +247,8 @@ fn envs_alone(task: Task, k: usize, steps: usize) -> f64 {
     let t = Instant::now();
     let n_steps = steps / k;
     let _ = r.collect(&mut p, n_steps, pushback_common::ids::ActorId(1), pushback_common::ids::PolicyVersion(0));
-    (n_steps * k) as f64 / t.elapsed().as_secs_f64()
+    let secs = t.elapsed().as_secs_f64();
+    ((n_steps * k) as f64 / secs, r.times.inference / secs)
 }
 
 async fn bench_e2e(a: &BenchArgs) -> anyhow::Result<()> {
@@ -254,9 +256,14 @@ async fn bench_e2e(a: &BenchArgs) -> anyhow::Result<()> {
     let _ = std::fs::remove_dir_all(&base);
     local::actor_binary().context("the e2e bench starts real actor processes")?;
     let k = 8usize;
-    let alone = tokio::task::spawn_blocking(move || envs_alone(Task::Cartpole, k, 200_000)).await?;
+    let task = a.task;
+    let alone_steps = if task == Task::Cartpole { 200_000 } else { 8_000 };
+    let (alone, inference_share) = tokio::task::spawn_blocking(move || envs_alone(task, k, alone_steps)).await?;
     println!("bench e2e: task {}, {k} envs per actor, {} steps per run, RAYON_NUM_THREADS=1", a.task, a.steps);
-    println!("  envs alone (rollout loop with inference, no network), one core: {alone:.0} steps/s");
+    println!(
+        "  envs alone (rollout loop with inference, no network), one core: {alone:.0} steps/s, {:.1}% of it in policy inference",
+        100.0 * inference_share
+    );
     for mode in [Mode::Sync, Mode::Async] {
         for actors in [1u32, 2] {
             let mut cfg = Config::preset(a.task);
@@ -273,7 +280,7 @@ async fn bench_e2e(a: &BenchArgs) -> anyhow::Result<()> {
             let sps = out.status.timesteps as f64 / out.wall_seconds;
             let learn = out.update_seconds / out.wall_seconds;
             println!(
-                "  {mode:?}, {actors} actor(s): {sps:.0} steps/s end to end = {:.0}% of {actors} × envs alone; PPO updates took {:.0}% of wall time",
+                "  {mode:?}, {actors} actor(s): {sps:.0} steps/s end to end = {:.0}% of {actors} × envs alone; the trainer spent {:.0}% of the wall time in PPO updates",
                 100.0 * sps / (alone * f64::from(actors)),
                 100.0 * learn
             );
