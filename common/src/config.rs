@@ -129,6 +129,18 @@ impl EnvConfig {
     }
 }
 
+/// How the arm and head joints are simulated (the legs are always multibody DOFs).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum JointKind {
+    /// Reduced coordinates in the one multibody (28 DOFs in all).
+    Multibody,
+    /// Impulse joints hanging off the torso (the multibody keeps 18 DOFs): 2.4× faster, but with
+    /// 4 solver iterations the arm chains converge poorly (an elbow commanded to −1.54 rad stops
+    /// at −0.78; 16 iterations reach −1.24), so it is not the default.
+    Impulse,
+}
+
 /// The NAO-sized biped: physics, motors, sensors, falls (see `env::nao`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -140,6 +152,9 @@ pub struct NaoConfig {
     pub control_dt: f32,
     /// rapier solver iterations per physics step.
     pub solver_iterations: usize,
+    /// Arm and head joints: multibody DOFs or impulse joints (see docs/humanoid.md for the cost
+    /// of each).
+    pub arm_joints: JointKind,
     /// Coulomb friction of the robot and the ground (combined by rapier's average rule).
     pub friction: f32,
     /// Leg motor stiffness, N·m/rad (ForceBased: torque = k (target − θ) − d θ̇).
@@ -174,6 +189,7 @@ impl Default for NaoConfig {
             physics_dt: 0.01,
             control_dt: 0.02,
             solver_iterations: 4,
+            arm_joints: JointKind::Multibody,
             friction: 1.0,
             leg_stiffness: 60.0,
             leg_damping: 1.5,

@@ -18,7 +18,7 @@
 //! link's rough size. Collisions: every body against the ground and the ball; the two legs
 //! against each other; nothing else (adjacent links never touch).
 
-use crate::config::NaoConfig;
+use crate::config::{JointKind, NaoConfig};
 use rapier3d::prelude::*;
 
 /// One joint's static description.
@@ -241,12 +241,23 @@ fn box_inertia(mass: f32, h: [f32; 3]) -> Vector {
     Vector::new(i(h[1], h[2]), i(h[0], h[2]), i(h[0], h[1]))
 }
 
+/// A joint is either a DOF of the legs' multibody or an impulse joint (arms and head, when
+/// `NaoConfig::arm_joints` says so).
+#[derive(Clone, Copy, Debug)]
+pub enum JointRef {
+    /// The handle and the joint's DOF index in the multibody's generalised coordinates.
+    Multibody(MultibodyJointHandle, usize),
+    Impulse(ImpulseJointHandle),
+}
+
 /// The robot in a physics world.
 pub struct Nao {
     pub world: PhysicsWorld,
     pub bodies: [RigidBodyHandle; 23],
     pub colliders: Vec<(usize, ColliderHandle)>,
-    pub joints: [MultibodyJointHandle; 22],
+    pub joints: [JointRef; 22],
+    /// Any multibody joint of the robot (they all belong to one multibody rooted at the torso).
+    multibody: MultibodyJointHandle,
     pub ground: ColliderHandle,
     /// Total mass, kg.
     pub mass: f32,
@@ -268,6 +279,9 @@ impl Nao {
         // on two soles that lets the feet creep (the robot turned 0.12 rad/s and slid 24 cm per
         // 20 s at rest). Solving friction in the bias pass too holds them (2.5 mm per 20 s).
         world.integration_parameters.friction_in_bias_pass = true;
+        // Warm-start impulse joints (the arms and head, when they are impulse joints): they
+        // converge within the solver's few iterations instead of sagging past their limits.
+        world.integration_parameters.warmstart_joints = true;
         let ground_body = world.insert_body(RigidBodyBuilder::fixed());
         let ground = world.insert_collider(
             ColliderBuilder::cuboid(50.0, 50.0, 0.5)
@@ -306,7 +320,9 @@ impl Nao {
                 colliders.push((i, ch));
             }
         }
-        let mut joints = [MultibodyJointHandle::invalid(); 22];
+        let mut joints = [JointRef::Impulse(ImpulseJointHandle::invalid()); 22];
+        let mut multibody = MultibodyJointHandle::invalid();
+        let mut next_dof = 6; // after the free root's 6 DOFs
         let mut gains = [(0.0, 0.0); 22];
         for (k, j) in JOINTS.iter().enumerate() {
             let (stiff, damp, torque) = if j.leg {
@@ -323,12 +339,18 @@ impl Nao {
                 .motor_model(MotorModel::ForceBased)
                 .motor_position(target, stiff, damp)
                 .motor_max_force(torque);
-            joints[k] = world
-                .insert_multibody_joint(bodies[j.parent], bodies[j.child], jb)
-                .expect("the robot's joints form a tree");
+            joints[k] = if j.leg || cfg.arm_joints == JointKind::Multibody {
+                multibody = world
+                    .insert_multibody_joint(bodies[j.parent], bodies[j.child], jb)
+                    .expect("the robot's joints form a tree");
+                next_dof += 1;
+                JointRef::Multibody(multibody, next_dof - 1)
+            } else {
+                JointRef::Impulse(world.insert_impulse_joint(bodies[j.parent], bodies[j.child], jb))
+            };
         }
         let mass = BODIES.iter().map(|b| b.mass).sum();
-        let mut nao = Nao { world, bodies, colliders, joints, ground, mass, targets: [0.0; 22], gains };
+        let mut nao = Nao { world, bodies, colliders, joints, multibody, ground, mass, targets: [0.0; 22], gains };
         nao.set_pose(pose);
         nao
     }
@@ -342,13 +364,16 @@ impl Nao {
         self.targets = clamped;
         {
             let PhysicsWorld { multibody_joints, bodies, .. } = &mut self.world;
-            let mb = multibody_joints.get_mut(self.joints[0]).expect("the robot's multibody exists").0;
+            let mb = multibody_joints.get_mut(self.multibody).expect("the robot's multibody exists").0;
             mb.forward_kinematics(bodies, true);
             // rapier's default 0.1 N·m·s/rad per angular DOF is replaced by the motors' damping.
             mb.damping_mut().fill(0.0);
-            // The root is a free joint (6 DOFs); the joints follow in insertion order.
             let mut disp = vec![0.0f32; mb.ndofs()];
-            disp[6..].copy_from_slice(&clamped);
+            for (k, j) in self.joints.iter().enumerate() {
+                if let JointRef::Multibody(_, dof) = j {
+                    disp[*dof] = clamped[k];
+                }
+            }
             mb.apply_displacements(&disp);
             mb.forward_kinematics(bodies, false);
         }
@@ -359,7 +384,7 @@ impl Nao {
             .fold(f32::INFINITY, f32::min);
         {
             let PhysicsWorld { multibody_joints, bodies, .. } = &mut self.world;
-            let mb = multibody_joints.get_mut(self.joints[0]).expect("the robot's multibody exists").0;
+            let mb = multibody_joints.get_mut(self.multibody).expect("the robot's multibody exists").0;
             let mut lift = vec![0.0f32; mb.ndofs()];
             lift[2] = 0.001 - lowest;
             mb.apply_displacements(&lift);
@@ -369,8 +394,21 @@ impl Nao {
     }
 
     fn sync_bodies(&mut self) {
-        let (mb, _) = self.world.multibody_joints.get(self.joints[0]).expect("multibody");
+        let (mb, _) = self.world.multibody_joints.get(self.multibody).expect("multibody");
         mb.update_rigid_bodies(&mut self.world.bodies, false);
+        // Impulse-jointed bodies are placed by forward kinematics from their parents (parents
+        // come first in `JOINTS`), at rest.
+        for (k, j) in JOINTS.iter().enumerate() {
+            if matches!(self.joints[k], JointRef::Impulse(_)) {
+                let parent = *self.world.bodies[self.bodies[j.parent]].position();
+                let local =
+                    Pose::from_parts(v3(j.anchor), Rotation::from_axis_angle(axis_vec(j.axis), self.targets[k]));
+                let rb = &mut self.world.bodies[self.bodies[j.child]];
+                rb.set_position(parent * local, true);
+                rb.set_linvel(Vector::ZERO, true);
+                rb.set_angvel(Vector::ZERO, true);
+            }
+        }
         // Colliders follow their bodies at the next step; queries before it need them placed.
         for (_, ch) in &self.colliders {
             let parent = self.world.colliders[*ch].parent().expect("robot colliders have bodies");
@@ -393,10 +431,24 @@ impl Nao {
     /// Joint angles (rad) in [`JOINTS`] order.
     pub fn joint_angles(&self) -> [f32; 22] {
         let mut out = [0.0; 22];
-        for (k, h) in self.joints.iter().enumerate() {
-            let (mb, link) = self.world.multibody_joints.get(*h).expect("joint exists");
-            // A revolute joint's free axis is its local x: coordinate 3 (after the 3 linear ones).
-            out[k] = mb.link(link).expect("link exists").joint().coords()[3];
+        for (k, j) in self.joints.iter().enumerate() {
+            out[k] = match j {
+                JointRef::Multibody(h, _) => {
+                    let (mb, link) = self.world.multibody_joints.get(*h).expect("joint exists");
+                    // A revolute joint's free axis is its local x: coordinate 3 (after the linear ones).
+                    mb.link(link).expect("link exists").joint().coords()[3]
+                }
+                JointRef::Impulse(_) => {
+                    let def = &JOINTS[k];
+                    let q1 = self.world.bodies[self.bodies[def.parent]].rotation();
+                    let q2 = self.world.bodies[self.bodies[def.child]].rotation();
+                    let rel = q1.inverse() * *q2;
+                    let a = axis_vec(def.axis);
+                    let s = rel.x * a.x + rel.y * a.y + rel.z * a.z;
+                    let angle = 2.0 * s.atan2(rel.w);
+                    (angle + std::f32::consts::PI).rem_euclid(std::f32::consts::TAU) - std::f32::consts::PI
+                }
+            };
         }
         out
     }
@@ -411,11 +463,16 @@ impl Nao {
             self.targets[k] += (g - self.targets[k]).clamp(-step, step);
         }
         let targets = self.targets;
-        for (k, h) in self.joints.iter().enumerate() {
-            let (mb, link) = self.world.multibody_joints.get_mut(*h).expect("joint exists");
-            let l = mb.link_mut(link).expect("link exists");
+        for (k, j) in self.joints.iter().enumerate() {
             let (stiff, damp) = self.gains[k];
-            l.joint.data.set_motor_position(JointAxis::AngX, targets[k], stiff, damp);
+            let data = match j {
+                JointRef::Multibody(h, _) => {
+                    let (mb, link) = self.world.multibody_joints.get_mut(*h).expect("joint exists");
+                    &mut mb.link_mut(link).expect("link exists").joint.data
+                }
+                JointRef::Impulse(h) => &mut self.world.impulse_joints.get_mut(*h, false).expect("joint exists").data,
+            };
+            data.set_motor_position(JointAxis::AngX, targets[k], stiff, damp);
         }
     }
 

@@ -292,9 +292,10 @@ async fn bench_e2e(a: &BenchArgs) -> anyhow::Result<()> {
 
 /// Standing still with zero actions for `steps` control steps at physics step `dt`:
 /// (control steps/s, max torso tilt in degrees, fell).
-fn stand_probe(dt: f32, steps: usize) -> (f64, f64, bool) {
+fn stand_probe(dt: f32, arms: pushback_common::config::JointKind, steps: usize) -> (f64, f64, bool) {
     let mut cfg = Config::preset(Task::Stand);
     cfg.env.nao.physics_dt = dt;
+    cfg.env.nao.arm_joints = arms;
     let mut env = pushback_common::env::stand::Stand::new(&cfg.env);
     env.reset(Seed(1));
     let mut max_tilt = 0.0f64;
@@ -313,14 +314,17 @@ fn stand_probe(dt: f32, steps: usize) -> (f64, f64, bool) {
 
 fn bench_env(task: Task) -> anyhow::Result<()> {
     if task == Task::Stand {
-        println!("bench env: stand, zero action, 1000 control steps per physics step (multibody joints):");
-        for dt in [0.002f32, 0.005, 0.01, 0.02] {
-            let (sps, tilt, fell) = stand_probe(dt, 1000);
-            println!(
-                "  physics step {:>4.1} ms: {sps:.0} control steps/s, max tilt {tilt:.2}°{}",
-                dt * 1000.0,
-                if fell { ", FELL" } else { "" }
-            );
+        use pushback_common::config::JointKind;
+        println!("bench env: stand, zero action, 1000 control steps per setting:");
+        for arms in [JointKind::Multibody, JointKind::Impulse] {
+            for dt in [0.002f32, 0.005, 0.01, 0.02] {
+                let (sps, tilt, fell) = stand_probe(dt, arms, 1000);
+                println!(
+                    "  arms/head {arms:?}, physics step {:>4.1} ms: {sps:.0} control steps/s, max tilt {tilt:.2}°{}",
+                    dt * 1000.0,
+                    if fell { ", FELL" } else { "" }
+                );
+            }
         }
     }
     let cfg = Config::preset(task);
