@@ -351,5 +351,27 @@ fn bench_env(task: Task) -> anyhow::Result<()> {
     let secs = t.elapsed().as_secs_f64();
     println!("bench env: task {task}, one env, one thread, random actions, {steps} control steps ({episodes} resets)");
     println!("  {:.0} control steps/s ({:.2} µs/step)", steps as f64 / secs, secs * 1e6 / steps as f64);
+    let n = 32;
+    let before = resident_bytes();
+    let mut envs: Vec<Box<dyn Env>> = (0..n).map(|_| make_env(task, &cfg.env)).collect();
+    for e in envs.iter_mut() {
+        e.step(&action);
+    }
+    let after = resident_bytes();
+    match (before, after) {
+        (Some(b), Some(a)) => println!(
+            "  memory: {:.1} KiB resident per env ({n} envs built and stepped)",
+            a.saturating_sub(b) as f64 / 1024.0 / n as f64
+        ),
+        _ => println!("  memory: /proc/self/statm unavailable"),
+    }
+    drop(envs);
     Ok(())
+}
+
+/// Resident set size of this process, bytes (Linux).
+fn resident_bytes() -> Option<u64> {
+    let statm = std::fs::read_to_string("/proc/self/statm").ok()?;
+    let pages: u64 = statm.split_whitespace().nth(1)?.parse().ok()?;
+    Some(pages * 4096)
 }
