@@ -145,12 +145,14 @@ pub enum JointKind {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct NaoConfig {
-    /// Physics step, s. 10 ms (2 per control step): standing holds within 0.3° at 10 ms and
-    /// costs half of 5 ms; see `pushback bench env --task stand` and docs/humanoid.md.
+    /// Physics step, s. 10 ms (2 per control step); see `pushback bench env --task stand` and
+    /// docs/humanoid.md for stability and speed at 2, 5, 10 and 20 ms.
     pub physics_dt: f32,
     /// Control step, s: the RoboCup 3D simulator's 20 ms cycle; one env step.
     pub control_dt: f32,
-    /// rapier solver iterations per physics step.
+    /// rapier solver iterations per physics step. They are substeps (each recomputes the
+    /// multibody mass matrix), so cost is proportional to them: 3 at 10 ms (3.3 ms substeps) holds
+    /// the standing robot within 0.7° at 1230 control steps/s; 4 holds 0.4° at 950.
     pub solver_iterations: usize,
     /// Arm and head joints: multibody DOFs or impulse joints (see docs/humanoid.md for the cost
     /// of each).
@@ -188,7 +190,7 @@ impl Default for NaoConfig {
         NaoConfig {
             physics_dt: 0.01,
             control_dt: 0.02,
-            solver_iterations: 4,
+            solver_iterations: 3,
             arm_joints: JointKind::Multibody,
             friction: 1.0,
             leg_stiffness: 60.0,

@@ -292,9 +292,10 @@ async fn bench_e2e(a: &BenchArgs) -> anyhow::Result<()> {
 
 /// Standing still with zero actions for `steps` control steps at physics step `dt`:
 /// (control steps/s, max torso tilt in degrees, fell).
-fn stand_probe(dt: f32, arms: pushback_common::config::JointKind, steps: usize) -> (f64, f64, bool) {
+fn stand_probe(dt: f32, iterations: usize, arms: pushback_common::config::JointKind, steps: usize) -> (f64, f64, bool) {
     let mut cfg = Config::preset(Task::Stand);
     cfg.env.nao.physics_dt = dt;
+    cfg.env.nao.solver_iterations = iterations;
     cfg.env.nao.arm_joints = arms;
     let mut env = pushback_common::env::stand::Stand::new(&cfg.env);
     env.reset(Seed(1));
@@ -316,14 +317,17 @@ fn bench_env(task: Task) -> anyhow::Result<()> {
     if task == Task::Stand {
         use pushback_common::config::JointKind;
         println!("bench env: stand, zero action, 1000 control steps per setting:");
+        // rapier's solver iterations are substeps: each recomputes the multibody mass matrix.
         for arms in [JointKind::Multibody, JointKind::Impulse] {
-            for dt in [0.002f32, 0.005, 0.01, 0.02] {
-                let (sps, tilt, fell) = stand_probe(dt, arms, 1000);
-                println!(
-                    "  arms/head {arms:?}, physics step {:>4.1} ms: {sps:.0} control steps/s, max tilt {tilt:.2}°{}",
-                    dt * 1000.0,
-                    if fell { ", FELL" } else { "" }
-                );
+            for iterations in [4usize, 3, 2, 1] {
+                for dt in [0.002f32, 0.005, 0.01, 0.02] {
+                    let (sps, tilt, fell) = stand_probe(dt, iterations, arms, 1000);
+                    println!(
+                        "  arms/head {arms:?}, {iterations} solver iterations, physics step {:>4.1} ms: {sps:.0} control steps/s, max tilt {tilt:.2}°{}",
+                        dt * 1000.0,
+                        if fell { ", FELL" } else { "" }
+                    );
+                }
             }
         }
     }
