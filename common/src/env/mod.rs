@@ -75,6 +75,10 @@ pub trait Env: Send {
     fn hits(&self) -> usize {
         0
     }
+    /// Sum of the impulse magnitudes those pushes delivered, N·s (measured from contacts).
+    fn push_impulse_total(&self) -> f32 {
+        0.0
+    }
 }
 
 /// A drawable snapshot: line segments and a ball in world coordinates (m).

@@ -207,6 +207,10 @@ impl Env for Stand {
     fn hits(&self) -> usize {
         self.hits.len()
     }
+
+    fn push_impulse_total(&self) -> f32 {
+        self.hits.iter().map(|h| h.impulse.length()).sum()
+    }
 }
 
 #[cfg(test)]

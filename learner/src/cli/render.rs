@@ -78,7 +78,13 @@ pub fn run(a: RenderArgs) -> anyhow::Result<()> {
     write_gif(&a.out, &frames)?;
     let strip = a.out.with_extension("png");
     write_filmstrip(&strip, &frames)?;
-    println!("wrote {} ({} frames, {hits} hits) and {}", a.out.display(), frames.len(), strip.display());
+    let mean_impulse = if hits > 0 { env.push_impulse_total() / hits as f32 } else { 0.0 };
+    println!(
+        "wrote {} ({} frames, {hits} hits, mean push {mean_impulse:.3} N·s) and {}",
+        a.out.display(),
+        frames.len(),
+        strip.display()
+    );
     Ok(())
 }
 
