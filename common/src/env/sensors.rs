@@ -106,14 +106,13 @@ pub fn observe(n: &Nao, input: SensorInput<'_>, out: &mut [f32]) {
     out[18..38].copy_from_slice(&angles[2..]);
     out[38] = n.com().z;
     if let Some(noise) = input.noise {
-        const SCALE: [f32; 6] = [0.01, 0.05, 0.001, 0.1, 0.001, 0.1];
         for (k, v) in out.iter_mut().enumerate() {
             let s = match k {
-                0..=2 => 0.01,
-                3..=5 => 0.05,
-                6..=17 => SCALE[2 + (k - 6) % 6 / 3],
-                18..=37 => 0.001,
-                _ => 0.001,
+                0..=2 => 0.01,                      // gyro, rad/s
+                3..=5 => 0.05,                      // accelerometer, m/s²
+                6..=17 if (k - 6) % 6 < 3 => 0.001, // centre of pressure, m
+                6..=17 => 0.1,                      // foot force, N
+                _ => 0.001,                         // joints (rad), CoM height (m)
             };
             *v += s * noise(k);
         }

@@ -518,6 +518,23 @@ mod tests {
     }
 
     #[test]
+    fn sensor_noise_is_seeded_and_off_by_default() {
+        let run = |noise: f32, seed: u64| {
+            let mut cfg = EnvConfig::default();
+            cfg.nao.sensor_noise = noise;
+            let mut e = Stand::new(&cfg);
+            e.reset(Seed(seed));
+            e.step(&[0.0; 4]);
+            let mut o = vec![0.0; 39];
+            e.observe(&mut o);
+            o
+        };
+        assert_eq!(run(1.0, 3), run(1.0, 3), "same seed, same noise");
+        assert_ne!(run(1.0, 3), run(0.0, 3), "noise changes the readings");
+        assert_ne!(run(1.0, 3), run(1.0, 4));
+    }
+
+    #[test]
     fn walk_ready_pose_holds_and_standing_up_from_it_works() {
         let mut e = env();
         e.robot = Nao::new(&e.cfg, &nao::walk_ready_pose());
