@@ -11,6 +11,7 @@ pub mod policy;
 pub mod proto;
 pub mod spec;
 pub mod tensors;
+pub mod walk;
 pub mod wire;
 
 /// The crate version, sent at registration so a learner can log which build an actor runs.

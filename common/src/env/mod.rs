@@ -6,10 +6,12 @@
 //! episode's seed.
 
 pub mod cartpole;
+pub mod humanoid;
 pub mod nao;
 pub mod pusher;
 pub mod sensors;
-pub mod stand;
+#[cfg(test)]
+mod walk_tests;
 
 use crate::config::EnvConfig;
 use crate::ids::Seed;
@@ -100,15 +102,18 @@ pub enum Task {
     Cartpole,
     /// The NAO-sized biped in its standing pose; ankle-strategy residual actions.
     Stand,
+    /// The biped walking with the model-based engine; ankle residuals on its targets.
+    Walk,
 }
 
 impl Task {
-    pub const ALL: [Task; 2] = [Task::Cartpole, Task::Stand];
+    pub const ALL: [Task; 3] = [Task::Cartpole, Task::Stand, Task::Walk];
 
     pub fn name(self) -> &'static str {
         match self {
             Task::Cartpole => "cartpole",
             Task::Stand => "stand",
+            Task::Walk => "walk",
         }
     }
 }
@@ -134,7 +139,8 @@ impl std::fmt::Display for Task {
 pub fn make_env(task: Task, config: &EnvConfig) -> Box<dyn Env> {
     match task {
         Task::Cartpole => Box::new(cartpole::CartPole::new(config.cartpole.clone(), config)),
-        Task::Stand => Box::new(stand::Stand::new(config)),
+        Task::Stand => Box::new(humanoid::Humanoid::stand(config)),
+        Task::Walk => Box::new(humanoid::Humanoid::walk(config)),
     }
 }
 

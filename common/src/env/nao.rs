@@ -208,6 +208,9 @@ fn v3(a: [f32; 3]) -> Vector {
     Vector::new(a[0], a[1], a[2])
 }
 
+/// Half extent of the ground box, m.
+const GROUND_HALF: f32 = 50.0;
+
 /// Collision classes as interaction groups.
 const G_GROUND: Group = Group::GROUP_1;
 pub const G_BODY: Group = Group::GROUP_2;
@@ -284,7 +287,10 @@ impl Nao {
         world.integration_parameters.warmstart_joints = true;
         let ground_body = world.insert_body(RigidBodyBuilder::fixed());
         let ground = world.insert_collider(
-            ColliderBuilder::cuboid(50.0, 50.0, 0.5)
+            // A 100 m box (not a half-space: parry's half-space contacts let a standing foot creep
+            // 1.5 cm a minute; not a larger box: a 400 m one let a leaning robot slide).
+            // `follow_ground` re-centres it under a robot that walks far.
+            ColliderBuilder::cuboid(GROUND_HALF, GROUND_HALF, 0.5)
                 .translation(Vector::new(0.0, 0.0, -0.5))
                 .friction(cfg.friction)
                 .collision_groups(ground_groups()),
@@ -480,6 +486,19 @@ impl Nao {
         &self.targets
     }
 
+    /// Moves the ground box (its top face stays at z = 0) under the torso once the torso is more
+    /// than a quarter of the box from its centre, so walking never reaches an edge. Stays put
+    /// for a robot that does not travel, so standing dynamics are unaffected.
+    pub fn follow_ground(&mut self) {
+        let t = self.world.bodies[self.bodies[TORSO]].translation();
+        let Some(body) = self.world.colliders[self.ground].parent() else { return };
+        let g = self.world.bodies[body].translation();
+        if (t.x - g.x).abs() > GROUND_HALF / 2.0 || (t.y - g.y).abs() > GROUND_HALF / 2.0 {
+            let centre = Vector::new(t.x.round(), t.y.round(), 0.0);
+            self.world.bodies[body].set_translation(centre, true);
+        }
+    }
+
     /// Centre of mass of the whole robot, world frame.
     pub fn com(&self) -> Vector {
         let mut acc = Vector::ZERO;
@@ -510,14 +529,48 @@ pub fn standing_pose() -> [f32; 22] {
     p
 }
 
-/// The walk-ready pose: knees bent (hip −0.45, knee 0.9, ankle −0.45 rad keeps the soles level),
-/// the pose the paper's WSC task starts from.
+/// The walk-ready pose: knees bent (hip −0.28, knee 0.73, ankle −0.45 rad keeps the soles
+/// level), the walking engine's standing posture at its default CoM height (0.26 m, over the
+/// sole centre) and the pose the paper's WSC task starts from.
 pub fn walk_ready_pose() -> [f32; 22] {
     let mut p = standing_pose();
     for side in ["l", "r"] {
-        p[joint_index(&format!("{side}_hip_pitch"))] = -0.45;
-        p[joint_index(&format!("{side}_knee_pitch"))] = 0.9;
+        p[joint_index(&format!("{side}_hip_pitch"))] = -0.28;
+        p[joint_index(&format!("{side}_knee_pitch"))] = 0.73;
         p[joint_index(&format!("{side}_ankle_pitch"))] = -0.45;
     }
     p
+}
+
+/// Every body's pose from the model tables alone (no physics): forward kinematics from the
+/// torso's pose and the joint angles ([`JOINTS`] order).
+pub fn body_poses(torso: &Pose, angles: &[f32; 22]) -> [Pose; 23] {
+    let mut pose = [*torso; 23];
+    for (k, j) in JOINTS.iter().enumerate() {
+        let parent = pose[j.parent];
+        let rot = parent.rotation * Rotation::from_axis_angle(axis_vec(j.axis), angles[k]);
+        pose[j.child] = Pose::from_parts(parent * v3(j.anchor), rot);
+    }
+    pose
+}
+
+/// A joint's rotation axis in world coordinates, given the parent body's pose.
+pub fn joint_axis(k: usize, parent: &Pose) -> Vector {
+    parent.rotation * axis_vec(JOINTS[k].axis)
+}
+
+/// A body's centre of mass in world coordinates, given its pose.
+pub fn body_com(b: usize, pose: &Pose) -> Vector {
+    *pose * v3(BODIES[b].com)
+}
+
+/// The whole robot's centre of mass from the model tables alone: [`body_poses`] weighted by
+/// the bodies' masses.
+pub fn kinematic_com(torso: &Pose, angles: &[f32; 22]) -> Vector {
+    let pose = body_poses(torso, angles);
+    let mut acc = Vector::ZERO;
+    for (b, p) in pose.iter().enumerate() {
+        acc += body_com(b, p) * BODIES[b].mass;
+    }
+    acc / BODIES.iter().map(|b| b.mass).sum::<f32>()
 }

@@ -297,7 +297,7 @@ fn stand_probe(dt: f32, iterations: usize, arms: pushback_common::config::JointK
     cfg.env.nao.physics_dt = dt;
     cfg.env.nao.solver_iterations = iterations;
     cfg.env.nao.arm_joints = arms;
-    let mut env = pushback_common::env::stand::Stand::new(&cfg.env);
+    let mut env = pushback_common::env::humanoid::Humanoid::stand(&cfg.env);
     env.reset(Seed(1));
     let mut max_tilt = 0.0f64;
     let t = Instant::now();

@@ -1,29 +1,44 @@
-//! The `stand` task: the NAO in its standing pose. Actions are the ankle strategy's four
-//! residuals (left ankle pitch and roll, right ankle pitch and roll), θ = θ_stand + a · scale.
+//! The humanoid tasks: the NAO driven by a nominal pattern — a fixed stance (`stand`) or the
+//! walking engine (`walk`) — with the ankle strategy's four residuals on top (left ankle pitch
+//! and roll, right ankle pitch and roll): θ = θ_nominal + a · scale, the paper's eq. 3 seam.
 //! Reward 1 per control step alive (the paper's eq. 2 with R_factor 1); the episode terminates
-//! at a fall and truncates at `time_limit_steps`.
+//! at a fall and truncates at the task's time limit.
 
 use super::nao::{self, Nao, joint_index};
 use super::pusher::{Hit, Pusher};
 use super::sensors::{self, FootAccum, SensorInput};
 use super::{Env, EpisodeEnd, StepOutcome};
-use crate::config::{EnvConfig, NaoConfig, StandConfig};
+use crate::config::{EnvConfig, NaoConfig, PushConfig, WalkCommand};
 use crate::ids::Seed;
 use crate::spec::EnvSpec;
+use crate::walk::{Imu, WalkEngine};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use rapier3d::prelude::*;
 
+/// Bumped when a change alters the trajectories of a task for the same seed and config.
 const DYNAMICS_VERSION: u32 = 1;
 const ACTION_JOINTS: [&str; 4] = ["l_ankle_pitch", "l_ankle_roll", "r_ankle_pitch", "r_ankle_roll"];
 
-pub struct Stand {
+/// Where the nominal joint targets come from.
+pub enum Pattern {
+    /// A fixed pose (`Humanoid::pose`).
+    Stance,
+    /// The walking engine, walking `command`.
+    Walk { engine: Box<WalkEngine>, command: WalkCommand },
+}
+
+pub struct Humanoid {
     cfg: NaoConfig,
-    task: StandConfig,
+    push_cfg: PushConfig,
+    time_limit_steps: u32,
+    action_scale: f32,
     spec: EnvSpec,
     pub robot: Nao,
-    pose: [f32; 22],
+    /// The stance's nominal pose (unused while walking).
+    pub pose: [f32; 22],
+    pub pattern: Pattern,
     rng: ChaCha8Rng,
     feet: [FootAccum; 2],
     prev_vel: Vector,
@@ -33,24 +48,43 @@ pub struct Stand {
     pub pusher: Option<Pusher>,
     /// Pushes of the current episode, as measured.
     pub hits: Vec<Hit>,
+    /// The joint goal of the last step: nominal + residual, before clamping and rate limits.
+    goal: [f32; 22],
 }
 
-impl Stand {
-    pub fn new(env: &EnvConfig) -> Self {
+impl Humanoid {
+    /// The `stand` task: the standing pose.
+    pub fn stand(env: &EnvConfig) -> Self {
+        let s = &env.stand;
+        Self::build(env, "stand", s.push.clone(), s.time_limit_steps, s.action_scale, Pattern::Stance)
+    }
+
+    /// The `walk` task: the walking engine from the walk-ready pose.
+    pub fn walk(env: &EnvConfig) -> Self {
+        let w = &env.walk;
+        let engine = Box::new(WalkEngine::new(&w.engine, env.nao.control_dt, env.nao.leg_stiffness));
+        let pattern = Pattern::Walk { engine, command: w.command };
+        Self::build(env, "walk", w.push.clone(), w.time_limit_steps, w.action_scale, pattern)
+    }
+
+    fn build(env: &EnvConfig, task: &str, push: PushConfig, limit: u32, scale: f32, pattern: Pattern) -> Self {
         let spec = EnvSpec {
-            task: "stand".into(),
+            task: task.into(),
             obs_names: sensors::obs_names(),
             action_names: ACTION_JOINTS.map(String::from).to_vec(),
             env_config_toml: env.canonical_toml(),
             dynamics_version: DYNAMICS_VERSION,
         };
         let pose = nao::standing_pose();
-        let mut s = Stand {
+        let mut s = Humanoid {
             robot: Nao::new(&env.nao, &pose),
             cfg: env.nao.clone(),
-            task: env.stand.clone(),
+            push_cfg: push,
+            time_limit_steps: limit,
+            action_scale: scale,
             spec,
             pose,
+            pattern,
             rng: ChaCha8Rng::seed_from_u64(0),
             feet: [FootAccum::default(); 2],
             prev_vel: Vector::ZERO,
@@ -59,6 +93,7 @@ impl Stand {
             action_idx: ACTION_JOINTS.map(joint_index),
             pusher: None,
             hits: Vec::new(),
+            goal: pose,
         };
         s.reset(Seed(0));
         s
@@ -87,10 +122,46 @@ impl Stand {
         up.z.clamp(-1.0, 1.0).acos()
     }
 
-    /// The torso's horizontal forward direction (the walking direction when standing).
+    /// The torso's horizontal forward direction (the walking direction).
     pub fn heading(&self) -> Vector {
         let f = self.robot.world.bodies[self.robot.bodies[nao::TORSO]].rotation() * Vector::X;
         Vector::new(f.x, f.y, 0.0).normalize_or(Vector::X)
+    }
+
+    /// The torso's attitude relative to its heading and its angular velocity in its own frame.
+    pub fn imu(&self) -> Imu {
+        let rb = &self.robot.world.bodies[self.robot.bodies[nao::TORSO]];
+        let up = rb.rotation() * Vector::Z;
+        let h = self.heading();
+        let left = Vector::Z.cross(h);
+        let w = rb.rotation().inverse() * rb.angvel();
+        Imu {
+            yaw: h.y.atan2(h.x),
+            roll: (-up.dot(left)).atan2(up.z),
+            pitch: up.dot(h).atan2(up.z),
+            gyro: [w.x, w.y, w.z],
+        }
+    }
+
+    /// The joint goal of the last step (nominal + residual), before clamping and rate limits.
+    pub fn last_goal(&self) -> [f32; 22] {
+        self.goal
+    }
+
+    /// The walking engine, when this task walks.
+    pub fn engine(&self) -> Option<&WalkEngine> {
+        match &self.pattern {
+            Pattern::Walk { engine, .. } => Some(engine),
+            Pattern::Stance => None,
+        }
+    }
+
+    /// Changes the walking command (no effect on the stance).
+    pub fn set_command(&mut self, cmd: WalkCommand) {
+        if let Pattern::Walk { engine, command } = &mut self.pattern {
+            *command = cmd;
+            engine.set_command(cmd);
+        }
     }
 
     fn fallen(&self) -> bool {
@@ -99,7 +170,7 @@ impl Stand {
     }
 }
 
-impl Env for Stand {
+impl Env for Humanoid {
     fn spec(&self) -> &EnvSpec {
         &self.spec
     }
@@ -107,7 +178,11 @@ impl Env for Stand {
     fn reset(&mut self, seed: Seed) {
         self.rng = ChaCha8Rng::seed_from_u64(seed.0);
         let r = self.cfg.reset_noise_deg.to_radians();
-        let mut pose = nao::standing_pose();
+        let nominal = match self.pattern {
+            Pattern::Stance => nao::standing_pose(),
+            Pattern::Walk { .. } => nao::walk_ready_pose(),
+        };
+        let mut pose = nominal;
         if r > 0.0 {
             for p in pose.iter_mut() {
                 *p += self.rng.random_range(-r..=r);
@@ -115,11 +190,14 @@ impl Env for Stand {
         }
         self.pose = nao::standing_pose();
         self.robot = Nao::new(&self.cfg, &pose);
+        if let Pattern::Walk { engine, command } = &mut self.pattern {
+            engine.reset(&self.robot.joint_angles());
+            engine.set_command(*command);
+        }
         self.pusher = self
-            .task
-            .push
+            .push_cfg
             .enabled
-            .then(|| Pusher::new(&self.task.push, &mut self.robot.world, &mut self.rng, nao::G_ROBOT));
+            .then(|| Pusher::new(&self.push_cfg, &mut self.robot.world, &mut self.rng, nao::G_ROBOT));
         self.hits.clear();
         self.feet = [FootAccum::default(); 2];
         self.prev_vel = Vector::ZERO;
@@ -128,12 +206,17 @@ impl Env for Stand {
     }
 
     fn step(&mut self, action: &[f32]) -> StepOutcome {
-        let mut goal = self.pose;
+        let imu = self.imu();
+        let mut goal = match &mut self.pattern {
+            Pattern::Stance => self.pose,
+            Pattern::Walk { engine, .. } => *engine.step(&imu),
+        };
         for (i, &k) in self.action_idx.iter().enumerate() {
             let a = action.get(i).copied().unwrap_or(0.0);
             let a = if a.is_finite() { a.clamp(-1.0, 1.0) } else { 0.0 };
-            goal[k] += a * self.task.action_scale;
+            goal[k] += a * self.action_scale;
         }
+        self.goal = goal;
         self.prev_vel = self.robot.world.bodies[self.robot.bodies[nao::TORSO]].linvel();
         let substeps = (self.cfg.control_dt / self.cfg.physics_dt).round().max(1.0) as usize;
         let max_speed = self.cfg.max_joint_speed_deg.to_radians();
@@ -143,6 +226,7 @@ impl Env for Stand {
         if let Some(p) = self.pusher.as_mut() {
             p.before_control_step(&mut self.robot.world, com, heading);
         }
+        self.robot.follow_ground();
         for _ in 0..substeps {
             self.robot.command(&goal, max_speed, self.cfg.physics_dt);
             self.robot.world.step();
@@ -163,7 +247,7 @@ impl Env for Stand {
             Some(EpisodeEnd::NonFinite)
         } else if self.fallen() {
             Some(EpisodeEnd::Terminated)
-        } else if self.steps >= self.task.time_limit_steps {
+        } else if self.steps >= self.time_limit_steps {
             Some(EpisodeEnd::Truncated)
         } else {
             None
@@ -200,7 +284,7 @@ impl Env for Stand {
             .pusher
             .as_ref()
             .filter(|p| p.active())
-            .map(|p| (r.world.bodies[p.ball].translation(), self.task.push.ball_radius));
+            .map(|p| (r.world.bodies[p.ball].translation(), self.push_cfg.ball_radius));
         Some(super::Scene { segments, ball, focus: at(nao::TORSO), step: self.steps })
     }
 
@@ -218,11 +302,11 @@ mod tests {
     use super::*;
     use crate::env::nao::{BODIES, JOINTS, L_FOOT, R_FOOT, SOLE_CENTRE_X, SOLE_HALF, TORSO};
 
-    fn env() -> Stand {
-        Stand::new(&EnvConfig::default())
+    fn env() -> Humanoid {
+        Humanoid::stand(&EnvConfig::default())
     }
 
-    fn foot_xy(e: &Stand, foot: usize) -> (f32, f32) {
+    fn foot_xy(e: &Humanoid, foot: usize) -> (f32, f32) {
         let t = e.robot.world.bodies[e.robot.bodies[foot]].translation();
         (t.x, t.y)
     }
@@ -415,18 +499,18 @@ mod tests {
         assert!(episodes > 0, "random targets should topple the robot now and then");
     }
 
-    fn pushed(speed: f32, direction: crate::config::PushDirection, mass: f32) -> Stand {
+    fn pushed(speed: f32, direction: crate::config::PushDirection, mass: f32) -> Humanoid {
         let mut cfg = EnvConfig::default();
         cfg.stand.push.enabled = true;
         cfg.stand.push.speed = speed;
         cfg.stand.push.direction = direction;
         cfg.stand.push.ball_mass = mass;
         cfg.stand.push.wait_steps = 40;
-        Stand::new(&cfg)
+        Humanoid::stand(&cfg)
     }
 
     /// Steps until 20 hits or a fall: (hits, fell).
-    fn run_pushes(e: &mut Stand, max_steps: usize) -> (usize, bool) {
+    fn run_pushes(e: &mut Humanoid, max_steps: usize) -> (usize, bool) {
         for _ in 0..max_steps {
             let out = e.step(&[0.0; 4]);
             if out.end == Some(EpisodeEnd::Terminated) {
@@ -522,7 +606,7 @@ mod tests {
         let run = |noise: f32, seed: u64| {
             let mut cfg = EnvConfig::default();
             cfg.nao.sensor_noise = noise;
-            let mut e = Stand::new(&cfg);
+            let mut e = Humanoid::stand(&cfg);
             e.reset(Seed(seed));
             e.step(&[0.0; 4]);
             let mut o = vec![0.0; 39];
