@@ -189,9 +189,6 @@ fn probe() {
     let cfg = long_walks();
     let n: usize = std::env::var("N").ok().and_then(|v| v.parse().ok()).unwrap_or(1500);
     let cmds = cmds_from_env("0.1,0,0;0.2,0,0;0.25,0,0;0.3,0,0;-0.15,0,0;0,0.08,0;0,0,0.5");
-            WalkCommand { vx: v[0], vy: v[1], omega: v[2] }
-        })
-        .collect();
     for cmd in cmds {
         let seed: u64 = std::env::var("SEED").ok().and_then(|v| v.parse().ok()).unwrap_or(1);
         let (_, w) = walk(&cfg, cmd, n, seed);
@@ -248,9 +245,6 @@ fn trace() {
 fn slip() {
     let cfg = long_walks();
     let cmds = cmds_from_env("0.25,0,0;-0.15,0,0;0,0.08,0");
-            WalkCommand { vx: v[0], vy: v[1], omega: v[2] }
-        })
-        .collect();
     for cmd in cmds {
         let mut e = Humanoid::walk(&cfg);
         e.reset(Seed(1));
