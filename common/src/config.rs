@@ -235,12 +235,16 @@ pub struct PushConfig {
     pub ball_mass: f32,
     /// m (the soccer ball is 0.042).
     pub ball_radius: f32,
-    /// ‖v_ball‖, m/s.
+    /// ‖v_ball‖, m/s. 35 (with the 0.026 kg ball, ≈ 1.5 N·s a hit) makes the walking baseline
+    /// fall within 200–10,000 steps on every evaluation task; 10 is survived (docs/walking.md).
     pub speed: f32,
     /// R_collision: start distance from the CoM, m.
     pub distance: f32,
-    /// Control steps the ball waits parked between pushes.
+    /// Control steps the ball waits parked between pushes…
     pub wait_steps: u32,
+    /// … plus a seeded uniform draw of 0..=this many (20 = one gait cycle: pushes meet the
+    /// walk in every phase instead of always the same one).
+    pub wait_jitter_steps: u32,
     pub direction: PushDirection,
     /// Ball restitution (bounciness), 0–1.
     pub restitution: f32,
@@ -252,9 +256,10 @@ impl Default for PushConfig {
             enabled: false,
             ball_mass: 0.026,
             ball_radius: 0.042,
-            speed: 20.0,
+            speed: 35.0,
             distance: 1.0,
             wait_steps: 100,
+            wait_jitter_steps: 20,
             direction: PushDirection::Back,
             restitution: 0.8,
         }

@@ -6,6 +6,7 @@
 
 pub mod config;
 pub mod env;
+pub mod eval;
 pub mod ids;
 pub mod policy;
 pub mod proto;

@@ -27,6 +27,8 @@ enum Command {
     Bench(cli::bench::BenchArgs),
     /// An episode as an animated GIF and a PNG filmstrip.
     Render(cli::render::RenderArgs),
+    /// Mean timesteps per episode under pushes, with 95% bootstrap CIs.
+    Eval(cli::eval::EvalArgs),
 }
 
 fn main() -> ExitCode {
@@ -36,8 +38,10 @@ fn main() -> ExitCode {
         unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
     }
     let args = Cli::parse();
-    let quiet_default =
-        matches!(args.command, Command::Local(_) | Command::Monitor(_) | Command::Bench(_) | Command::Render(_));
+    let quiet_default = matches!(
+        args.command,
+        Command::Local(_) | Command::Monitor(_) | Command::Bench(_) | Command::Render(_) | Command::Eval(_)
+    );
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
@@ -60,6 +64,7 @@ fn main() -> ExitCode {
             Command::Monitor(a) => cli::monitor::run(a).await,
             Command::Bench(a) => cli::bench::run(a).await,
             Command::Render(a) => cli::render::run(a),
+            Command::Eval(a) => cli::eval::run(a),
         }
     });
     match result {

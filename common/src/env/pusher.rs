@@ -3,7 +3,8 @@
 //! `speed` toward where the CoM is *now* (its velocity is set every control cycle during the
 //! approach, as the RoboCup trainer does), hits the robot through contact, and after the control
 //! cycle of contact flies back to its start without colliding, parks, and repeats after
-//! `wait_steps`. The ball never touches the ground (its collision groups exclude it) and feels no
+//! `wait_steps` plus a seeded uniform 0..=`wait_jitter_steps` (so pushes do not lock onto one
+//! phase of the gait, whose period divides round waits). The ball never touches the ground (its collision groups exclude it) and feels no
 //! gravity, so nothing but the robot changes its aim.
 //!
 //! α is the angle of the ball's velocity relative to the robot's walking direction (its heading),
@@ -78,7 +79,7 @@ impl Pusher {
             cfg: cfg.clone(),
             ball,
             collider,
-            phase: Phase::Parked { steps_left: cfg.wait_steps },
+            phase: Phase::Parked { steps_left: cfg.wait_steps + rng.random_range(0..=cfg.wait_jitter_steps) },
             alpha: 0.0,
             start: PARK,
             contact: Vector::ZERO,
@@ -185,7 +186,8 @@ impl Pusher {
                 if (self.start - pos).length() <= self.cfg.speed * control_dt {
                     self.set_ball(world, Some(PARK), Vector::ZERO, false);
                     self.alpha = self.draw_alpha(rng);
-                    self.phase = Phase::Parked { steps_left: self.cfg.wait_steps };
+                    let wait = self.cfg.wait_steps + rng.random_range(0..=self.cfg.wait_jitter_steps);
+                    self.phase = Phase::Parked { steps_left: wait };
                 }
                 None
             }

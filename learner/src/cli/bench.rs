@@ -331,6 +331,9 @@ fn bench_env(task: Task) -> anyhow::Result<()> {
             }
         }
     }
+    if task == Task::Walk {
+        bench_walk();
+    }
     let cfg = Config::preset(task);
     let mut env = make_env(task, &cfg.env);
     let act_dim = env.spec().act_dim();
@@ -371,6 +374,57 @@ fn bench_env(task: Task) -> anyhow::Result<()> {
     }
     drop(envs);
     Ok(())
+}
+
+/// Zero actions for `steps` control steps (reset after a fall): (control steps/s, falls).
+fn zero_action_rate(task: Task, env_cfg: &pushback_common::config::EnvConfig, steps: u64) -> (f64, u64) {
+    let mut env = make_env(task, env_cfg);
+    let act = vec![0.0f32; env.spec().act_dim()];
+    let mut obs = vec![0.0f32; env.spec().obs_dim()];
+    env.reset(Seed(1));
+    let mut falls = 0;
+    let t = Instant::now();
+    for _ in 0..steps {
+        let out = env.step(&act);
+        env.observe(&mut obs);
+        if out.end.is_some() {
+            falls += 1;
+            env.reset(Seed(falls + 1));
+        }
+    }
+    (steps as f64 / t.elapsed().as_secs_f64(), falls)
+}
+
+/// The walking engine with the pusher against the standing robot, in one run, and the engine's
+/// own cost.
+fn bench_walk() {
+    use pushback_common::walk::{Imu, WalkEngine};
+    let steps = 20_000;
+    let stand = Config::preset(Task::Stand);
+    let (stand_sps, _) = zero_action_rate(Task::Stand, &stand.env, steps);
+    let mut walk = Config::preset(Task::Walk);
+    walk.env.walk.push.enabled = true;
+    walk.env.walk.push.direction = pushback_common::config::PushDirection::Uniform;
+    let (walk_sps, falls) = zero_action_rate(Task::Walk, &walk.env, steps);
+    println!("bench env: walk, zero action (the walking engine alone), pushes on (uniform α, default strength):");
+    println!("  stand, zero action: {stand_sps:.0} control steps/s");
+    println!(
+        "  walk + pusher:      {walk_sps:.0} control steps/s ({:.1}% of stand; {falls} falls and resets in {steps} steps)",
+        100.0 * walk_sps / stand_sps
+    );
+    let mut engine = WalkEngine::new(&walk.env.walk.engine, walk.env.nao.control_dt, walk.env.nao.leg_stiffness);
+    engine.set_command(walk.env.walk.command);
+    let n = 200_000;
+    let t = Instant::now();
+    let mut acc = 0.0f32;
+    for _ in 0..n {
+        acc += engine.step(&Imu::default())[12];
+    }
+    let us = t.elapsed().as_secs_f64() * 1e6 / n as f64;
+    println!(
+        "  the engine alone: {us:.2} µs per control step ({:.1}% of a walk step; checksum {acc:.1})",
+        100.0 * us * walk_sps / 1e6
+    );
 }
 
 /// Resident set size of this process, bytes (Linux).

@@ -1,6 +1,7 @@
 //! The `pushback` subcommands.
 
 pub mod bench;
+pub mod eval;
 pub mod learner;
 pub mod local;
 pub mod monitor;

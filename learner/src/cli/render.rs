@@ -119,4 +119,16 @@ mod tests {
         assert_eq!(&png[1..4], b"PNG");
         let _ = std::fs::remove_dir_all(&dir);
     }
+
+    #[test]
+    fn walk_renders() {
+        let dir = std::env::temp_dir().join(format!("pushback-render-walk-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let out = dir.join("w.gif");
+        let config = ConfigArgs { task: Some(pushback_common::env::Task::Walk), ..Default::default() };
+        run(RenderArgs { steps: 60, out: out.clone(), policy: None, episode_seed: 1, config }).unwrap();
+        let gif = std::fs::read(&out).unwrap();
+        assert_eq!(&gif[..3], b"GIF");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

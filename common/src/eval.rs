@@ -1,0 +1,211 @@
+//! Evaluation the way the paper measures it: run a controller on a push task for a fixed step
+//! budget and report the mean timesteps per episode with a 95% percentile-bootstrap CI.
+//!
+//! Determinism independent of worker count: a task's budget is cut into a fixed number of
+//! *streams*; each stream is one env with its own derived seed and its share of the budget, and
+//! runs episodes back to back until its share is spent. Streams can run on any worker in any
+//! order; results are merged in stream order. An episode still running when its stream's budget
+//! ends is reported as unfinished, never counted as a fall.
+
+use crate::config::{EnvConfig, PushDirection};
+use crate::env::{Env, EpisodeEnd};
+use crate::ids::Seed;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// The paper's four evaluation tasks: the walking robot pushed from one side.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EvalTask {
+    /// T_S: pushes in the sagittal plane from behind (α = 0°).
+    Sagittal,
+    /// T_R: from the robot's right (α = +90°).
+    Right,
+    /// T_L: from the robot's left (α = −90°).
+    Left,
+    /// T_U: α uniform in [−90°, 90°], redrawn after each hit.
+    Uniform,
+}
+
+impl EvalTask {
+    pub const ALL: [EvalTask; 4] = [EvalTask::Sagittal, EvalTask::Right, EvalTask::Left, EvalTask::Uniform];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            EvalTask::Sagittal => "sagittal",
+            EvalTask::Right => "right",
+            EvalTask::Left => "left",
+            EvalTask::Uniform => "uniform",
+        }
+    }
+
+    /// The paper's label (T_S …).
+    pub fn label(self) -> &'static str {
+        match self {
+            EvalTask::Sagittal => "T_S",
+            EvalTask::Right => "T_R",
+            EvalTask::Left => "T_L",
+            EvalTask::Uniform => "T_U",
+        }
+    }
+
+    pub fn direction(self) -> PushDirection {
+        match self {
+            EvalTask::Sagittal => PushDirection::Back,
+            EvalTask::Right => PushDirection::Right,
+            EvalTask::Left => PushDirection::Left,
+            EvalTask::Uniform => PushDirection::Uniform,
+        }
+    }
+
+    /// The walk task's env config with this task's pushes on and no time limit (episodes end
+    /// only at falls, as in the paper's evaluation).
+    pub fn apply(self, env: &EnvConfig) -> EnvConfig {
+        let mut e = env.clone();
+        e.walk.push.enabled = true;
+        e.walk.push.direction = self.direction();
+        e.walk.time_limit_steps = u32::MAX;
+        e
+    }
+}
+
+impl std::str::FromStr for EvalTask {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        EvalTask::ALL
+            .into_iter()
+            .find(|t| t.name().eq_ignore_ascii_case(s) || t.label().eq_ignore_ascii_case(s))
+            .ok_or_else(|| {
+                format!("unknown evaluation task `{s}`; known: sagittal (T_S), right (T_R), left (T_L), uniform (T_U)")
+            })
+    }
+}
+
+/// What one stream (or a merge of streams) saw.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Episodes {
+    /// Lengths (control steps) of the episodes that ended, in order.
+    pub lengths: Vec<u32>,
+    pub terminated: u32,
+    pub truncated: u32,
+    pub non_finite: u32,
+    /// Steps of episodes cut off by the budget (one per stream at most).
+    pub unfinished: Vec<u32>,
+    /// Control steps run.
+    pub steps: u64,
+    /// Pushes delivered.
+    pub hits: u64,
+}
+
+impl Episodes {
+    pub fn merge(&mut self, o: &Episodes) {
+        self.lengths.extend_from_slice(&o.lengths);
+        self.terminated += o.terminated;
+        self.truncated += o.truncated;
+        self.non_finite += o.non_finite;
+        self.unfinished.extend_from_slice(&o.unfinished);
+        self.steps += o.steps;
+        self.hits += o.hits;
+    }
+}
+
+/// Runs `env` with `act` choosing actions until `budget` control steps are spent.
+pub fn run_stream(env: &mut dyn Env, seed: Seed, budget: u64, act: &mut dyn FnMut(&[f32], &mut [f32])) -> Episodes {
+    let (obs_dim, act_dim) = (env.spec().obs_dim(), env.spec().act_dim());
+    let (mut obs, mut action) = (vec![0.0f32; obs_dim], vec![0.0f32; act_dim]);
+    let mut out = Episodes::default();
+    let mut episode = 0u64;
+    env.reset(seed.derive(episode));
+    let mut len = 0u32;
+    let mut hits_before = 0usize;
+    for _ in 0..budget {
+        env.observe(&mut obs);
+        act(&obs, &mut action);
+        let step = env.step(&action);
+        len += 1;
+        out.steps += 1;
+        if let Some(end) = step.end {
+            match end {
+                EpisodeEnd::Terminated => out.terminated += 1,
+                EpisodeEnd::Truncated => out.truncated += 1,
+                EpisodeEnd::NonFinite => out.non_finite += 1,
+            }
+            out.hits += env.hits().saturating_sub(hits_before) as u64;
+            out.lengths.push(len);
+            len = 0;
+            episode += 1;
+            env.reset(seed.derive(episode));
+            hits_before = 0;
+        }
+    }
+    if len > 0 {
+        out.unfinished.push(len);
+        out.hits += env.hits().saturating_sub(hits_before) as u64;
+    }
+    out
+}
+
+/// A mean with its 95% percentile-bootstrap interval.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MeanCi {
+    pub mean: f64,
+    pub low: f64,
+    pub high: f64,
+}
+
+/// The mean of `xs` and the 2.5th/97.5th percentiles of `resamples` bootstrap means (seeded).
+/// `None` for an empty sample.
+pub fn bootstrap_mean_ci(xs: &[f64], resamples: usize, seed: u64) -> Option<MeanCi> {
+    if xs.is_empty() {
+        return None;
+    }
+    let n = xs.len();
+    let mean = xs.iter().sum::<f64>() / n as f64;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut means: Vec<f64> =
+        (0..resamples.max(1)).map(|_| (0..n).map(|_| xs[rng.random_range(0..n)]).sum::<f64>() / n as f64).collect();
+    means.sort_by(f64::total_cmp);
+    let at = |q: f64| means[((q * (means.len() - 1) as f64).round() as usize).min(means.len() - 1)];
+    Some(MeanCi { mean, low: at(0.025), high: at(0.975) })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 95% interval of an exponential sample's mean covers the true mean in 93–97% of trials.
+    #[test]
+    fn bootstrap_interval_covers_the_true_mean_about_95_percent_of_the_time() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let trials = 1000;
+        let mut covered = 0;
+        for t in 0..trials {
+            // Mean 1 000 (like episode lengths), 200 samples.
+            let xs: Vec<f64> = (0..200).map(|_| -1000.0 * (1.0 - rng.random::<f64>()).ln()).collect();
+            let ci = bootstrap_mean_ci(&xs, 2000, t).unwrap();
+            assert!(ci.low <= ci.mean && ci.mean <= ci.high);
+            if ci.low <= 1000.0 && 1000.0 <= ci.high {
+                covered += 1;
+            }
+        }
+        let rate = covered as f64 / trials as f64;
+        assert!((0.93..=0.97).contains(&rate), "coverage {rate}");
+    }
+
+    #[test]
+    fn empty_samples_have_no_interval_and_one_sample_is_its_own() {
+        assert_eq!(bootstrap_mean_ci(&[], 100, 1), None);
+        assert_eq!(bootstrap_mean_ci(&[5.0], 100, 1), Some(MeanCi { mean: 5.0, low: 5.0, high: 5.0 }));
+    }
+
+    #[test]
+    fn task_names_and_labels_parse() {
+        for t in EvalTask::ALL {
+            assert_eq!(t.name().parse::<EvalTask>().unwrap(), t);
+            assert_eq!(t.label().parse::<EvalTask>().unwrap(), t);
+        }
+        assert!("diagonal".parse::<EvalTask>().is_err());
+    }
+}
