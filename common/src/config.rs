@@ -5,6 +5,9 @@
 //! `mujoco()`), which the paper used, unless a field says otherwise.
 
 use crate::env::Task;
+
+mod humanoid;
+pub use humanoid::*;
 use serde::{Deserialize, Serialize};
 
 /// How actors and learner take turns.
@@ -112,17 +115,66 @@ pub struct LearnerConfig {
     pub queue_batches: usize,
 }
 
-/// The env section: one table per environment family. Sent to actors as TOML.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+/// The env section: the cart-pole, the robot, and one table per humanoid task (each defaults to
+/// its preset, `HumanoidConfig::preset`). Sent to actors as TOML.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EnvConfig {
     pub cartpole: CartPoleConfig,
     pub nao: NaoConfig,
-    pub stand: StandConfig,
-    pub walk: WalkTaskConfig,
+    pub stand: HumanoidConfig,
+    pub walk: HumanoidConfig,
+    pub jpl: HumanoidConfig,
+    pub wsc: HumanoidConfig,
+    pub ranp: HumanoidConfig,
+    pub ras: HumanoidConfig,
+    pub rau: HumanoidConfig,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        EnvConfig {
+            cartpole: CartPoleConfig::default(),
+            nao: NaoConfig::default(),
+            stand: HumanoidConfig::preset(Task::Stand),
+            walk: HumanoidConfig::preset(Task::Walk),
+            jpl: HumanoidConfig::preset(Task::Jpl),
+            wsc: HumanoidConfig::preset(Task::Wsc),
+            ranp: HumanoidConfig::preset(Task::Ranp),
+            ras: HumanoidConfig::preset(Task::Ras),
+            rau: HumanoidConfig::preset(Task::Rau),
+        }
+    }
 }
 
 impl EnvConfig {
+    /// The table of a humanoid task (`None` for the cart-pole).
+    pub fn humanoid(&self, task: Task) -> Option<&HumanoidConfig> {
+        Some(match task {
+            Task::Cartpole => return None,
+            Task::Stand => &self.stand,
+            Task::Walk => &self.walk,
+            Task::Jpl => &self.jpl,
+            Task::Wsc => &self.wsc,
+            Task::Ranp => &self.ranp,
+            Task::Ras => &self.ras,
+            Task::Rau => &self.rau,
+        })
+    }
+
+    pub fn humanoid_mut(&mut self, task: Task) -> Option<&mut HumanoidConfig> {
+        Some(match task {
+            Task::Cartpole => return None,
+            Task::Stand => &mut self.stand,
+            Task::Walk => &mut self.walk,
+            Task::Jpl => &mut self.jpl,
+            Task::Wsc => &mut self.wsc,
+            Task::Ranp => &mut self.ranp,
+            Task::Ras => &mut self.ras,
+            Task::Rau => &mut self.rau,
+        })
+    }
+
     /// Deterministic TOML of this section (field order is declaration order), part of the spec
     /// hash.
     pub fn canonical_toml(&self) -> String {
@@ -266,23 +318,6 @@ impl Default for PushConfig {
     }
 }
 
-/// The `stand` task: the robot in its standing pose, ankle-strategy residual actions.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct StandConfig {
-    /// Truncation after this many control steps (3000 = 60 s).
-    pub time_limit_steps: u32,
-    /// Residual per unit action on each ankle joint, rad.
-    pub action_scale: f32,
-    pub push: PushConfig,
-}
-
-impl Default for StandConfig {
-    fn default() -> Self {
-        StandConfig { time_limit_steps: 3000, action_scale: 0.25, push: PushConfig::default() }
-    }
-}
-
 /// A walking command in the robot's frame (the walking engine clamps it to its limits).
 #[derive(Clone, Copy, Debug, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -293,33 +328,6 @@ pub struct WalkCommand {
     pub vy: f32,
     /// Turn rate, rad/s, counter-clockwise.
     pub omega: f32,
-}
-
-/// The `walk` task: the walking engine drives all 22 joints; actions are ankle-strategy residuals
-/// on top of its nominal targets (zero actions = the engine alone, the paper's baseline).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct WalkTaskConfig {
-    /// Truncation after this many control steps (15000 = 5 min).
-    pub time_limit_steps: u32,
-    /// Residual per unit action on each ankle joint, rad.
-    pub action_scale: f32,
-    /// The command walked from the start (the default speed: 0.25 m/s straight ahead).
-    pub command: WalkCommand,
-    pub engine: WalkConfig,
-    pub push: PushConfig,
-}
-
-impl Default for WalkTaskConfig {
-    fn default() -> Self {
-        WalkTaskConfig {
-            time_limit_steps: 15_000,
-            action_scale: 0.25,
-            command: WalkCommand { vx: 0.25, vy: 0.0, omega: 0.0 },
-            engine: WalkConfig::default(),
-            push: PushConfig::default(),
-        }
-    }
 }
 
 /// The model-based walking engine (`walk`): ZMP preview control of a linear inverted pendulum,
@@ -546,9 +554,13 @@ impl Config {
                 c.ppo.n_steps = 256;
                 c.ppo.num_minibatches = 8;
             }
-            Task::Stand | Task::Walk => {
+            Task::Stand | Task::Walk | Task::Jpl | Task::Wsc | Task::Ranp | Task::Ras | Task::Rau => {
                 c.ppo.n_steps = 512;
                 c.ppo.num_minibatches = 16;
+                // The paper's network widths: 8 units for JPL and WSC, 64 for the walking tasks.
+                if matches!(task, Task::Jpl | Task::Wsc) {
+                    c.ppo.hidden = 8;
+                }
             }
         }
         c

@@ -8,7 +8,7 @@
 //! ends is reported as unfinished, never counted as a fall.
 
 use crate::config::{EnvConfig, PushDirection};
-use crate::env::{Env, EpisodeEnd};
+use crate::env::{Env, EpisodeEnd, Task};
 use crate::ids::Seed;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -59,14 +59,17 @@ impl EvalTask {
         }
     }
 
-    /// The walk task's env config with this task's pushes on and no time limit (episodes end
-    /// only at falls, as in the paper's evaluation).
-    pub fn apply(self, env: &EnvConfig) -> EnvConfig {
+    /// `env` with the walking `task`'s pushes coming from this side and no time limit (episodes
+    /// end only at falls, as in the paper's evaluation). The push strength stays the task's.
+    pub fn apply(self, task: Task, env: &EnvConfig) -> Result<EnvConfig, String> {
         let mut e = env.clone();
-        e.walk.push.enabled = true;
-        e.walk.push.direction = self.direction();
-        e.walk.time_limit_steps = u32::MAX;
-        e
+        let h = e.humanoid_mut(task).filter(|h| h.walk).ok_or_else(|| {
+            format!("evaluation tasks push the walking robot; task {task} does not walk (use walk, ranp, ras or rau)")
+        })?;
+        h.push.enabled = true;
+        h.push.direction = self.direction();
+        h.time_limit_steps = u32::MAX;
+        Ok(e)
     }
 }
 

@@ -1,14 +1,15 @@
-//! The humanoid tasks: the NAO driven by a nominal pattern — a fixed stance (`stand`) or the
-//! walking engine (`walk`) — with the ankle strategy's four residuals on top (left ankle pitch
-//! and roll, right ankle pitch and roll): θ = θ_nominal + a · scale, the paper's eq. 3 seam.
-//! Reward 1 per control step alive (the paper's eq. 2 with R_factor 1); the episode terminates
-//! at a fall and truncates at the task's time limit.
+//! The humanoid tasks: the NAO driven by a nominal pattern — a fixed stance (`stand`, `jpl`,
+//! `wsc`) or the walking engine (`walk`, `ranp`, `ras`, `rau`) — with the policy's action mapped
+//! onto the ankle (4) or hip (10) strategy's joints by the paper's eq. 1 (absolute) or eq. 3
+//! (residual: θ = θ_nominal + mapped ŷ). The reward is eq. 2 (survival) or the physics reward
+//! (`reward`); the episode terminates at a fall and truncates at the task's time limit.
 
-use super::nao::{self, Nao, joint_index};
+use super::actions::ActionSpace;
+use super::nao::{self, Nao};
 use super::pusher::{Hit, Pusher};
 use super::sensors::{self, FootAccum, SensorInput};
-use super::{Env, EpisodeEnd, StepOutcome};
-use crate::config::{EnvConfig, NaoConfig, PushConfig, WalkCommand};
+use super::{Env, EpisodeEnd, StepOutcome, Task, reward};
+use crate::config::{EnvConfig, HumanoidConfig, InitialPose, NaoConfig, WalkCommand};
 use crate::ids::Seed;
 use crate::spec::EnvSpec;
 use crate::walk::{Imu, WalkEngine};
@@ -19,7 +20,6 @@ use rapier3d::prelude::*;
 
 /// Bumped when a change alters the trajectories of a task for the same seed and config.
 const DYNAMICS_VERSION: u32 = 1;
-const ACTION_JOINTS: [&str; 4] = ["l_ankle_pitch", "l_ankle_roll", "r_ankle_pitch", "r_ankle_roll"];
 
 /// Where the nominal joint targets come from.
 pub enum Pattern {
@@ -31,20 +31,18 @@ pub enum Pattern {
 
 pub struct Humanoid {
     cfg: NaoConfig,
-    push_cfg: PushConfig,
-    time_limit_steps: u32,
-    action_scale: f32,
+    task: HumanoidConfig,
     spec: EnvSpec,
     pub robot: Nao,
     /// The stance's nominal pose (unused while walking).
     pub pose: [f32; 22],
     pub pattern: Pattern,
+    actions: ActionSpace,
     rng: ChaCha8Rng,
     feet: [FootAccum; 2],
     prev_vel: Vector,
     obs: Vec<f32>,
     steps: u32,
-    action_idx: [usize; 4],
     pub pusher: Option<Pusher>,
     /// Pushes of the current episode, as measured.
     pub hits: Vec<Hit>,
@@ -53,44 +51,47 @@ pub struct Humanoid {
 }
 
 impl Humanoid {
-    /// The `stand` task: the standing pose.
+    /// The `stand` task.
     pub fn stand(env: &EnvConfig) -> Self {
-        let s = &env.stand;
-        Self::build(env, "stand", s.push.clone(), s.time_limit_steps, s.action_scale, Pattern::Stance)
+        Self::new(Task::Stand, env)
     }
 
     /// The `walk` task: the walking engine from the walk-ready pose.
     pub fn walk(env: &EnvConfig) -> Self {
-        let w = &env.walk;
-        let engine = Box::new(WalkEngine::new(&w.engine, env.nao.control_dt, env.nao.leg_stiffness));
-        let pattern = Pattern::Walk { engine, command: w.command };
-        Self::build(env, "walk", w.push.clone(), w.time_limit_steps, w.action_scale, pattern)
+        Self::new(Task::Walk, env)
     }
 
-    fn build(env: &EnvConfig, task: &str, push: PushConfig, limit: u32, scale: f32, pattern: Pattern) -> Self {
+    /// A humanoid `task` from its table in `env` (panics for the cart-pole).
+    pub fn new(task: Task, env: &EnvConfig) -> Self {
+        let t = env.humanoid(task).expect("a humanoid task").clone();
+        let actions = ActionSpace::new(&t.action);
         let spec = EnvSpec {
-            task: task.into(),
+            task: task.name().into(),
             obs_names: sensors::obs_names(),
-            action_names: ACTION_JOINTS.map(String::from).to_vec(),
+            action_names: actions.names.clone(),
             env_config_toml: env.canonical_toml(),
             dynamics_version: DYNAMICS_VERSION,
         };
-        let pose = nao::standing_pose();
+        let pattern = if t.walk {
+            let engine = Box::new(WalkEngine::new(&t.engine, env.nao.control_dt, env.nao.leg_stiffness));
+            Pattern::Walk { engine, command: t.command }
+        } else {
+            Pattern::Stance
+        };
+        let pose = stance(t.pose);
         let mut s = Humanoid {
             robot: Nao::new(&env.nao, &pose),
             cfg: env.nao.clone(),
-            push_cfg: push,
-            time_limit_steps: limit,
-            action_scale: scale,
+            task: t,
             spec,
             pose,
             pattern,
+            actions,
             rng: ChaCha8Rng::seed_from_u64(0),
             feet: [FootAccum::default(); 2],
             prev_vel: Vector::ZERO,
             obs: vec![0.0; sensors::OBS_DIM],
             steps: 0,
-            action_idx: ACTION_JOINTS.map(joint_index),
             pusher: None,
             hits: Vec::new(),
             goal: pose,
@@ -164,6 +165,11 @@ impl Humanoid {
         }
     }
 
+    /// The task's config.
+    pub fn task(&self) -> &HumanoidConfig {
+        &self.task
+    }
+
     fn fallen(&self) -> bool {
         let z = self.robot.world.bodies[self.robot.bodies[nao::TORSO]].translation().z;
         z < self.cfg.fall_height || self.tilt() > self.cfg.fall_tilt_deg.to_radians()
@@ -178,26 +184,23 @@ impl Env for Humanoid {
     fn reset(&mut self, seed: Seed) {
         self.rng = ChaCha8Rng::seed_from_u64(seed.0);
         let r = self.cfg.reset_noise_deg.to_radians();
-        let nominal = match self.pattern {
-            Pattern::Stance => nao::standing_pose(),
-            Pattern::Walk { .. } => nao::walk_ready_pose(),
-        };
-        let mut pose = nominal;
+        let mut pose = stance(self.task.pose);
         if r > 0.0 {
             for p in pose.iter_mut() {
                 *p += self.rng.random_range(-r..=r);
             }
         }
-        self.pose = nao::standing_pose();
+        self.pose = stance(self.task.pose);
         self.robot = Nao::new(&self.cfg, &pose);
         if let Pattern::Walk { engine, command } = &mut self.pattern {
             engine.reset(&self.robot.joint_angles());
             engine.set_command(*command);
         }
         self.pusher = self
-            .push_cfg
+            .task
+            .push
             .enabled
-            .then(|| Pusher::new(&self.push_cfg, &mut self.robot.world, &mut self.rng, nao::G_ROBOT));
+            .then(|| Pusher::new(&self.task.push, &mut self.robot.world, &mut self.rng, nao::G_ROBOT));
         self.hits.clear();
         self.feet = [FootAccum::default(); 2];
         self.prev_vel = Vector::ZERO;
@@ -207,15 +210,12 @@ impl Env for Humanoid {
 
     fn step(&mut self, action: &[f32]) -> StepOutcome {
         let imu = self.imu();
-        let mut goal = match &mut self.pattern {
+        let nominal = match &mut self.pattern {
             Pattern::Stance => self.pose,
             Pattern::Walk { engine, .. } => *engine.step(&imu),
         };
-        for (i, &k) in self.action_idx.iter().enumerate() {
-            let a = action.get(i).copied().unwrap_or(0.0);
-            let a = if a.is_finite() { a.clamp(-1.0, 1.0) } else { 0.0 };
-            goal[k] += a * self.action_scale;
-        }
+        let mut goal = nominal;
+        self.actions.apply(action, &nominal, &mut goal);
         self.goal = goal;
         self.prev_vel = self.robot.world.bodies[self.robot.bodies[nao::TORSO]].linvel();
         let substeps = (self.cfg.control_dt / self.cfg.physics_dt).round().max(1.0) as usize;
@@ -247,12 +247,16 @@ impl Env for Humanoid {
             Some(EpisodeEnd::NonFinite)
         } else if self.fallen() {
             Some(EpisodeEnd::Terminated)
-        } else if self.steps >= self.time_limit_steps {
+        } else if self.steps >= self.task.time_limit_steps {
             Some(EpisodeEnd::Truncated)
         } else {
             None
         };
-        StepOutcome { reward: if end == Some(EpisodeEnd::Terminated) { 0.0 } else { 1.0 }, end }
+        let reward = match end {
+            Some(EpisodeEnd::Terminated) => 0.0,
+            _ => reward::alive(&self.task.reward, &self.obs),
+        };
+        StepOutcome { reward, end }
     }
 
     fn observe(&self, out: &mut [f32]) {
@@ -284,7 +288,7 @@ impl Env for Humanoid {
             .pusher
             .as_ref()
             .filter(|p| p.active())
-            .map(|p| (r.world.bodies[p.ball].translation(), self.push_cfg.ball_radius));
+            .map(|p| (r.world.bodies[p.ball].translation(), self.task.push.ball_radius));
         Some(super::Scene { segments, ball, focus: at(nao::TORSO), step: self.steps })
     }
 
@@ -297,10 +301,18 @@ impl Env for Humanoid {
     }
 }
 
+/// The stance pose of a task.
+fn stance(p: InitialPose) -> [f32; 22] {
+    match p {
+        InitialPose::Standing => nao::standing_pose(),
+        InitialPose::WalkReady => nao::walk_ready_pose(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::nao::{BODIES, JOINTS, L_FOOT, R_FOOT, SOLE_CENTRE_X, SOLE_HALF, TORSO};
+    use crate::env::nao::{BODIES, JOINTS, L_FOOT, R_FOOT, SOLE_CENTRE_X, SOLE_HALF, TORSO, joint_index};
 
     fn env() -> Humanoid {
         Humanoid::stand(&EnvConfig::default())
@@ -648,5 +660,46 @@ mod tests {
             panic!("runs with one seed diverge first by step {}", (k + 1) * 10);
         }
         assert_ne!(a, checkpoints(10), "another seed gives another trace");
+    }
+
+    /// The paper's five tasks: action sizes, mappings, rewards, pushes, widths, and a zero action
+    /// keeps each robot up until the pushes start.
+    #[test]
+    fn paper_task_presets() {
+        use crate::config::{ActionMapping, Config, PushDirection, RewardKind};
+        let cases = [
+            (Task::Jpl, 4, ActionMapping::Absolute, RewardKind::Survival, false, PushDirection::Back, 8),
+            (Task::Wsc, 4, ActionMapping::Residual, RewardKind::Survival, false, PushDirection::Back, 8),
+            (Task::Ranp, 10, ActionMapping::Residual, RewardKind::Survival, true, PushDirection::Back, 64),
+            (Task::Ras, 10, ActionMapping::Residual, RewardKind::Physics, true, PushDirection::Back, 64),
+            (Task::Rau, 10, ActionMapping::Residual, RewardKind::Physics, true, PushDirection::Uniform, 64),
+        ];
+        for (task, dim, mapping, reward, walks, dir, hidden) in cases {
+            let cfg = Config::preset(task);
+            assert_eq!(cfg.ppo.hidden, hidden, "{task}");
+            let mut e = Humanoid::new(task, &cfg.env);
+            let t = e.task().clone();
+            assert_eq!(
+                (e.spec().act_dim(), t.action.mapping, t.reward.kind, t.walk),
+                (dim, mapping, reward, walks),
+                "{task}"
+            );
+            assert!(t.push.enabled && t.push.direction == dir, "{task}");
+            assert_eq!(e.spec().task, task.name());
+            e.reset(Seed(1));
+            let zero = vec![0.0; dim];
+            let mut total = 0.0;
+            for k in 0..90 {
+                let out = e.step(&zero);
+                assert_eq!(out.end, None, "{task}: fell at {k} before any push");
+                total += out.reward;
+            }
+            let per_step = total / 90.0;
+            match reward {
+                RewardKind::Survival => assert_eq!(per_step, 1.0),
+                // Seven terms in (0, 1]: a walking robot earns most but not all of them.
+                RewardKind::Physics => assert!(per_step > 4.0 && per_step < 7.0, "{task}: {per_step} per step"),
+            }
+        }
     }
 }

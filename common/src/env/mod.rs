@@ -5,10 +5,12 @@
 //! final observation (for truncation bootstrapping) and calls [`Env::reset`] with the next
 //! episode's seed.
 
+pub mod actions;
 pub mod cartpole;
 pub mod humanoid;
 pub mod nao;
 pub mod pusher;
+pub mod reward;
 pub mod sensors;
 #[cfg(test)]
 mod walk_tests;
@@ -104,16 +106,33 @@ pub enum Task {
     Stand,
     /// The biped walking with the model-based engine; ankle residuals on its targets.
     Walk,
+    /// Paper: Joint Position Learning — standing, pushed, absolute ankle actions (eq. 1).
+    Jpl,
+    /// Paper: Walking Stabilisation Controller — standing in the walk-ready pose, pushed, ankle
+    /// residuals (eq. 3).
+    Wsc,
+    /// Paper: Running Agent, No Priors — walking, sagittal pushes, hip residuals, survival reward.
+    Ranp,
+    /// Paper: Running Agent, Sagittal — walking, sagittal pushes, hip residuals, physics reward.
+    Ras,
+    /// Paper: Running Agent, Uniform — walking, pushes from α ∈ [−90°, 90°], physics reward.
+    Rau,
 }
 
 impl Task {
-    pub const ALL: [Task; 3] = [Task::Cartpole, Task::Stand, Task::Walk];
+    pub const ALL: [Task; 8] =
+        [Task::Cartpole, Task::Stand, Task::Walk, Task::Jpl, Task::Wsc, Task::Ranp, Task::Ras, Task::Rau];
 
     pub fn name(self) -> &'static str {
         match self {
             Task::Cartpole => "cartpole",
             Task::Stand => "stand",
             Task::Walk => "walk",
+            Task::Jpl => "jpl",
+            Task::Wsc => "wsc",
+            Task::Ranp => "ranp",
+            Task::Ras => "ras",
+            Task::Rau => "rau",
         }
     }
 }
@@ -139,8 +158,7 @@ impl std::fmt::Display for Task {
 pub fn make_env(task: Task, config: &EnvConfig) -> Box<dyn Env> {
     match task {
         Task::Cartpole => Box::new(cartpole::CartPole::new(config.cartpole.clone(), config)),
-        Task::Stand => Box::new(humanoid::Humanoid::stand(config)),
-        Task::Walk => Box::new(humanoid::Humanoid::walk(config)),
+        humanoid => Box::new(humanoid::Humanoid::new(humanoid, config)),
     }
 }
 

@@ -18,6 +18,10 @@ use super::nao::{self, JOINTS, Nao};
 use rapier3d::prelude::*;
 
 pub const OBS_DIM: usize = 39;
+/// Offsets of the torso gyro (3), accelerometer (3) and the CoM height in the observation.
+pub const GYRO: usize = 0;
+pub const ACC: usize = 3;
+pub const COM_HEIGHT: usize = 38;
 
 /// Observation names in order.
 pub fn obs_names() -> Vec<String> {

@@ -128,7 +128,7 @@ fn starts_from_and_stops_to_the_walk_ready_pose() {
 }
 
 /// The env applies nominal + residual: the motors' goal is the engine's target plus the action
-/// times `action_scale` on the four ankle joints, and nothing else.
+/// mapped by eq. 3 on the four ankle joints, and nothing else.
 #[test]
 fn residual_actions_add_to_the_engines_targets() {
     let cfg = EnvConfig::default();
@@ -144,7 +144,10 @@ fn residual_actions_add_to_the_engines_targets() {
     let ankles = ["l_ankle_pitch", "l_ankle_roll", "r_ankle_pitch", "r_ankle_roll"].map(nao::joint_index);
     for k in 0..22 {
         let want = match ankles.iter().position(|&j| j == k) {
-            Some(i) => nominal[k] + a[i] * cfg.walk.action_scale,
+            Some(i) => {
+                let r = &cfg.walk.action.ranges;
+                nominal[k] + crate::env::actions::map_unit(a[i], if i % 2 == 0 { r.ankle_pitch } else { r.ankle_roll })
+            }
             None => nominal[k],
         };
         assert!((goal[k] - want).abs() < 1e-6, "{}: goal {} want {want}", nao::JOINTS[k].name, goal[k]);

@@ -18,8 +18,9 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 #[derive(Args, Debug)]
 pub struct EvalArgs {
-    /// `baseline` (the walking engine alone) or a run directory (its newest checkpoint acts with
-    /// its mean action; its config.toml sets the robot).
+    /// `baseline` (the walking engine alone: the `walk` task with zero residuals) or a run
+    /// directory of a walking task (its newest checkpoint acts with its mean action; its
+    /// config.toml sets the robot, the action space and the push strength).
     #[arg(long)]
     pub policy: String,
     /// Comma-separated evaluation tasks: sagittal, right, left, uniform (or T_S, T_R, T_L, T_U).
@@ -122,9 +123,7 @@ pub fn evaluate(a: &EvalArgs) -> anyhow::Result<EvalReport> {
         let (cfg, snap) = load_policy(Path::new(&a.policy))?;
         (cfg, Some(snap))
     };
-    if cfg.task != Task::Walk {
-        bail!("evaluation tasks push the walking robot; the policy's task is {}", cfg.task);
-    }
+    let task_kind = cfg.task;
     let workers =
         a.workers.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).max(1);
     let total = a.steps * a.task.len() as u64;
@@ -135,13 +134,13 @@ pub fn evaluate(a: &EvalArgs) -> anyhow::Result<EvalReport> {
     );
     let mut results = Vec::new();
     for &task in &a.task {
-        let env_cfg = task.apply(&cfg.env);
-        let probe = make_env(Task::Walk, &env_cfg);
+        let env_cfg = task.apply(task_kind, &cfg.env).map_err(anyhow::Error::msg)?;
+        let probe = make_env(task_kind, &env_cfg);
         if let Some(s) = &snapshot
             && (s.params.spec.obs_dim != probe.spec().obs_dim() || s.params.spec.act_dim != probe.spec().act_dim())
         {
             bail!(
-                "the policy has obs {} / act {}, the walk task has {} / {}",
+                "the policy has obs {} / act {}, task {task_kind} has {} / {}",
                 s.params.spec.obs_dim,
                 s.params.spec.act_dim,
                 probe.spec().obs_dim(),
@@ -157,7 +156,7 @@ pub fn evaluate(a: &EvalArgs) -> anyhow::Result<EvalReport> {
         std::thread::scope(|scope| {
             for _ in 0..workers.min(a.streams) {
                 scope.spawn(|| {
-                    let mut env = make_env(Task::Walk, &env_cfg);
+                    let mut env = make_env(task_kind, &env_cfg);
                     let mut policy = snapshot.clone().map(InferencePolicy::new);
                     let mut value = [0.0f32];
                     loop {

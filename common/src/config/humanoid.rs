@@ -1,0 +1,203 @@
+//! One config type for every humanoid task (`stand`, `walk` and the paper's `jpl`, `wsc`,
+//! `ranp`, `ras`, `rau`); each task has its own table (`[env.ras]`, …) filled from its preset.
+
+use super::{PushConfig, PushDirection, WalkCommand, WalkConfig};
+use crate::env::Task;
+use serde::{Deserialize, Serialize};
+
+/// The pose an episode starts in, and the stance's nominal targets when the robot does not walk.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InitialPose {
+    /// Legs almost straight (`nao::standing_pose`).
+    Standing,
+    /// The walking engine's standing posture, knees bent (`nao::walk_ready_pose`).
+    WalkReady,
+}
+
+/// Which joints the policy moves.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ActionJoints {
+    /// Ankle strategy, 4: left ankle pitch, roll, right ankle pitch, roll.
+    Ankle,
+    /// Hip strategy, 10: per leg (left, then right) hip yaw, hip roll, hip pitch, ankle pitch,
+    /// ankle roll.
+    Hip,
+}
+
+/// How an action ŷ ∈ [−1, 1] becomes a joint target (paper eq. 1 and eq. 3).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ActionMapping {
+    /// Eq. 1: θ = θmin + (ŷ + 1)(θmax − θmin)/2, the range an absolute joint range.
+    Absolute,
+    /// Eq. 3: θ = θnominal + θmin + (ŷ + 1)(θmax − θmin)/2, the range a residual's range around
+    /// the walking engine's (or the stance's) target.
+    Residual,
+}
+
+/// [θmin, θmax] per actuated joint, rad, for the left leg; the right leg mirrors the roll and
+/// yaw ranges ([a, b] → [−b, −a]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct JointRanges {
+    pub hip_yaw: [f32; 2],
+    pub hip_roll: [f32; 2],
+    pub hip_pitch: [f32; 2],
+    pub ankle_pitch: [f32; 2],
+    pub ankle_roll: [f32; 2],
+}
+
+impl JointRanges {
+    /// Residual ranges: ±0.1 hip yaw, ±0.15 hip roll, ±0.25 hip pitch, ±0.25 ankle pitch, ±0.25
+    /// ankle roll (rad). ŷ = 0 leaves the nominal target unchanged.
+    pub fn residual() -> JointRanges {
+        JointRanges {
+            hip_yaw: [-0.1, 0.1],
+            hip_roll: [-0.15, 0.15],
+            hip_pitch: [-0.25, 0.25],
+            ankle_pitch: [-0.25, 0.25],
+            ankle_roll: [-0.25, 0.25],
+        }
+    }
+
+    /// JPL's absolute ankle ranges: pitch [−0.35, 0.25], roll [−0.25, 0.25] rad, centred on the
+    /// standing pose's ankles (−0.05, 0), so ŷ = 0 stands; the joints' full ranges would start
+    /// every episode 7° off balance.
+    pub fn absolute_ankles() -> JointRanges {
+        JointRanges { ankle_pitch: [-0.35, 0.25], ankle_roll: [-0.25, 0.25], ..JointRanges::residual() }
+    }
+}
+
+impl Default for JointRanges {
+    fn default() -> Self {
+        JointRanges::residual()
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ActionConfig {
+    pub joints: ActionJoints,
+    pub mapping: ActionMapping,
+    pub ranges: JointRanges,
+}
+
+impl Default for ActionConfig {
+    fn default() -> Self {
+        ActionConfig { joints: ActionJoints::Ankle, mapping: ActionMapping::Residual, ranges: JointRanges::residual() }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RewardKind {
+    /// Eq. 2: `factor` each step alive, 0 at the fall.
+    Survival,
+    /// RAS/RAU: `factor` · Σᵢ exp(−cᵢ (xᵢ − x₀ᵢ)²) over CoM height, torso angular velocity (3)
+    /// and torso acceleration (3); 0 at the fall.
+    Physics,
+}
+
+/// One term exp(−c (x − x₀)²) of the physics reward.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RewardTerm {
+    /// x₀, in the quantity's unit.
+    pub target: f32,
+    /// c, in 1/unit²: the term is e⁻¹ at |x − x₀| = 1/√c.
+    pub c: f32,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RewardConfig {
+    pub kind: RewardKind,
+    /// R_factor.
+    pub factor: f32,
+    /// CoM height, m: x₀ 0.26 (the walking posture), c 2500 (e⁻¹ at 2 cm).
+    pub com_height: RewardTerm,
+    /// Torso angular velocity x, y, z, rad/s: x₀ 0, c 1 (e⁻¹ at 1 rad/s).
+    pub gyro: [RewardTerm; 3],
+    /// Torso proper acceleration x, y, z, m/s²: x₀ (0, 0, 9.81), c 0.1 (e⁻¹ at 3.2 m/s²).
+    pub acc: [RewardTerm; 3],
+}
+
+impl Default for RewardConfig {
+    fn default() -> Self {
+        let t = |target, c| RewardTerm { target, c };
+        RewardConfig {
+            kind: RewardKind::Survival,
+            factor: 1.0,
+            com_height: t(0.26, 2500.0),
+            gyro: [t(0.0, 1.0), t(0.0, 1.0), t(0.0, 1.0)],
+            acc: [t(0.0, 0.1), t(0.0, 0.1), t(9.81, 0.1)],
+        }
+    }
+}
+
+/// A humanoid task: what drives the nominal targets, what the policy moves and how, what it is
+/// paid, the pushes and the time limit.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HumanoidConfig {
+    /// The walking engine drives the nominal targets (else the stance `pose`).
+    pub walk: bool,
+    pub pose: InitialPose,
+    /// The command walked from the start (walking tasks).
+    pub command: WalkCommand,
+    pub engine: WalkConfig,
+    pub action: ActionConfig,
+    pub reward: RewardConfig,
+    pub push: PushConfig,
+    /// Truncation after this many control steps (returns bootstrap from the last state).
+    pub time_limit_steps: u32,
+}
+
+impl Default for HumanoidConfig {
+    fn default() -> Self {
+        HumanoidConfig::preset(Task::Stand)
+    }
+}
+
+impl HumanoidConfig {
+    /// The preset of a humanoid `task` (cart-pole gets the stand preset; it never reads it).
+    pub fn preset(task: Task) -> HumanoidConfig {
+        let pushed = |direction| PushConfig { enabled: true, direction, ..PushConfig::default() };
+        let base = HumanoidConfig {
+            walk: false,
+            pose: InitialPose::Standing,
+            command: WalkCommand { vx: 0.25, vy: 0.0, omega: 0.0 },
+            engine: WalkConfig::default(),
+            action: ActionConfig::default(),
+            reward: RewardConfig::default(),
+            push: PushConfig::default(),
+            time_limit_steps: 3000,
+        };
+        let hip = ActionConfig { joints: ActionJoints::Hip, ..ActionConfig::default() };
+        let physics = RewardConfig { kind: RewardKind::Physics, ..RewardConfig::default() };
+        match task {
+            Task::Cartpole | Task::Stand => base,
+            Task::Walk => HumanoidConfig { walk: true, pose: InitialPose::WalkReady, time_limit_steps: 15_000, ..base },
+            Task::Jpl => HumanoidConfig {
+                action: ActionConfig {
+                    joints: ActionJoints::Ankle,
+                    mapping: ActionMapping::Absolute,
+                    ranges: JointRanges::absolute_ankles(),
+                },
+                push: pushed(PushDirection::Back),
+                ..base
+            },
+            Task::Wsc => HumanoidConfig { pose: InitialPose::WalkReady, push: pushed(PushDirection::Back), ..base },
+            Task::Ranp | Task::Ras | Task::Rau => HumanoidConfig {
+                walk: true,
+                pose: InitialPose::WalkReady,
+                action: hip,
+                reward: if task == Task::Ranp { RewardConfig::default() } else { physics },
+                push: pushed(if task == Task::Rau { PushDirection::Uniform } else { PushDirection::Back }),
+                ..base
+            },
+        }
+    }
+}

@@ -1,0 +1,140 @@
+//! Actions → joint targets: the paper's eq. 1 (absolute) and eq. 3 (residual) over the ankle
+//! (4) or hip (10) strategy's joints.
+
+use super::nao::joint_index;
+use crate::config::{ActionConfig, ActionJoints, ActionMapping};
+
+/// ŷ ∈ [−1, 1] (clamped; non-finite → 0) onto [lo, hi]: θmin + (ŷ + 1)(θmax − θmin)/2, computed as
+/// a lerp so that −1, 0 and 1 give lo, (lo + hi)/2 and hi exactly (the textbook form rounds twice
+/// and misses hi by an ulp).
+pub fn map_unit(y: f32, [lo, hi]: [f32; 2]) -> f32 {
+    let y = if y.is_finite() { y.clamp(-1.0, 1.0) } else { 0.0 };
+    if lo == -hi {
+        return hi * y;
+    }
+    let t = (y + 1.0) * 0.5;
+    lo * (1.0 - t) + hi * t
+}
+
+/// The actuated joints, their ranges and the mapping.
+#[derive(Clone, Debug)]
+pub struct ActionSpace {
+    /// Joint indices (`nao::JOINTS`), in action order.
+    pub joints: Vec<usize>,
+    pub names: Vec<String>,
+    /// [θmin, θmax] per action, rad.
+    pub ranges: Vec<[f32; 2]>,
+    pub mapping: ActionMapping,
+}
+
+impl ActionSpace {
+    pub fn new(cfg: &ActionConfig) -> ActionSpace {
+        let r = &cfg.ranges;
+        let per_leg: &[(&str, [f32; 2], bool)] = match cfg.joints {
+            ActionJoints::Ankle => &[("ankle_pitch", r.ankle_pitch, false), ("ankle_roll", r.ankle_roll, true)],
+            ActionJoints::Hip => &[
+                ("hip_yaw", r.hip_yaw, true),
+                ("hip_roll", r.hip_roll, true),
+                ("hip_pitch", r.hip_pitch, false),
+                ("ankle_pitch", r.ankle_pitch, false),
+                ("ankle_roll", r.ankle_roll, true),
+            ],
+        };
+        let mut s = ActionSpace { joints: Vec::new(), names: Vec::new(), ranges: Vec::new(), mapping: cfg.mapping };
+        for side in ["l", "r"] {
+            for &(joint, [lo, hi], mirrored) in per_leg {
+                let name = format!("{side}_{joint}");
+                s.joints.push(joint_index(&name));
+                s.names.push(name);
+                // Rolls and yaws of the right leg mirror the left's.
+                s.ranges.push(if side == "r" && mirrored { [-hi, -lo] } else { [lo, hi] });
+            }
+        }
+        s
+    }
+
+    pub fn dim(&self) -> usize {
+        self.joints.len()
+    }
+
+    /// `goal` = `nominal` with the actuated joints set by eq. 1 or moved by eq. 3. Missing action
+    /// values count as 0.
+    pub fn apply(&self, action: &[f32], nominal: &[f32; 22], goal: &mut [f32; 22]) {
+        *goal = *nominal;
+        for (i, (&j, &range)) in self.joints.iter().zip(&self.ranges).enumerate() {
+            let v = map_unit(action.get(i).copied().unwrap_or(0.0), range);
+            goal[j] = match self.mapping {
+                ActionMapping::Absolute => v,
+                ActionMapping::Residual => nominal[j] + v,
+            };
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::JointRanges;
+    use proptest::prelude::*;
+
+    #[test]
+    fn eq1_maps_minus_one_zero_one_to_min_midpoint_max_exactly() {
+        for range in [[-0.35f32, 0.25], [-0.25, 0.25], [-1.19, 0.93], [0.1, 0.7]] {
+            assert_eq!(map_unit(-1.0, range), range[0]);
+            assert_eq!(map_unit(1.0, range), range[1]);
+            assert_eq!(map_unit(0.0, range), (range[0] + range[1]) / 2.0, "the midpoint, rounded once");
+            assert_eq!(map_unit(f32::NAN, range), map_unit(0.0, range));
+            assert_eq!(map_unit(7.0, range), range[1]);
+        }
+    }
+
+    #[test]
+    fn eq3_adds_the_mapped_value_to_the_nominal_target() {
+        let space = ActionSpace::new(&ActionConfig {
+            joints: ActionJoints::Hip,
+            mapping: ActionMapping::Residual,
+            ranges: JointRanges::residual(),
+        });
+        assert_eq!(space.dim(), 10);
+        let nominal: [f32; 22] = std::array::from_fn(|k| 0.01 * k as f32);
+        let action = [-1.0, 0.0, 1.0, 0.5, -0.5, -1.0, 0.0, 1.0, 0.5, -0.5];
+        let mut goal = [0.0; 22];
+        space.apply(&action, &nominal, &mut goal);
+        for k in 0..22 {
+            match space.joints.iter().position(|&j| j == k) {
+                Some(i) => assert_eq!(goal[k], nominal[k] + map_unit(action[i], space.ranges[i])),
+                None => assert_eq!(goal[k], nominal[k], "{} is not actuated", crate::env::nao::JOINTS[k].name),
+            }
+        }
+        // The right hip roll mirrors the left's range.
+        let (l, r) = (
+            space.names.iter().position(|n| n == "l_hip_roll").unwrap(),
+            space.names.iter().position(|n| n == "r_hip_roll").unwrap(),
+        );
+        assert_eq!(space.ranges[r], [-space.ranges[l][1], -space.ranges[l][0]]);
+    }
+
+    #[test]
+    fn eq1_sets_joints_absolutely() {
+        let space = ActionSpace::new(&ActionConfig {
+            joints: ActionJoints::Ankle,
+            mapping: ActionMapping::Absolute,
+            ranges: JointRanges::absolute_ankles(),
+        });
+        let mut goal = [0.0; 22];
+        space.apply(&[-1.0, 1.0, 0.0, 0.0], &[0.5; 22], &mut goal);
+        assert_eq!(goal[space.joints[0]], -0.35);
+        assert_eq!(goal[space.joints[1]], 0.25);
+        assert_eq!(goal[space.joints[2]], (-0.35f32 + 0.25) / 2.0);
+    }
+
+    proptest! {
+        #[test]
+        fn mapping_is_monotone_and_inside_the_range(a in -1.0f32..=1.0, b in -1.0f32..=1.0, lo in -1.0f32..0.0, w in 0.01f32..1.0) {
+            let range = [lo, lo + w];
+            let (ma, mb) = (map_unit(a, range), map_unit(b, range));
+            prop_assert!(ma >= range[0] && ma <= range[1]);
+            if a < b { prop_assert!(ma <= mb); }
+        }
+    }
+}
