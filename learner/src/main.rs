@@ -29,6 +29,10 @@ enum Command {
     Render(cli::render::RenderArgs),
     /// Mean timesteps per episode under pushes, with 95% bootstrap CIs.
     Eval(cli::eval::EvalArgs),
+    /// Repeated training sessions with different seeds, one after another.
+    Experiment(cli::experiment::ExperimentArgs),
+    /// Table 1 (Markdown, CSV, JSON) and learning curves (SVG, PNG) from experiments.
+    Report(cli::report::ReportArgs),
 }
 
 fn main() -> ExitCode {
@@ -40,7 +44,13 @@ fn main() -> ExitCode {
     let args = Cli::parse();
     let quiet_default = matches!(
         args.command,
-        Command::Local(_) | Command::Monitor(_) | Command::Bench(_) | Command::Render(_) | Command::Eval(_)
+        Command::Local(_)
+            | Command::Monitor(_)
+            | Command::Bench(_)
+            | Command::Render(_)
+            | Command::Eval(_)
+            | Command::Experiment(_)
+            | Command::Report(_)
     );
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -65,6 +75,8 @@ fn main() -> ExitCode {
             Command::Bench(a) => cli::bench::run(a).await,
             Command::Render(a) => cli::render::run(a),
             Command::Eval(a) => cli::eval::run(a),
+            Command::Experiment(a) => cli::experiment::run(a).await,
+            Command::Report(a) => cli::report::run(a),
         }
     });
     match result {

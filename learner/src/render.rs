@@ -22,6 +22,20 @@ const HIT: u8 = 4;
 const GRID: u8 = 5;
 const PALETTE: [u8; 18] = [255, 255, 255, 20, 20, 20, 220, 120, 0, 60, 110, 200, 220, 30, 30, 200, 200, 200];
 
+/// Digits 0–9 in a 3×5 bitmap font, row-major from the top-left bit (bit 14).
+pub const FONT: [u16; 10] = [
+    0b111_101_101_101_111,
+    0b010_110_010_010_111,
+    0b111_001_111_100_111,
+    0b111_001_111_001_111,
+    0b101_101_111_001_001,
+    0b111_100_111_001_111,
+    0b111_100_111_101_111,
+    0b111_001_010_010_010,
+    0b111_101_111_101_111,
+    0b111_101_111_001_111,
+];
+
 /// One frame, palette-indexed, row-major.
 pub struct Canvas(pub Vec<u8>);
 
@@ -59,18 +73,6 @@ impl Canvas {
 
     /// Digits in a 3×5 bitmap font, scaled ×2.
     fn number(&mut self, mut x: i32, y: i32, n: u32, c: u8) {
-        const FONT: [u16; 10] = [
-            0b111_101_101_101_111,
-            0b010_110_010_010_111,
-            0b111_001_111_100_111,
-            0b111_001_111_001_111,
-            0b101_101_111_001_001,
-            0b111_100_111_001_111,
-            0b111_100_111_101_111,
-            0b111_001_010_010_010,
-            0b111_101_111_101_111,
-            0b111_101_111_001_111,
-        ];
         for ch in n.to_string().bytes() {
             let g = FONT[(ch - b'0') as usize];
             for row in 0..5 {
@@ -148,11 +150,16 @@ pub fn write_filmstrip(path: &Path, frames: &[Canvas]) -> anyhow::Result<()> {
             }
         }
     }
+    write_rgb_png(path, sw, sh, &rgb)
+}
+
+/// An 8-bit RGB image, row-major, as a PNG file.
+pub fn write_rgb_png(path: &Path, width: usize, height: usize, rgb: &[u8]) -> anyhow::Result<()> {
     let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), sw as u32, sh as u32);
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), width as u32, height as u32);
     enc.set_color(png::ColorType::Rgb);
     enc.set_depth(png::BitDepth::Eight);
-    enc.write_header()?.write_image_data(&rgb)?;
+    enc.write_header()?.write_image_data(rgb)?;
     Ok(())
 }
 

@@ -27,6 +27,8 @@ pub enum Bench {
     E2e,
     /// Control steps/s of one env on one thread.
     Env,
+    /// Evaluation steps/s on one thread: the walking baseline and a 64-unit policy on `ras`.
+    Eval,
 }
 
 #[derive(Args, Debug)]
@@ -53,6 +55,10 @@ pub async fn run(a: BenchArgs) -> anyhow::Result<()> {
         Bench::Ingest => bench_ingest(&a).await,
         Bench::E2e => bench_e2e(&a).await,
         Bench::Env => bench_env(a.task),
+        Bench::Eval => {
+            bench_eval();
+            Ok(())
+        }
     }
 }
 
@@ -425,6 +431,32 @@ fn bench_walk() {
         "  the engine alone: {us:.2} µs per control step ({:.1}% of a walk step; checksum {acc:.1})",
         100.0 * us * walk_sps / 1e6
     );
+}
+
+/// `pushback eval`'s inner loop on one thread (multiply by the workers for a box's rate).
+fn bench_eval() {
+    use pushback_common::eval::{EvalTask, run_stream};
+    let steps = 10_000;
+    println!("bench eval: one evaluation stream, one thread, {steps} control steps, sagittal pushes");
+    let cfg = Config::preset(Task::Walk);
+    let env_cfg = EvalTask::Sagittal.apply(Task::Walk, &cfg.env).expect("walk walks");
+    let mut env = make_env(Task::Walk, &env_cfg);
+    let t = Instant::now();
+    let eps = run_stream(env.as_mut(), Seed(1), steps, &mut |_, a| a.fill(0.0));
+    let sps = steps as f64 / t.elapsed().as_secs_f64();
+    println!("  baseline (walk, zero residual): {sps:.0} steps/s ({} falls)", eps.terminated);
+    let ras = Config::preset(Task::Ras);
+    let env_cfg = EvalTask::Sagittal.apply(Task::Ras, &ras.env).expect("ras walks");
+    let mut env = make_env(Task::Ras, &env_cfg);
+    let spec = PolicySpec { obs_dim: env.spec().obs_dim(), act_dim: env.spec().act_dim(), hidden: 64 };
+    let snap =
+        PolicySnapshot { params: PolicyParams::init(spec, 0.0, 1), obs_norm: ObsNormalizer::new(spec.obs_dim, 10.0) };
+    let mut policy = InferencePolicy::new(snap);
+    let mut value = [0.0f32];
+    let t = Instant::now();
+    let eps = run_stream(env.as_mut(), Seed(1), steps, &mut |o, a| policy.forward(o, a, &mut value));
+    let sps = steps as f64 / t.elapsed().as_secs_f64();
+    println!("  64-unit policy (ras, untrained weights, mean action): {sps:.0} steps/s ({} falls)", eps.terminated);
 }
 
 /// Resident set size of this process, bytes (Linux).

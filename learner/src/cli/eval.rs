@@ -11,7 +11,7 @@ use pushback_common::env::{Task, make_env};
 use pushback_common::eval::{Episodes, EvalTask, MeanCi, bootstrap_mean_ci, run_stream};
 use pushback_common::ids::Seed;
 use pushback_common::policy::{InferencePolicy, ObsNormalizer, PolicyParams, PolicySnapshot};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -51,10 +51,10 @@ pub struct EvalArgs {
 }
 
 /// One task's result.
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, Deserialize)]
 pub struct TaskResult {
     pub task: EvalTask,
-    pub label: &'static str,
+    pub label: String,
     /// Mean timesteps per finished episode with its 95% CI (`None`: no episode ended).
     pub mean_timesteps: Option<MeanCi>,
     pub episodes: usize,
@@ -64,7 +64,8 @@ pub struct TaskResult {
     pub detail: Episodes,
 }
 
-#[derive(Debug, Serialize)]
+/// What `--out` holds (and `pushback report --baseline` reads).
+#[derive(Debug, Serialize, Deserialize)]
 pub struct EvalReport {
     pub policy: String,
     pub seed: u64,
@@ -189,7 +190,7 @@ pub fn evaluate(a: &EvalArgs) -> anyhow::Result<EvalReport> {
         let xs: Vec<f64> = all.lengths.iter().map(|&l| f64::from(l)).collect();
         results.push(TaskResult {
             task,
-            label: task.label(),
+            label: task.label().into(),
             mean_timesteps: bootstrap_mean_ci(&xs, a.resamples, task_seed.derive(u64::MAX).0),
             episodes: all.lengths.len(),
             detail: all,

@@ -2,10 +2,12 @@
 
 pub mod bench;
 pub mod eval;
+pub mod experiment;
 pub mod learner;
 pub mod local;
 pub mod monitor;
 pub mod render;
+pub mod report;
 
 use anyhow::Context;
 use clap::Args;
