@@ -43,12 +43,23 @@ pub struct Curve {
     pub points: Vec<(f64, MeanCi)>,
 }
 
+/// One Table 1 cell.
+#[derive(Debug, Serialize)]
+pub struct Cell {
+    /// Mean timesteps per ended episode with its CI (`None`: no episode ended).
+    pub mean: Option<MeanCi>,
+    pub episodes: usize,
+    /// Episodes still running when the budget ended.
+    pub unfinished: usize,
+    pub steps: u64,
+}
+
 #[derive(Debug, Serialize)]
 pub struct Table {
     /// Column names: "baseline" then each experiment with an eval.json.
     pub columns: Vec<String>,
     /// Rows T_S, T_R, T_L, T_U: one cell per column (`None`: not measured).
-    pub rows: Vec<(String, Vec<Option<MeanCi>>)>,
+    pub rows: Vec<(String, Vec<Option<Cell>>)>,
 }
 
 fn read_eval(p: &Path) -> anyhow::Result<EvalReport> {
@@ -127,9 +138,11 @@ pub fn build_curve(dir: &Path, resamples: usize) -> anyhow::Result<Curve> {
     Ok(Curve { name, task, sessions: runs.len(), points })
 }
 
-fn cell(m: &Option<MeanCi>) -> String {
-    match m {
-        Some(m) => format!("{:.1} [{:.1}, {:.1}]", m.mean, m.low, m.high),
+fn cell(c: &Option<Cell>) -> String {
+    match c {
+        Some(Cell { mean: Some(m), .. }) => format!("{:.1} [{:.1}, {:.1}]", m.mean, m.low, m.high),
+        // Every episode outlived the budget: say so instead of inventing a mean.
+        Some(Cell { mean: None, unfinished, steps, .. }) => format!("no fall in {steps} steps ({unfinished} running)"),
         None => "—".into(),
     }
 }
@@ -155,7 +168,15 @@ pub fn run(a: ReportArgs) -> anyhow::Result<()> {
         .map(|t| {
             let cells = evals
                 .iter()
-                .map(|e| e.and_then(|e| e.results.iter().find(|r| r.task == *t)).and_then(|r| r.mean_timesteps))
+                .map(|e| e.and_then(|e| e.results.iter().find(|r| r.task == *t)))
+                .map(|r| {
+                    r.map(|r| Cell {
+                        mean: r.mean_timesteps,
+                        episodes: r.episodes,
+                        unfinished: r.detail.unfinished.len(),
+                        steps: r.detail.steps,
+                    })
+                })
                 .collect();
             (t.label().to_string(), cells)
         })
@@ -193,7 +214,7 @@ fn write_table(out: &Path, t: &Table) -> anyhow::Result<()> {
         md += &format!("| {label} | {} |\n", cells.iter().map(cell).collect::<Vec<_>>().join(" | "));
         let nums: Vec<String> = cells
             .iter()
-            .flat_map(|c| match c {
+            .flat_map(|c| match c.as_ref().and_then(|c| c.mean) {
                 Some(m) => [m.mean, m.low, m.high].map(|v| format!("{v:.3}")),
                 None => [(); 3].map(|_| String::new()),
             })
