@@ -561,6 +561,12 @@ impl Config {
                 if matches!(task, Task::Jpl | Task::Wsc) {
                     c.ppo.hidden = 8;
                 }
+                // The paper's walking tasks move ten hip residuals: at std 1 (log std 0) the
+                // exploration alone topples the robot in ~80 steps; std 0.37 learned RAS to
+                // 2,500-step episodes in 1.5M steps (docs/results.md).
+                if matches!(task, Task::Ranp | Task::Ras | Task::Rau) {
+                    c.ppo.log_std_init = -1.0;
+                }
             }
         }
         c
