@@ -287,8 +287,7 @@ impl WalkEngine {
     }
 
     fn walking_requested(&self) -> bool {
-        let c = self.command;
-        c.vx.abs() > 1e-4 || c.vy.abs() > 1e-4 || c.omega.abs() > 1e-4
+        !is_zero(&self.command)
     }
 
     fn zmp_of(&self, side: Side, foot: &Pose2) -> [f64; 2] {

@@ -303,10 +303,10 @@ fn write_png(path: &Path, c: &Curve, band: Option<MeanCi>) -> anyhow::Result<()>
         }
     }
     // The band across sessions, column by column.
+    let lo: Vec<(f64, f64)> = c.points.iter().map(|(x, m)| (*x, m.low)).collect();
+    let hi: Vec<(f64, f64)> = c.points.iter().map(|(x, m)| (*x, m.high)).collect();
     for x in l as i64..(l + w) as i64 {
         let tx = (x as f64 - l) / w * xmax;
-        let lo: Vec<(f64, f64)> = c.points.iter().map(|(x, m)| (*x, m.low)).collect();
-        let hi: Vec<(f64, f64)> = c.points.iter().map(|(x, m)| (*x, m.high)).collect();
         if c.points.is_empty() || tx < c.points[0].0 || tx > c.points[c.points.len() - 1].0 {
             continue;
         }
