@@ -91,15 +91,39 @@ pub fn temp_dir(name: &str) -> PathBuf {
 
 /// Starts `pushback learner --listen 127.0.0.1:0 --run DIR ARGS…` and returns it with its URL.
 pub fn start_learner(run: &Path, args: &[&str]) -> (Proc, String) {
-    let mut child = Command::new(bin("pushback"))
-        .args(["learner", "--listen", "127.0.0.1:0", "--run"])
+    start_learner_with(run, &Launch { args, ..Launch::default() })
+}
+
+/// How to start a learner or an actor beyond the defaults.
+#[derive(Default)]
+pub struct Launch<'a> {
+    /// Learner: the `--listen` address (default 127.0.0.1:0).
+    pub listen: Option<&'a str>,
+    pub args: &'a [&'a str],
+    pub env: &'a [(&'a str, &'a str)],
+    /// Append stderr to this file instead of inheriting it (learner) or piping it (actor).
+    pub stderr: Option<&'a Path>,
+    /// RUST_LOG for the process (default warn for a learner, info for an actor).
+    pub log: Option<&'a str>,
+}
+
+fn stderr_to(path: &Path) -> Stdio {
+    let f = std::fs::OpenOptions::new().create(true).append(true).open(path).expect("opening a stderr log");
+    Stdio::from(f)
+}
+
+/// Starts `pushback learner` as `launch` says and returns it with the URL it printed.
+pub fn start_learner_with(run: &Path, launch: &Launch) -> (Proc, String) {
+    let mut cmd = Command::new(bin("pushback"));
+    cmd.args(["learner", "--listen", launch.listen.unwrap_or("127.0.0.1:0"), "--run"])
         .arg(run)
-        .args(args)
-        .env("RUST_LOG", "warn")
+        .args(launch.args)
+        .env("RUST_LOG", launch.log.unwrap_or("warn"))
+        .env("NO_COLOR", "1")
+        .envs(launch.env.iter().copied())
         .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .expect("starting pushback learner");
+        .stderr(launch.stderr.map_or_else(Stdio::inherit, stderr_to));
+    let mut child = cmd.spawn().expect("starting pushback learner");
     let out = lines(child.stdout.take().expect("stdout was piped"));
     let mut proc = Proc { child, name: "learner".into() };
     let line = out.recv_timeout(Duration::from_secs(60)).unwrap_or_else(|_| {
@@ -107,22 +131,46 @@ pub fn start_learner(run: &Path, args: &[&str]) -> (Proc, String) {
         panic!("the learner printed no address (exit code {code:?})")
     });
     let url = line.rsplit(' ').next().expect("an address at the end of the line").to_string();
-    assert!(url.starts_with("http://127.0.0.1:"), "unexpected learner line: {line}");
+    assert!(
+        url.starts_with("http://127.0.0.1:") || url.starts_with("https://127.0.0.1:"),
+        "unexpected learner line: {line}"
+    );
     (proc, url)
 }
 
 /// Starts `pushback-actor --learner URL --envs K` with stderr piped (read it with
 /// [`Proc::stderr_lines`]).
 pub fn start_actor(url: &str, envs: u32) -> Proc {
+    start_actor_with(url, envs, &Launch::default())
+}
+
+/// Starts `pushback-actor --learner URL --envs K ARGS…` as `launch` says.
+pub fn start_actor_with(url: &str, envs: u32, launch: &Launch) -> Proc {
     let child = Command::new(bin("pushback-actor"))
         .args(["--learner", url, "--envs", &envs.to_string()])
-        .env("RUST_LOG", "info")
+        .args(launch.args)
+        .env("RUST_LOG", launch.log.unwrap_or("info"))
         .env("NO_COLOR", "1")
+        .env_remove("PUSHBACK_TOKEN")
+        .env_remove("PUSHBACK_TOKEN_FILE")
+        .envs(launch.env.iter().copied())
         .stdout(Stdio::null())
-        .stderr(Stdio::piped())
+        .stderr(launch.stderr.map_or_else(Stdio::piped, stderr_to))
         .spawn()
         .expect("starting pushback-actor");
     Proc { child, name: "actor".into() }
+}
+
+/// A TCP port on 127.0.0.1 that was free a moment ago (for a learner that must keep its
+/// address across restarts).
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").expect("binding port 0").local_addr().expect("an address").port()
+}
+
+/// Resident set size of a process in KiB (VmRSS), if it is alive.
+pub fn rss_kib(pid: u32) -> Option<u64> {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    s.lines().find(|l| l.starts_with("VmRSS:"))?.split_whitespace().nth(1)?.parse().ok()
 }
 
 /// The highest `version=N` an actor logged as "weights swapped", reading what has arrived.

@@ -6,6 +6,7 @@ use anyhow::Context;
 use pushback_common::config::EnvConfig;
 use pushback_common::env::{Task, make_env};
 use pushback_common::ids::{ActorId, PolicyVersion, Seed};
+use pushback_common::net::Connect;
 use pushback_common::policy::{InferencePolicy, PolicySnapshot};
 use pushback_common::proto::{self, MAX_MESSAGE_BYTES, trainer_client::TrainerClient};
 use rand::{Rng, SeedableRng};
@@ -13,13 +14,12 @@ use rand_chacha::ChaCha8Rng;
 use std::time::Duration;
 use tokio::sync::{mpsc, watch};
 use tokio_stream::wrappers::ReceiverStream;
-use tonic::transport::Channel;
 use tonic::{Code, Status};
 
 #[derive(Clone, Debug)]
 pub struct ActorOptions {
-    /// e.g. `http://127.0.0.1:50051`
-    pub learner: String,
+    /// The learner: URL (e.g. `http://127.0.0.1:50051`), token, TLS.
+    pub connect: Connect,
     /// Envs to run; `None` takes the learner's `envs_per_actor`.
     pub envs: Option<u32>,
     /// Exit when this process is gone (set by `pushback local`, so no actor outlives it).
@@ -30,9 +30,14 @@ pub struct ActorOptions {
 }
 
 impl ActorOptions {
+    /// Plain connection to `learner`, no token.
     pub fn new(learner: impl Into<String>) -> Self {
+        Self::with_connect(Connect::plain(learner))
+    }
+
+    pub fn with_connect(connect: Connect) -> Self {
         ActorOptions {
-            learner: learner.into(),
+            connect,
             envs: None,
             parent_pid: None,
             backoff_initial: Duration::from_millis(100),
@@ -60,6 +65,16 @@ enum Failure {
 impl From<Status> for Failure {
     fn from(s: Status) -> Self {
         Failure::Retry(anyhow::anyhow!("{}: {}", code_name(s.code()), s.message()))
+    }
+}
+
+/// A refused token cannot start working by itself: the actor ends (and says why) instead of
+/// knocking forever; every other refusal is retried.
+fn refusal(s: Status) -> Failure {
+    if s.code() == Code::Unauthenticated {
+        Failure::Fatal(anyhow::anyhow!("the learner refused this actor's credentials: {}", s.message()))
+    } else {
+        Failure::from(s)
     }
 }
 
@@ -145,16 +160,14 @@ impl Actor {
     }
 
     async fn session(&mut self) -> Result<Exit, Failure> {
-        let channel = Channel::from_shared(self.opts.learner.clone())
-            .map_err(|e| Failure::Fatal(anyhow::anyhow!("bad learner URL {}: {e}", self.opts.learner)))?
-            .connect_timeout(Duration::from_secs(3))
-            .connect()
-            .await
-            .map_err(|e| Failure::Retry(anyhow::anyhow!("connecting to {}: {e}", self.opts.learner)))?;
-        let mut client = TrainerClient::new(channel)
+        let endpoint = self.opts.connect.endpoint().map_err(|e| Failure::Fatal(anyhow::anyhow!(e)))?;
+        let url = &self.opts.connect.url;
+        let channel =
+            endpoint.connect().await.map_err(|e| Failure::Retry(anyhow::anyhow!("connecting to {url}: {e}")))?;
+        let mut client = TrainerClient::with_interceptor(channel, self.opts.connect.interceptor())
             .max_decoding_message_size(MAX_MESSAGE_BYTES)
             .max_encoding_message_size(MAX_MESSAGE_BYTES);
-        let rc = client.get_run_config(proto::GetRunConfigRequest {}).await?.into_inner();
+        let rc = client.get_run_config(proto::GetRunConfigRequest {}).await.map_err(refusal)?.into_inner();
         let task: Task =
             rc.task.parse().map_err(|e: String| Failure::Fatal(anyhow::anyhow!("the learner runs {e}")))?;
         let env_cfg: EnvConfig = toml::from_str(&rc.env_config_toml).map_err(|e| {
@@ -182,7 +195,7 @@ impl Actor {
                 Code::FailedPrecondition | Code::InvalidArgument => {
                     Failure::Fatal(anyhow::anyhow!("the learner refused registration: {}", s.message()))
                 }
-                _ => Failure::from(s),
+                _ => refusal(s),
             })?
             .into_inner();
         let actor = ActorId(reg.actor_id);
@@ -287,6 +300,10 @@ fn upload_failure(
 ) -> Failure {
     match res {
         Ok(Ok(_)) => Failure::Retry(anyhow::anyhow!("the learner ended the upload stream")),
+        // Too large for the learner's limit: the next batch has the same size, so stop.
+        Ok(Err(s)) if s.code() == Code::ResourceExhausted => {
+            Failure::Fatal(anyhow::anyhow!("upload refused: {}", s.message()))
+        }
         Ok(Err(s)) => Failure::Retry(anyhow::anyhow!("upload refused: {}: {}", code_name(s.code()), s.message())),
         Err(e) => Failure::Retry(anyhow::Error::new(e).context("upload task")),
     }

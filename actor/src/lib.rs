@@ -3,4 +3,5 @@
 //! survives an unreachable learner (exponential backoff with jitter, then re-registration).
 
 pub mod client;
+pub mod connect_args;
 pub mod rollout;

@@ -3,14 +3,17 @@
 
 use clap::Parser;
 use pushback_actor::client::{ActorOptions, Exit, run_until_signal};
+use pushback_actor::connect_args::ConnectArgs;
 use std::process::ExitCode;
 
 #[derive(Parser, Debug)]
 #[command(name = "pushback-actor", version, about = "Pushback actor: steps envs and streams trajectories to a learner")]
 struct Args {
-    /// Learner URL, e.g. http://127.0.0.1:50051
+    /// Learner URL, e.g. http://127.0.0.1:50051 (https:// with --tls-ca for TLS).
     #[arg(long, env = "PUSHBACK_LEARNER")]
     learner: String,
+    #[command(flatten)]
+    connect: ConnectArgs,
     /// Envs in this process (default: the learner's envs_per_actor).
     #[arg(long, env = "PUSHBACK_ENVS")]
     envs: Option<u32>,
@@ -38,7 +41,14 @@ fn main() -> ExitCode {
             return ExitCode::from(1);
         }
     };
-    let mut opts = ActorOptions::new(args.learner);
+    let connect = match args.connect.connect(&args.learner) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("pushback-actor: {e:#}");
+            return ExitCode::from(2);
+        }
+    };
+    let mut opts = ActorOptions::with_connect(connect);
     opts.envs = args.envs;
     opts.parent_pid = args.parent_pid;
     match rt.block_on(run_until_signal(opts)) {

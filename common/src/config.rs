@@ -113,6 +113,16 @@ pub struct LearnerConfig {
     pub max_envs_per_actor: u32,
     /// Validated batches waiting for the trainer at most; beyond, uploads wait (backpressure).
     pub queue_batches: usize,
+    /// Seconds an upload waits for room in the full queue before its batch is dropped (counted
+    /// as `queue_full`); the upload stream stays open, so a fast actor loses only that batch.
+    pub queue_wait_s: f64,
+    /// Sync mode: update once this fraction of the live actors has delivered the current
+    /// version's batch (DD-PPO preempts stragglers at 0.6); 1.0 waits for all. An update without
+    /// every live actor is marked partial in metrics; a straggler's late batch is dropped as stale.
+    pub sync_quorum: f64,
+    /// Largest gRPC message the learner decodes, in bytes (at most the build's 64 MiB cap); a
+    /// larger batch gets RESOURCE_EXHAUSTED.
+    pub max_message_bytes: usize,
 }
 
 /// The env section: the cart-pole, the robot, and one table per humanoid task (each defaults to
@@ -514,6 +524,9 @@ impl Default for LearnerConfig {
             max_actors: 256,
             max_envs_per_actor: 256,
             queue_batches: 64,
+            queue_wait_s: 5.0,
+            sync_quorum: 1.0,
+            max_message_bytes: crate::proto::MAX_MESSAGE_BYTES,
         }
     }
 }
@@ -638,6 +651,18 @@ impl Config {
         }
         if !positive(self.learner.sync_timeout_s) {
             return err("learner.sync_timeout_s", "must be positive");
+        }
+        if !(self.learner.queue_wait_s.is_finite() && self.learner.queue_wait_s >= 0.0) {
+            return err("learner.queue_wait_s", "must be a finite number of seconds >= 0");
+        }
+        if !(self.learner.sync_quorum > 0.0 && self.learner.sync_quorum <= 1.0) {
+            return err("learner.sync_quorum", "must be in (0, 1]");
+        }
+        if self.learner.max_message_bytes < 1024 || self.learner.max_message_bytes > crate::proto::MAX_MESSAGE_BYTES {
+            return err("learner.max_message_bytes", "must be in 1024..=67108864 (the build's cap)");
+        }
+        if self.learner.max_actors == 0 {
+            return err("learner.max_actors", "must be at least 1");
         }
         let c = &self.env.cartpole;
         if !(c.physics_dt > 0.0 && c.control_dt >= c.physics_dt) {

@@ -8,6 +8,7 @@ pub mod config;
 pub mod env;
 pub mod eval;
 pub mod ids;
+pub mod net;
 pub mod policy;
 pub mod proto;
 pub mod spec;

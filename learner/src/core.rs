@@ -119,32 +119,38 @@ impl LearnerCore {
         (Ingest::Queued, episodes)
     }
 
-    /// Whether to update now, and if so whether the update is partial (sync timeout).
-    /// Sync: every live actor has delivered a batch of the current version, and at least
-    /// `min_actors` are live. Async: the pending steps reach `n_steps` × live envs.
+    /// Whether to update now, and if so whether the update is partial (sync timeout or quorum).
+    /// Sync: every live actor (or `sync_quorum` of them) has delivered a batch of the current
+    /// version, and at least `min_actors` are live. Async: the pending steps reach `n_steps` ×
+    /// live envs.
     pub fn ready(&self, live: &[LiveActor], min_actors: usize, timed_out: bool) -> Option<bool> {
         if self.pending.is_empty() {
             return None;
         }
-        let complete = match self.cfg.mode {
+        match self.cfg.mode {
             Mode::Sync => {
-                live.len() >= min_actors.max(1)
-                    && live
-                        .iter()
-                        .all(|a| self.pending.iter().any(|b| b.actor_id == a.id && b.policy_version == self.version))
+                let reported = live
+                    .iter()
+                    .filter(|a| self.pending.iter().any(|b| b.actor_id == a.id && b.policy_version == self.version))
+                    .count();
+                let enough_live = live.len() >= min_actors.max(1);
+                if enough_live && reported == live.len() {
+                    return Some(false);
+                }
+                // DD-PPO's preemption: a quorum of the live actors is enough (never fewer than one).
+                let quorum = ((self.cfg.learner.sync_quorum * live.len() as f64).ceil() as usize).max(1);
+                if enough_live && reported >= quorum {
+                    return Some(true);
+                }
             }
             Mode::Async => {
                 let want = self.cfg.ppo.n_steps as usize * live.iter().map(|a| a.num_envs).sum::<usize>().max(1);
-                self.pending.iter().map(Batch::steps).sum::<usize>() >= want
+                if self.pending.iter().map(Batch::steps).sum::<usize>() >= want {
+                    return Some(false);
+                }
             }
-        };
-        if complete {
-            Some(false)
-        } else if timed_out {
-            Some(true)
-        } else {
-            None
         }
+        timed_out.then_some(true)
     }
 
     /// Learning rate for the next update: linear annealing over `total_timesteps`.
@@ -272,6 +278,25 @@ mod tests {
         let old = batch(1, 0, &c.cfg);
         assert_eq!(c.ingest(old).0, Ingest::Stale { lag: 1 });
         assert_eq!(c.episode_stats().total, 3);
+    }
+
+    #[test]
+    fn sync_quorum_preempts_stragglers_with_a_partial_update() {
+        let mut c = core(Mode::Sync);
+        c.cfg.learner.sync_quorum = 0.6;
+        let live: Vec<LiveActor> = (1..=5).map(|i| LiveActor { id: ActorId(i), num_envs: 2 }).collect();
+        for i in 1..=2 {
+            c.ingest(batch(i, 0, &c.cfg));
+        }
+        assert_eq!(c.ready(&live, 1, false), None, "2 of 5 is below a 0.6 quorum");
+        c.ingest(batch(3, 0, &c.cfg));
+        assert_eq!(c.ready(&live, 1, false), Some(true), "3 of 5 meets it: partial");
+        assert_eq!(c.ready(&live, 6, false), None, "but never before min_actors are live");
+        let r = c.update(true).unwrap();
+        assert!(r.partial);
+        assert_eq!(r.batches, 3);
+        // The straggler's batch of the old version arrives late: stale, not trained on.
+        assert_eq!(c.ingest(batch(4, 0, &c.cfg)).0, Ingest::Stale { lag: 1 });
     }
 
     #[test]

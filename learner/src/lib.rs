@@ -1,6 +1,7 @@
 //! The Pushback learner: gRPC service, ingest validation, PPO, checkpoints, run logs, monitor,
 //! and the `pushback` CLI.
 
+pub mod auth;
 pub mod checkpoint;
 pub mod cli;
 pub mod core;

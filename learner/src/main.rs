@@ -23,6 +23,8 @@ enum Command {
     Learner(cli::learner::LearnerArgs),
     /// Live view of a learner over gRPC.
     Monitor(cli::monitor::MonitorArgs),
+    /// gRPC health check of a learner (exit 0 when serving), for container healthchecks.
+    Health(cli::health::HealthArgs),
     /// Benchmarks that print figures.
     Bench(cli::bench::BenchArgs),
     /// An episode as an animated GIF and a PNG filmstrip.
@@ -46,6 +48,7 @@ fn main() -> ExitCode {
         args.command,
         Command::Local(_)
             | Command::Monitor(_)
+            | Command::Health(_)
             | Command::Bench(_)
             | Command::Render(_)
             | Command::Eval(_)
@@ -72,6 +75,7 @@ fn main() -> ExitCode {
             Command::Local(a) => cli::local::run(a).await,
             Command::Learner(a) => cli::learner::run(a).await,
             Command::Monitor(a) => cli::monitor::run(a).await,
+            Command::Health(a) => cli::health::run(a).await,
             Command::Bench(a) => cli::bench::run(a).await,
             Command::Render(a) => cli::render::run(a),
             Command::Eval(a) => cli::eval::run(a),

@@ -1,6 +1,7 @@
 //! Starting and stopping a learner: run directory, resume, gRPC server (Trainer, Monitor,
 //! health, reflection) and the trainer thread.
 
+use crate::auth::{RequireToken, Security};
 use crate::checkpoint;
 use crate::core::LearnerCore;
 use crate::ppo::Ppo;
@@ -13,7 +14,7 @@ use pushback_common::config::Config;
 use pushback_common::env::spec_for;
 use pushback_common::ids::PolicyVersion;
 use pushback_common::policy::PolicySpec;
-use pushback_common::proto::{self, MAX_MESSAGE_BYTES, monitor_server::MonitorServer, trainer_server::TrainerServer};
+use pushback_common::proto::{self, monitor_server::MonitorServer, trainer_server::TrainerServer};
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -39,10 +40,13 @@ pub struct LearnerOptions {
     /// Sync mode does not update before this many actors are live (unless the timeout fires).
     pub min_actors: usize,
     pub resume: ResumePolicy,
+    /// Token and TLS of the listener (none: open, plain; fine on loopback).
+    pub security: Security,
 }
 
 pub struct Learner {
     pub addr: SocketAddr,
+    tls: bool,
     pub shared: Arc<Shared>,
     server: Option<tokio::task::JoinHandle<Result<(), tonic::transport::Error>>>,
     trainer: Option<std::thread::JoinHandle<anyhow::Result<()>>>,
@@ -51,7 +55,7 @@ pub struct Learner {
 
 impl Learner {
     pub async fn start(opts: LearnerOptions) -> anyhow::Result<Learner> {
-        let LearnerOptions { cfg, run_dir, listen, min_actors, resume } = opts;
+        let LearnerOptions { cfg, run_dir, listen, min_actors, resume, security } = opts;
         cfg.validate().context("invalid config")?;
         let ckpt_dir = run_dir.join("checkpoints");
         std::fs::create_dir_all(&ckpt_dir).with_context(|| format!("creating run directory {}", run_dir.display()))?;
@@ -109,13 +113,14 @@ impl Learner {
         };
         let trainer = std::thread::Builder::new().name("trainer".into()).spawn(move || trainer.run())?;
 
-        let (server, shutdown_tx) = spawn_grpc(shared.clone(), listener).await?;
-        tracing::info!(%addr, "learner listening");
-        Ok(Learner { addr, shared, server: Some(server), trainer: Some(trainer), shutdown: Some(shutdown_tx) })
+        let tls = security.tls.is_some();
+        let (server, shutdown_tx) = spawn_grpc(shared.clone(), listener, &security).await?;
+        tracing::info!(%addr, tls, token = security.token.is_some(), "learner listening");
+        Ok(Learner { addr, tls, shared, server: Some(server), trainer: Some(trainer), shutdown: Some(shutdown_tx) })
     }
 
     pub fn url(&self) -> String {
-        format!("http://{}", self.addr)
+        format!("{}://{}", if self.tls { "https" } else { "http" }, self.addr)
     }
 
     /// Resolves once the step budget is reached and the final checkpoint is written.
@@ -174,6 +179,7 @@ impl Learner {
 pub async fn spawn_grpc(
     shared: Arc<Shared>,
     listener: tokio::net::TcpListener,
+    security: &Security,
 ) -> anyhow::Result<(tokio::task::JoinHandle<Result<(), tonic::transport::Error>>, oneshot::Sender<()>)> {
     let (health_reporter, health) = tonic_health::server::health_reporter();
     health_reporter.set_serving::<TrainerServer<TrainerSvc>>().await;
@@ -184,13 +190,36 @@ pub async fn spawn_grpc(
         .build_v1()
         .context("building the reflection service")?;
     let (shutdown_tx, shutdown_rx) = oneshot::channel::<()>();
-    let router = tonic::transport::Server::builder()
-        .add_service(
+    let limit = shared.cfg.learner.max_message_bytes;
+    let guard = |service, token: &Option<_>| RequireToken {
+        token: token.clone(),
+        service,
+        refused: shared.unauthenticated.clone(),
+    };
+    let trainer_guard = guard("pushback.v1.Trainer", &security.token);
+    let monitor_guard = guard("pushback.v1.Monitor", if security.open_monitor { &None } else { &security.token });
+    let mut builder = tonic::transport::Server::builder()
+        // Dead peers (a killed container leaves no FIN) are noticed and their streams closed.
+        .http2_keepalive_interval(Some(Duration::from_secs(10)))
+        .http2_keepalive_timeout(Some(Duration::from_secs(20)))
+        .concurrency_limit_per_connection(64);
+    if let Some(id) = &security.tls {
+        let identity = tonic::transport::Identity::from_pem(&id.cert_pem, &id.key_pem);
+        builder = builder
+            .tls_config(tonic::transport::ServerTlsConfig::new().identity(identity))
+            .context("TLS certificate or key")?;
+    }
+    let router = builder
+        .add_service(tonic::service::interceptor::InterceptedService::new(
             TrainerServer::new(TrainerSvc(shared.clone()))
-                .max_decoding_message_size(MAX_MESSAGE_BYTES)
-                .max_encoding_message_size(MAX_MESSAGE_BYTES),
-        )
-        .add_service(MonitorServer::new(MonitorSvc(shared)))
+                .max_decoding_message_size(limit)
+                .max_encoding_message_size(proto::MAX_MESSAGE_BYTES),
+            trainer_guard,
+        ))
+        .add_service(tonic::service::interceptor::InterceptedService::new(
+            MonitorServer::new(MonitorSvc(shared.clone())),
+            monitor_guard,
+        ))
         .add_service(health)
         .add_service(reflection);
     let server = tokio::spawn(router.serve_with_incoming_shutdown(TcpListenerStream::new(listener), async {

@@ -121,14 +121,18 @@ impl Trainer for TrainerSvc {
         }
         if req.num_envs > s.cfg.learner.max_envs_per_actor {
             return Err(Status::resource_exhausted(format!(
-                "{} envs requested, at most {} per actor",
+                "{} envs requested, at most {} per actor (learner.max_envs_per_actor)",
                 req.num_envs, s.cfg.learner.max_envs_per_actor
             )));
         }
         let id = {
             let mut reg = s.registry.lock().expect("registry lock");
+            reg.prune_unsubscribed();
             if reg.actors.len() >= s.cfg.learner.max_actors as usize {
-                return Err(Status::resource_exhausted(format!("{} actors registered, the limit", reg.actors.len())));
+                return Err(Status::resource_exhausted(format!(
+                    "{} actors registered, the limit (learner.max_actors); retry when one leaves",
+                    reg.actors.len()
+                )));
             }
             reg.add(req.num_envs)
         };
@@ -150,6 +154,16 @@ impl Trainer for TrainerSvc {
             let msg = match stream.message().await {
                 Ok(Some(m)) => m,
                 Ok(None) => break,
+                // tonic reports a message over the decoding limit as OUT_OF_RANGE; to the
+                // sender it is a limit it ran into, which gRPC spells RESOURCE_EXHAUSTED.
+                Err(status) if status.code() == tonic::Code::OutOfRange => {
+                    self.0.count_drop("too_large");
+                    return Err(Status::resource_exhausted(format!(
+                        "batch exceeds the learner's message limit of {} bytes ({})",
+                        self.0.cfg.learner.max_message_bytes,
+                        status.message()
+                    )));
+                }
                 Err(status) => {
                     self.0.count_drop("transport");
                     return Err(status);
@@ -161,13 +175,22 @@ impl Trainer for TrainerSvc {
             })?;
             self.check(&batch)?;
             let steps = batch.steps() as u64;
-            self.0
-                .to_trainer
-                .send(TrainerMsg::Batch(Box::new(batch)))
-                .await
-                .map_err(|_| Status::unavailable("the learner is shutting down"))?;
-            summary.batches_accepted += 1;
-            summary.steps_accepted += steps;
+            // Backpressure: the stream stalls while the queue is full; past `queue_wait_s` the
+            // batch is dropped (counted) and the stream goes on, so memory stays bounded by the
+            // queue plus one batch per open upload.
+            match self.0.to_trainer.send_timeout(TrainerMsg::Batch(Box::new(batch)), self.0.queue_wait).await {
+                Ok(()) => {
+                    summary.batches_accepted += 1;
+                    summary.steps_accepted += steps;
+                }
+                Err(mpsc::error::SendTimeoutError::Timeout(_)) => {
+                    self.0.count_drop("queue_full");
+                    tracing::debug!("trainer queue full; dropped a batch");
+                }
+                Err(mpsc::error::SendTimeoutError::Closed(_)) => {
+                    return Err(Status::unavailable("the learner is shutting down"));
+                }
+            }
         }
         Ok(Response::new(summary))
     }
@@ -230,6 +253,8 @@ impl Monitor for MonitorSvc {
         let mut snap = self.0.status.lock().expect("status lock").clone();
         snap.connected_actors = self.0.live_actors().len() as u32;
         snap.uptime_seconds = self.0.started.elapsed().as_secs_f64();
+        snap.unauthenticated_requests = self.0.unauthenticated.load(std::sync::atomic::Ordering::Relaxed);
+        snap.dropped_batches = self.0.drop_counts();
         Ok(Response::new(snap))
     }
 

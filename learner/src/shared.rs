@@ -27,7 +27,12 @@ pub struct ActorEntry {
     pub num_envs: u32,
     /// Open weight subscriptions; an actor is live while this is positive.
     pub subscriptions: u32,
+    pub registered: Instant,
 }
+
+/// A registration that never subscribed to weights within this time is forgotten, so actors
+/// that died between the two calls do not hold `max_actors` slots forever.
+pub const UNSUBSCRIBED_GRACE: std::time::Duration = std::time::Duration::from_secs(60);
 
 #[derive(Default)]
 pub struct Registry {
@@ -43,8 +48,13 @@ impl Registry {
     pub fn add(&mut self, num_envs: u32) -> ActorId {
         self.next_id += 1;
         let id = ActorId(self.next_id);
-        self.actors.insert(id, ActorEntry { num_envs, subscriptions: 0 });
+        self.actors.insert(id, ActorEntry { num_envs, subscriptions: 0, registered: Instant::now() });
         id
+    }
+
+    /// Forgets registrations older than [`UNSUBSCRIBED_GRACE`] that never subscribed.
+    pub fn prune_unsubscribed(&mut self) {
+        self.actors.retain(|_, a| a.subscriptions > 0 || a.registered.elapsed() < UNSUBSCRIBED_GRACE);
     }
 
     pub fn live(&self) -> Vec<LiveActor> {
@@ -72,6 +82,10 @@ pub struct Shared {
     pub to_trainer: mpsc::Sender<TrainerMsg>,
     pub done: watch::Sender<bool>,
     pub started: Instant,
+    /// Requests refused by the token check.
+    pub unauthenticated: Arc<AtomicU64>,
+    /// How long an upload waits for room in the full trainer queue before dropping its batch.
+    pub queue_wait: std::time::Duration,
 }
 
 /// What [`Shared::new`] needs.
@@ -113,6 +127,8 @@ impl Shared {
             to_trainer,
             done,
             started: Instant::now(),
+            unauthenticated: Arc::new(AtomicU64::new(0)),
+            queue_wait: std::time::Duration::from_secs_f64(cfg.learner.queue_wait_s),
             cfg,
         };
         (Arc::new(shared), rx)

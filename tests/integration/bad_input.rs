@@ -128,7 +128,8 @@ fn malformed_rpcs_get_precise_statuses_and_training_goes_on() {
         let mut b = good_batch(id, &spec);
         b.observations = vec![0.0; 17 * 1024 * 1024];
         let e = upload(&mut client, b).await.unwrap_err();
-        assert!(matches!(e.code(), Code::ResourceExhausted | Code::OutOfRange), "oversize: {e:?}");
+        assert_eq!(e.code(), Code::ResourceExhausted, "oversize: {e:?}");
+        assert!(e.message().contains("message limit"), "{}", e.message());
 
         // Training went on, and none of the bad batches was trained on: the step counter moved
         // only in whole updates of the real actor (n_steps × 4 envs).
@@ -139,6 +140,7 @@ fn malformed_rpcs_get_precise_statuses_and_training_goes_on() {
             after.dropped_batches.iter().map(|d| (d.reason.as_str(), d.count)).collect();
         assert!(drops.get("invalid").copied().unwrap_or(0) >= 4, "{drops:?}");
         assert!(drops.get("future_version").copied().unwrap_or(0) >= 1, "{drops:?}");
+        assert!(drops.get("too_large").copied().unwrap_or(0) >= 1, "{drops:?}");
 
         // Standard health and reflection answer generic clients.
         let channel = tonic::transport::Channel::from_shared(url.clone())

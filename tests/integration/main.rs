@@ -3,5 +3,8 @@
 
 mod bad_input;
 mod common;
+mod compose;
+mod faults;
 mod resume;
+mod security;
 mod train;

@@ -142,7 +142,7 @@ async fn bench_ingest(a: &BenchArgs) -> anyhow::Result<()> {
     });
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
     let url = format!("http://{}", listener.local_addr()?);
-    let (server, stop) = spawn_grpc(shared.clone(), listener).await?;
+    let (server, stop) = spawn_grpc(shared.clone(), listener, &Default::default()).await?;
     let drain = tokio::spawn(async move {
         let mut steps = 0u64;
         while let Some(m) = rx.recv().await {

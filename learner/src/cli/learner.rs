@@ -1,10 +1,13 @@
 //! `pushback learner`: the learner alone, for a cluster. It resumes from the newest complete
-//! checkpoint in its run directory automatically, so a restarted container continues.
+//! checkpoint in its run directory automatically, so a restarted container continues. Every
+//! flag has an environment variable, so a compose file can configure it without a shell.
 
 use super::ConfigArgs;
+use crate::auth::{Security, TlsIdentity};
 use crate::server::{Learner, LearnerOptions, ResumePolicy};
-use anyhow::Context;
+use anyhow::{Context, bail};
 use clap::Args;
+use pushback_common::net::Token;
 use std::io::Write;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -12,20 +15,52 @@ use std::time::Duration;
 
 #[derive(Args, Debug)]
 pub struct LearnerArgs {
-    /// Address to bind. Loopback unless told otherwise; port 0 picks a free port.
-    #[arg(long, default_value = "127.0.0.1:50051")]
+    /// Address to bind. Loopback unless told otherwise (0.0.0.0:50051 in a container on its
+    /// private network); port 0 picks a free port.
+    #[arg(long, env = "PUSHBACK_LISTEN", default_value = "127.0.0.1:50051")]
     pub listen: SocketAddr,
     /// Run directory (config, logs, checkpoints).
-    #[arg(long)]
+    #[arg(long, env = "PUSHBACK_RUN")]
     pub run: PathBuf,
     /// Sync mode: no update before this many actors are live.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, env = "PUSHBACK_MIN_ACTORS", default_value_t = 1)]
     pub min_actors: usize,
+    /// File with the shared token every Trainer RPC must present (else the PUSHBACK_TOKEN
+    /// variable; neither: no token is required).
+    #[arg(long, env = "PUSHBACK_TOKEN_FILE")]
+    pub token_file: Option<PathBuf>,
+    /// Let Monitor RPCs (read-only) through without the token.
+    #[arg(long, env = "PUSHBACK_OPEN_MONITOR")]
+    pub open_monitor: bool,
+    /// PEM certificate chain: serve TLS (clients use https:// and --tls-ca).
+    #[arg(long, env = "PUSHBACK_TLS_CERT", requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+    /// PEM private key of --tls-cert.
+    #[arg(long, env = "PUSHBACK_TLS_KEY", requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
     #[command(flatten)]
     pub config: ConfigArgs,
 }
 
+impl LearnerArgs {
+    fn security(&self) -> anyhow::Result<Security> {
+        let token = Token::resolve(self.token_file.as_deref()).map_err(anyhow::Error::msg)?;
+        let tls = match (&self.tls_cert, &self.tls_key) {
+            (Some(c), Some(k)) => Some(TlsIdentity {
+                cert_pem: std::fs::read(c).with_context(|| format!("reading --tls-cert {}", c.display()))?,
+                key_pem: std::fs::read(k).with_context(|| format!("reading --tls-key {}", k.display()))?,
+            }),
+            _ => None,
+        };
+        if token.is_none() && !self.listen.ip().is_loopback() {
+            tracing::warn!(listen = %self.listen, "listening beyond loopback without a token: anyone who can reach it may train");
+        }
+        Ok(Security { token, open_monitor: self.open_monitor, tls })
+    }
+}
+
 pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
+    let security = a.security()?;
     let saved = a.run.join("config.toml");
     let base = (saved.exists() && a.config.config.is_none()).then_some(saved.as_path());
     let cfg = a.config.resolve(base)?;
@@ -35,6 +70,7 @@ pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
         listen: a.listen,
         min_actors: a.min_actors,
         resume: ResumePolicy::Auto,
+        security,
     })
     .await?;
     // One line on stdout that scripts (and the integration tests) read for the address.
@@ -42,13 +78,27 @@ pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
     std::io::stdout().flush().ok();
     std::fs::write(a.run.join("learner.addr"), learner.url()).context("writing learner.addr")?;
     let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
-    tokio::select! {
+    let trainer_ended = async {
+        while !learner.trainer_finished() {
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+    };
+    let failed = tokio::select! {
         _ = learner.wait_done() => {
             learner.wait_actors_gone(Duration::from_secs(10)).await;
             tracing::info!("training done; shutting down");
+            false
         }
-        _ = tokio::signal::ctrl_c() => tracing::info!("interrupted; writing a checkpoint"),
-        _ = term.recv() => tracing::info!("terminated; writing a checkpoint"),
+        // The trainer thread ended without finishing (a failed update or checkpoint): exit
+        // non-zero so a supervisor restarts the learner from its last checkpoint.
+        _ = trainer_ended => true,
+        _ = tokio::signal::ctrl_c() => { tracing::info!("interrupted; writing a checkpoint"); false }
+        _ = term.recv() => { tracing::info!("terminated; writing a checkpoint"); false }
+    };
+    let stopped = learner.stop().await;
+    if failed {
+        stopped?;
+        bail!("the trainer stopped before training was done");
     }
-    learner.stop().await
+    stopped
 }

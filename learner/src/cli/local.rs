@@ -117,6 +117,8 @@ pub async fn train(
         listen: "127.0.0.1:0".parse().expect("a literal address"),
         min_actors: cfg.actors as usize,
         resume,
+        // Loopback only, children of this process: no token, no TLS.
+        security: Default::default(),
     })
     .await?;
     let url = learner.url();

@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod eval;
 pub mod experiment;
+pub mod health;
 pub mod learner;
 pub mod local;
 pub mod monitor;
@@ -19,19 +20,19 @@ use std::path::{Path, PathBuf};
 #[derive(Args, Debug, Clone, Default)]
 pub struct ConfigArgs {
     /// Task preset (cartpole).
-    #[arg(long)]
+    #[arg(long, env = "PUSHBACK_TASK")]
     pub task: Option<Task>,
     /// TOML file layered over the task preset.
-    #[arg(long)]
+    #[arg(long, env = "PUSHBACK_CONFIG")]
     pub config: Option<PathBuf>,
     /// Total env steps to train for.
-    #[arg(long)]
+    #[arg(long, env = "PUSHBACK_STEPS")]
     pub steps: Option<u64>,
     /// Base seed of the run.
-    #[arg(long)]
+    #[arg(long, env = "PUSHBACK_SEED")]
     pub seed: Option<u64>,
     /// sync (exact PPO) or async (actors never wait).
-    #[arg(long)]
+    #[arg(long, env = "PUSHBACK_MODE")]
     pub mode: Option<Mode>,
 }
 

@@ -3,6 +3,7 @@
 
 use anyhow::Context;
 use clap::Args;
+use pushback_actor::connect_args::ConnectArgs;
 use pushback_common::proto::{self, monitor_client::MonitorClient};
 use serde_json::json;
 use std::io::Write;
@@ -10,7 +11,7 @@ use std::io::Write;
 #[derive(Args, Debug)]
 pub struct MonitorArgs {
     /// Learner URL, e.g. http://127.0.0.1:50051
-    #[arg(long)]
+    #[arg(long, env = "PUSHBACK_LEARNER")]
     pub learner: String,
     /// One JSON object per update on stdout, for scripts.
     #[arg(long)]
@@ -18,6 +19,8 @@ pub struct MonitorArgs {
     /// Print the status snapshot and exit.
     #[arg(long)]
     pub once: bool,
+    #[command(flatten)]
+    pub connect: ConnectArgs,
 }
 
 pub fn metrics_json(m: &proto::UpdateMetrics) -> serde_json::Value {
@@ -58,9 +61,39 @@ fn status_json(s: &proto::StatusSnapshot) -> serde_json::Value {
             "connected_actors": s.connected_actors,
             "training_done": s.training_done,
             "uptime_seconds": s.uptime_seconds,
+            "unauthenticated_requests": s.unauthenticated_requests,
+            "dropped_batches": s.dropped_batches.iter().map(|d| (d.reason.clone(), json!(d.count))).collect::<serde_json::Map<_, _>>(),
             "last_update": s.last_update.as_ref().map(metrics_json),
         }
     })
+}
+
+fn status_line(s: &proto::StatusSnapshot) -> String {
+    format!(
+        "task {} · {}/{} steps · policy v{} · {} actors{}",
+        s.task,
+        s.timesteps,
+        s.total_timesteps,
+        s.policy_version,
+        s.connected_actors,
+        if s.training_done { " · done" } else { "" }
+    )
+}
+
+fn update_line(m: &proto::UpdateMetrics) -> String {
+    let drops: u64 = m.dropped_batches.iter().map(|d| d.count).sum();
+    format!(
+        "v{} · {} steps · {:.0} steps/s · ep len {:.1} · reward {:.3} · kl {:.4} · {} actors · {} dropped{}",
+        m.policy_version,
+        m.timesteps,
+        m.steps_per_second,
+        m.episode_length_mean,
+        m.reward_mean,
+        m.approx_kl,
+        m.connected_actors,
+        drops,
+        if m.partial { " · partial" } else { "" }
+    )
 }
 
 fn draw(s: &proto::StatusSnapshot, m: Option<&proto::UpdateMetrics>) {
@@ -119,12 +152,16 @@ fn draw(s: &proto::StatusSnapshot, m: Option<&proto::UpdateMetrics>) {
 }
 
 pub async fn run(a: MonitorArgs) -> anyhow::Result<()> {
-    let mut client = MonitorClient::connect(a.learner.clone())
-        .await
-        .with_context(|| format!("cannot reach the learner at {}", a.learner))?;
+    let connect = a.connect.connect(&a.learner)?;
+    let channel = connect.channel().await.with_context(|| format!("cannot reach the learner at {}", a.learner))?;
+    let mut client = MonitorClient::with_interceptor(channel, connect.interceptor());
     let status = client.status(proto::StatusRequest {}).await.context("status")?.into_inner();
+    // Without a terminal (a container's log, a pipe) redrawing makes no sense: one line each.
+    let plain = !a.json && !std::io::IsTerminal::is_terminal(&std::io::stdout());
     if a.json {
         println!("{}", status_json(&status));
+    } else if plain {
+        println!("{}", status_line(&status));
     } else {
         draw(&status, status.last_update.as_ref());
     }
@@ -135,6 +172,9 @@ pub async fn run(a: MonitorArgs) -> anyhow::Result<()> {
     while let Some(m) = stream.message().await.context("the update stream broke")? {
         if a.json {
             println!("{}", metrics_json(&m));
+            std::io::stdout().flush().ok();
+        } else if plain {
+            println!("{}", update_line(&m));
             std::io::stdout().flush().ok();
         } else {
             draw(&status, Some(&m));

@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# One step from source to image: statically linked release binaries (glibc, +crt-static) and a
+# FROM-scratch image `${PUSHBACK_IMAGE:-pushback:local}`. Nothing is pulled.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+image=${PUSHBACK_IMAGE:-pushback:local}
+target=x86_64-unknown-linux-gnu
+# With an explicit --target, RUSTFLAGS reach only the target's crates, not build scripts or
+# proc-macros, which must stay dynamic.
+RUSTFLAGS="-C target-feature=+crt-static" cargo build --release --target "$target" \
+    -p pushback-learner -p pushback-actor --bins
+ctx=target/docker-context
+rm -rf "$ctx"
+mkdir -p "$ctx/runs"
+for b in pushback pushback-actor; do
+    cp "target/$target/release/$b" "$ctx/$b"
+    strip "$ctx/$b"
+    if readelf -d "$ctx/$b" | grep -q NEEDED; then
+        echo "build.sh: $b needs shared libraries; it cannot run FROM scratch" >&2
+        exit 1
+    fi
+done
+cp deploy/Dockerfile "$ctx/Dockerfile"
+docker build --quiet -t "$image" "$ctx" >/dev/null
+bytes=$(docker image inspect --format '{{.Size}}' "$image")
+echo "built $image: $((bytes / 1024 / 1024)) MiB ($(du -h "$ctx/pushback" | cut -f1) pushback, $(du -h "$ctx/pushback-actor" | cut -f1) pushback-actor)"

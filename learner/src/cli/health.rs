@@ -1,0 +1,44 @@
+//! `pushback health URL`: the gRPC health check (grpc.health.v1) as a command, for container
+//! healthchecks in an image that has no shell. Exit 0 when SERVING, 2 with a sentence otherwise.
+
+use anyhow::{Context, bail};
+use clap::Args;
+use pushback_actor::connect_args::ConnectArgs;
+use std::time::Duration;
+use tonic_health::pb::{HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient};
+
+#[derive(Args, Debug)]
+pub struct HealthArgs {
+    /// Learner URL, e.g. http://127.0.0.1:50051
+    pub url: String,
+    /// Service to ask about ("" is the whole server).
+    #[arg(long, default_value = "")]
+    pub service: String,
+    /// Give up after this many seconds.
+    #[arg(long, default_value_t = 3.0)]
+    pub timeout: f64,
+    #[command(flatten)]
+    pub connect: ConnectArgs,
+}
+
+pub async fn run(a: HealthArgs) -> anyhow::Result<()> {
+    let limit = Duration::try_from_secs_f64(a.timeout).context("--timeout must be a non-negative number of seconds")?;
+    let connect = a.connect.connect(&a.url)?;
+    let check = async {
+        let channel = connect.channel().await?;
+        let mut client = HealthClient::with_interceptor(channel, connect.interceptor());
+        let r = client
+            .check(HealthCheckRequest { service: a.service.clone() })
+            .await
+            .map_err(|s| anyhow::anyhow!("health check of {} failed: {:?}: {}", a.url, s.code(), s.message()))?;
+        anyhow::Ok(r.into_inner().status())
+    };
+    let status = tokio::time::timeout(limit, check)
+        .await
+        .map_err(|_| anyhow::anyhow!("no health answer from {} within {:.1} s", a.url, a.timeout))??;
+    if status != ServingStatus::Serving {
+        bail!("{} reports {}", a.url, status.as_str_name());
+    }
+    println!("SERVING");
+    Ok(())
+}

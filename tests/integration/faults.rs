@@ -1,0 +1,237 @@
+//! Faults at the process level (no Docker): a learner killed with SIGKILL while it writes
+//! checkpoints always restarts from a complete one; a learner slower than its actors keeps its
+//! memory bounded and counts what it drops. Both are heavy, so `scripts/test.sh` runs them
+//! one at a time after the main suite (`--ignored --test-threads=1`).
+
+use crate::common::{rt, status};
+use pushback_common::config::Config;
+use pushback_common::env::spec_for;
+use pushback_common::proto::{self, trainer_client::TrainerClient};
+use pushback_common::spec::Fnv1a;
+use pushback_common::tensors::TensorBag;
+use pushback_tests::*;
+use rand::{Rng, SeedableRng};
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+/// The newest checkpoint in `dir` that is complete by the test's own reading of the format:
+/// manifest parses, tensors file has the recorded length and FNV-1a hash and parses.
+fn newest_complete(dir: &Path) -> Option<(u64, u64)> {
+    let mut manifests: Vec<_> = std::fs::read_dir(dir)
+        .ok()?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("ckpt-") && n.ends_with(".json"))
+        })
+        .collect();
+    manifests.sort();
+    manifests.iter().rev().find_map(|p| {
+        let m: serde_json::Value = serde_json::from_slice(&std::fs::read(p).ok()?).ok()?;
+        let bytes = std::fs::read(dir.join(m["tensors_file"].as_str()?)).ok()?;
+        let mut h = Fnv1a::default();
+        h.write(&bytes);
+        let ok = bytes.len() as u64 == m["tensors_bytes"].as_u64()? && h.0 == m["tensors_fnv1a"].as_u64()?;
+        if !(ok && TensorBag::from_bytes(&bytes).is_ok()) {
+            return None;
+        }
+        Some((m["policy_version"].as_u64()?, m["timesteps"].as_u64()?))
+    })
+}
+
+/// Files an interrupted write leaves: temp files, or tensors whose manifest is missing.
+fn leftovers(dir: &Path) -> usize {
+    let names: Vec<String> = std::fs::read_dir(dir)
+        .map(|rd| rd.filter_map(|e| e.ok()?.file_name().into_string().ok()).collect())
+        .unwrap_or_default();
+    let tmp = names.iter().filter(|n| n.ends_with(".tmp")).count();
+    let orphans = names
+        .iter()
+        .filter(|n| n.ends_with(".safetensors") && !names.contains(&n.replace(".safetensors", ".json")))
+        .count();
+    tmp + orphans
+}
+
+fn resumed_from(log: &str) -> Option<(u64, u64)> {
+    let line = log.lines().find(|l| l.contains("resuming from checkpoint"))?;
+    let field = |k: &str| line.split(&format!("{k}=")).nth(1)?.split_whitespace().next()?.parse().ok();
+    Some((field("version")?, field("timesteps")?))
+}
+
+#[test]
+#[ignore = "heavy: scripts/test.sh runs it serially"]
+fn sigkill_while_checkpointing_always_restarts_from_a_complete_checkpoint() {
+    const TRIALS: usize = 20;
+    let dir = temp_dir("kill9");
+    let run = dir.join("run");
+    let ckpts = run.join("checkpoints");
+    // A wide net makes each checkpoint ~20 MB, so writes take long enough for kills to land in
+    // them; one checkpoint per update.
+    let cfg = write_config(
+        &dir,
+        "[ppo]\nn_steps = 64\nhidden = 1024\nnum_minibatches = 4\nupdate_epochs = 2\n\
+         [learner]\ncheckpoint_every = 1\nkeep_checkpoints = 2\n",
+    );
+    let listen = format!("127.0.0.1:{}", free_port());
+    let url = format!("http://{listen}");
+    let cfg_s = cfg.to_str().unwrap();
+    let args = ["--steps", "1000000000", "--config", cfg_s];
+    let mut actor: Option<Proc> = None;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(20);
+    let (mut interrupted, mut last) = (0, None::<(u64, u64)>);
+    for trial in 0..TRIALS {
+        let log = dir.join(format!("learner-{trial}.stderr"));
+        let (mut learner, _) = start_learner_with(
+            &run,
+            &Launch { listen: Some(&listen), args: &args, stderr: Some(&log), log: Some("info"), ..Launch::default() },
+        );
+        let text = std::fs::read_to_string(&log).unwrap_or_default();
+        match (trial, resumed_from(&text)) {
+            (0, r) => assert_eq!(r, None, "a fresh run directory"),
+            (_, Some(r)) => {
+                assert_eq!(Some(r), last, "trial {trial}: resumed from the newest complete checkpoint");
+            }
+            (_, None) => panic!("trial {trial}: the learner did not resume:\n{text}"),
+        }
+        if actor.is_none() {
+            actor = Some(start_actor_with(&url, 2, &Launch { log: Some("warn"), ..Launch::default() }));
+        }
+        // Let it write a few checkpoints, then kill it at a random moment.
+        let start_version = last.map_or(0, |l| l.0);
+        let deadline = Instant::now() + Duration::from_secs(60);
+        while newest_complete(&ckpts).is_none_or(|(v, _)| v < start_version + 2) {
+            assert!(Instant::now() < deadline, "trial {trial}: no new checkpoints");
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        std::thread::sleep(Duration::from_millis(rng.random_range(0..400)));
+        learner.signal("KILL");
+        learner.wait_exit(Duration::from_secs(10)).expect("SIGKILL ends the learner");
+        if leftovers(&ckpts) > 0 {
+            interrupted += 1;
+        }
+        last = newest_complete(&ckpts);
+        assert!(last.is_some(), "trial {trial}: no complete checkpoint left");
+    }
+    eprintln!("{interrupted} of {TRIALS} kills left a partly written checkpoint behind; every restart resumed");
+    // The last kill's state loads too.
+    let log = dir.join("learner-final.stderr");
+    let (_learner, _) = start_learner_with(
+        &run,
+        &Launch { listen: Some(&listen), args: &args, stderr: Some(&log), log: Some("info"), ..Launch::default() },
+    );
+    assert_eq!(resumed_from(&std::fs::read_to_string(&log).unwrap()), last);
+}
+
+/// A valid cart-pole batch for `actor` with `envs` envs of `n_steps` steps.
+fn synthetic_batch(actor: u64, envs: usize, n_steps: usize) -> proto::TrajectoryBatch {
+    let cfg = Config::default();
+    let spec = spec_for(cfg.task, &cfg.env);
+    let (o, a, n) = (spec.obs_dim(), spec.act_dim(), n_steps * envs);
+    proto::TrajectoryBatch {
+        actor_id: actor,
+        policy_version: 0,
+        spec_hash: spec.hash(),
+        num_envs: envs as u32,
+        n_steps: n_steps as u32,
+        obs_dim: o as u32,
+        act_dim: a as u32,
+        observations: (0..n * o).map(|i| ((i % 97) as f32) * 0.01).collect(),
+        actions: vec![0.1; n * a],
+        log_probs: vec![-0.9; n],
+        values: vec![0.0; n],
+        rewards: vec![1.0; n],
+        terminated: (0..n).map(|i| i % 50 == 49).collect(),
+        truncated: vec![false; n],
+        final_observations: vec![0.0; envs * o],
+        truncated_observations: vec![],
+        episodes: vec![],
+        non_finite_steps: 0,
+    }
+}
+
+#[test]
+#[ignore = "heavy: scripts/test.sh runs it serially"]
+fn actors_outpacing_a_slow_learner_meet_bounded_memory_and_counted_drops() {
+    const ACTORS: u64 = 16;
+    const ENVS: usize = 16;
+    const N_STEPS: usize = 512;
+    const SECONDS: u64 = 60;
+    /// The stated bound: the learner's own footprint (~40 MiB) plus the queue (8 batches), one
+    /// batch per open upload (16) and the pending update (16 batches) at ~0.4 MiB each, with
+    /// generous room for allocator slack and HTTP/2 buffers.
+    const BOUND_MIB: u64 = 256;
+    let dir = temp_dir("backpressure");
+    // Async, so every batch is wanted; a 10-epoch update over 16 batches (131k steps) takes
+    // seconds while the actors send far more: the learner is the bottleneck.
+    let cfg = write_config(
+        &dir,
+        &format!(
+            "mode = \"async\"\nmax_policy_lag = 1000000\nenvs_per_actor = {ENVS}\n\
+             [ppo]\nn_steps = {N_STEPS}\nnum_minibatches = 8\nupdate_epochs = 10\n\
+             [learner]\nqueue_batches = 8\nqueue_wait_s = 0.2\n"
+        ),
+    );
+    let (learner, url) =
+        start_learner(&dir.join("run"), &["--steps", "100000000000", "--config", cfg.to_str().unwrap()]);
+    let pid = learner.pid();
+    let rt = rt();
+    let (samples, snap) = rt.block_on(async {
+        let cfg = Config::default();
+        let spec = spec_for(cfg.task, &cfg.env);
+        let mut tasks = Vec::new();
+        for _ in 0..ACTORS {
+            let url = url.clone();
+            let spec = proto::EnvSpec {
+                task: spec.task.clone(),
+                obs_dim: spec.obs_dim() as u32,
+                act_dim: spec.act_dim() as u32,
+                spec_hash: spec.hash(),
+            };
+            tasks.push(tokio::spawn(async move {
+                let mut c = TrainerClient::connect(url).await.expect("connects");
+                let reg = proto::RegisterRequest {
+                    spec: Some(spec),
+                    build_version: "synthetic".into(),
+                    num_envs: ENVS as u32,
+                };
+                let id = c.register(reg).await.expect("register").into_inner().actor_id;
+                // Subscribed, so the learner counts it live and sizes its async batch for it.
+                let mut w =
+                    c.subscribe_weights(proto::SubscribeWeightsRequest { actor_id: id }).await.unwrap().into_inner();
+                tokio::spawn(async move { while let Ok(Some(_)) = w.message().await {} });
+                let batch = synthetic_batch(id, ENVS, N_STEPS);
+                // As fast as HTTP/2 flow control lets the stream go.
+                let _ = c.upload_trajectories(tokio_stream::iter(std::iter::repeat(batch))).await;
+            }));
+        }
+        let mut samples = Vec::new();
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(SECONDS) {
+            samples.push((t0.elapsed().as_secs_f64(), rss_kib(pid).expect("the learner is alive")));
+            tokio::time::sleep(Duration::from_millis(250)).await;
+        }
+        let snap = status(&url).await;
+        for t in tasks {
+            t.abort();
+        }
+        (samples, snap)
+    });
+    let max = samples.iter().map(|s| s.1).max().unwrap();
+    let early = samples.iter().filter(|s| s.0 < 20.0).map(|s| s.1).max().unwrap();
+    let late = samples.iter().filter(|s| s.0 >= 40.0).map(|s| s.1).max().unwrap();
+    let drops: std::collections::HashMap<_, _> =
+        snap.dropped_batches.iter().map(|d| (d.reason.clone(), d.count)).collect();
+    let accepted = snap.timesteps / (N_STEPS * ENVS) as u64;
+    eprintln!(
+        "backpressure: {ACTORS} synthetic actors for {SECONDS} s: learner RSS max {:.1} MiB (first 20 s {:.1}, last 20 s {:.1}), \
+         bound {BOUND_MIB} MiB; {} updates, {accepted} batches trained on, drops {drops:?}",
+        max as f64 / 1024.0,
+        early as f64 / 1024.0,
+        late as f64 / 1024.0,
+        snap.policy_version
+    );
+    assert!(max < BOUND_MIB * 1024, "RSS {max} KiB exceeds the bound");
+    assert!(late <= early + early / 4 + 16 * 1024, "RSS kept growing: {early} KiB early, {late} KiB late");
+    assert!(drops.get("queue_full").copied().unwrap_or(0) > 0, "drops are counted: {drops:?}");
+    assert!(snap.policy_version >= 2, "the learner kept updating: {snap:?}");
+    drop(learner);
+}
