@@ -67,10 +67,13 @@ services:
 
   monitor:
     image: ${PUSHBACK_IMAGE:-pushback:local}
-    command:
+    # In the entrypoint, so `run --rm monitor --json` adds flags rather than replacing them.
+    entrypoint:
+      - /pushback
       - monitor
       - --learner=http://learner:50051
       - --token-file=/run/secrets/pushback_token
+    command: []
     secrets:
       - pushback_token
     depends_on:

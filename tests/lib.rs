@@ -55,6 +55,18 @@ impl Proc {
         }
     }
 
+    /// Waits for the process to end in any way (also by a signal), at most `limit`.
+    pub fn wait_gone(&mut self, limit: Duration) -> bool {
+        let deadline = Instant::now() + limit;
+        while Instant::now() < deadline {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return true;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        false
+    }
+
     /// Takes stderr and collects it on a thread; lines arrive on the returned channel.
     pub fn stderr_lines(&mut self) -> mpsc::Receiver<String> {
         let err: ChildStderr = self.child.stderr.take().expect("stderr was piped");

@@ -51,6 +51,12 @@ fn leftovers(dir: &Path) -> usize {
     tmp + orphans
 }
 
+fn has_temp_file(dir: &Path) -> bool {
+    std::fs::read_dir(dir)
+        .map(|rd| rd.filter_map(Result::ok).any(|e| e.file_name().to_string_lossy().ends_with(".tmp")))
+        .unwrap_or(false)
+}
+
 fn resumed_from(log: &str) -> Option<(u64, u64)> {
     let line = log.lines().find(|l| l.contains("resuming from checkpoint"))?;
     let field = |k: &str| line.split(&format!("{k}=")).nth(1)?.split_whitespace().next()?.parse().ok();
@@ -102,9 +108,19 @@ fn sigkill_while_checkpointing_always_restarts_from_a_complete_checkpoint() {
             assert!(Instant::now() < deadline, "trial {trial}: no new checkpoints");
             std::thread::sleep(Duration::from_millis(10));
         }
-        std::thread::sleep(Duration::from_millis(rng.random_range(0..400)));
+        if trial % 2 == 0 {
+            // Half the kills land inside a write: as soon as a temp file shows up.
+            let deadline = Instant::now() + Duration::from_secs(30);
+            while !has_temp_file(&ckpts) {
+                assert!(Instant::now() < deadline, "trial {trial}: no checkpoint write seen");
+                std::thread::sleep(Duration::from_micros(500));
+            }
+        } else {
+            // The others anywhere in the update/checkpoint cycle (~0.5 s here).
+            std::thread::sleep(Duration::from_millis(rng.random_range(0..1000)));
+        }
         learner.signal("KILL");
-        learner.wait_exit(Duration::from_secs(10)).expect("SIGKILL ends the learner");
+        assert!(learner.wait_gone(Duration::from_secs(10)), "SIGKILL ends the learner");
         if leftovers(&ckpts) > 0 {
             interrupted += 1;
         }
@@ -112,6 +128,7 @@ fn sigkill_while_checkpointing_always_restarts_from_a_complete_checkpoint() {
         assert!(last.is_some(), "trial {trial}: no complete checkpoint left");
     }
     eprintln!("{interrupted} of {TRIALS} kills left a partly written checkpoint behind; every restart resumed");
+    assert!(interrupted >= TRIALS / 2, "the kills aimed at writes must land in them ({interrupted})");
     // The last kill's state loads too.
     let log = dir.join("learner-final.stderr");
     let (_learner, _) = start_learner_with(
