@@ -182,6 +182,13 @@ fn compose_cluster_trains_survives_kills_and_leaves_nothing_behind() {
 
     let s = project.wait("policy version past 5", Duration::from_secs(240), |s| u(s, "policy_version") > 5);
     eprintln!("cluster up: version {} at {} steps", u(&s, "policy_version"), u(&s, "timesteps"));
+    // Docker's own healthcheck (`pushback health` inside the container) reports healthy.
+    let learner_id = project.containers("learner").pop().expect("a learner container");
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while Project::inspect(&learner_id, "{{.State.Health.Status}}") != "healthy" {
+        assert!(Instant::now() < deadline, "the learner's healthcheck never passed");
+        std::thread::sleep(Duration::from_millis(500));
+    }
     let health = project.run(&["exec", "-T", "learner", "/pushback", "health", "http://127.0.0.1:50051"]);
     assert_eq!(health.as_deref().map(str::trim), Ok("SERVING"));
     // The monitor service answers over the project network.
