@@ -40,6 +40,9 @@ services:
     stop_grace_period: 30s
     deploy:
       replicas: 1
+      # Clients resolve the container itself, not a virtual IP: one long-lived HTTP/2
+      # connection per client gains nothing from IPVS balancing, and some hosts lack IPVS.
+      endpoint_mode: dnsrr
       restart_policy:
         condition: on-failure
       placement:
