@@ -260,3 +260,32 @@ fn beyond_the_actor_and_env_limits_registration_is_resource_exhausted() {
         assert!(e.message().contains("limit"), "{}", e.message());
     });
 }
+
+#[test]
+fn open_monitor_lets_read_only_calls_through_but_not_trainer_calls() {
+    let dir = temp_dir("open-monitor");
+    let f = dir.join("token");
+    std::fs::write(&f, TOKEN).unwrap();
+    let (_learner, url) = start_learner(&dir.join("run"), &["--token-file", f.to_str().unwrap(), "--open-monitor"]);
+    rt().block_on(async {
+        let anon = connect(&url, None);
+        let s = status(&anon).await.expect("the monitor is open");
+        assert_eq!(s.task, "cartpole");
+        let mut t = TrainerClient::new(anon.channel().await.unwrap());
+        let e = t.get_run_config(proto::GetRunConfigRequest {}).await.unwrap_err();
+        assert_eq!(e.code(), Code::Unauthenticated, "{e:?}");
+    });
+    // A missing certificate file is a sentence and exit code 2, not a panic.
+    let out = Command::new(bin("pushback"))
+        .args(["learner", "--listen", "127.0.0.1:0", "--run"])
+        .arg(dir.join("run2"))
+        .args(["--tls-cert", "/nonexistent/cert.pem", "--tls-key", "/nonexistent/key.pem"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("reading --tls-cert"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
