@@ -252,3 +252,46 @@ fn actors_outpacing_a_slow_learner_meet_bounded_memory_and_counted_drops() {
     assert!(snap.policy_version >= 2, "the learner kept updating: {snap:?}");
     drop(learner);
 }
+
+/// Registers and subscribes like an actor, then never uploads: a hung actor, not a dead one.
+async fn hung_actor(url: &str) -> tokio::task::JoinHandle<()> {
+    let cfg = Config::default();
+    let spec = spec_for(cfg.task, &cfg.env);
+    let spec = proto::EnvSpec {
+        task: spec.task.clone(),
+        obs_dim: spec.obs_dim() as u32,
+        act_dim: spec.act_dim() as u32,
+        spec_hash: spec.hash(),
+    };
+    let mut c = TrainerClient::connect(url.to_string()).await.expect("connects");
+    let reg = proto::RegisterRequest { spec: Some(spec), build_version: "hung".into(), num_envs: 4 };
+    let id = c.register(reg).await.expect("register").into_inner().actor_id;
+    let mut w = c.subscribe_weights(proto::SubscribeWeightsRequest { actor_id: id }).await.unwrap().into_inner();
+    tokio::spawn(async move { while let Ok(Some(_)) = w.message().await {} })
+}
+
+#[test]
+fn sync_updates_go_on_past_a_hung_actor_by_timeout_or_quorum_and_say_so() {
+    for (name, learner_cfg) in [("timeout", "sync_timeout_s = 1.0\n"), ("quorum", "sync_quorum = 0.5\n")] {
+        let dir = temp_dir(&format!("hung-{name}"));
+        let cfg = write_config(&dir, &format!("[learner]\n{learner_cfg}"));
+        let (_learner, url) =
+            start_learner(&dir.join("run"), &["--steps", "100000000", "--config", cfg.to_str().unwrap()]);
+        let rt = rt();
+        rt.block_on(async {
+            let hung = hung_actor(&url).await;
+            let _real = start_actor(&url, 4);
+            let t0 = Instant::now();
+            let m = crate::common::wait_until(&url, Duration::from_secs(60), |m| m.policy_version >= 3).await;
+            assert!(m.partial, "{name}: updates without the hung actor are marked partial");
+            assert_eq!(m.connected_actors, 2, "{name}: the hung actor is still connected");
+            // Timeout: about a second per update; quorum: no waiting at all.
+            let secs = t0.elapsed().as_secs_f64();
+            match name {
+                "timeout" => assert!(secs >= 2.0, "three updates cannot beat three 1 s timeouts ({secs:.2} s)"),
+                _ => assert!(secs < 20.0, "quorum updates do not wait for timeouts ({secs:.2} s)"),
+            }
+            hung.abort();
+        });
+    }
+}
