@@ -5,6 +5,13 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 image=${PUSHBACK_IMAGE:-pushback:local}
 target=x86_64-unknown-linux-gnu
+# A static glibc resolves host names (actors find `learner`) without NSS modules only from 2.34
+# on; older ones would need libnss_dns.so at run time, which a scratch image does not have.
+glibc=$(ldd --version | head -n1 | grep -oE '[0-9]+\.[0-9]+$')
+if [ "$(printf '%s\n2.34\n' "$glibc" | sort -V | head -n1)" != "2.34" ]; then
+    echo "build.sh: glibc $glibc is older than 2.34; a static build could not resolve names" >&2
+    exit 1
+fi
 # With an explicit --target, RUSTFLAGS reach only the target's crates, not build scripts or
 # proc-macros, which must stay dynamic.
 RUSTFLAGS="-C target-feature=+crt-static" cargo build --release --target "$target" \

@@ -119,6 +119,18 @@ pub struct Launch<'a> {
     pub log: Option<&'a str>,
 }
 
+/// Clears every `PUSHBACK_*` variable but those that locate binaries, so a developer's exported
+/// cluster settings (task, token, TLS, …) cannot change what a test starts.
+fn scrubbed(mut cmd: Command) -> Command {
+    for (k, _) in std::env::vars_os() {
+        let k = k.to_string_lossy().into_owned();
+        if k.starts_with("PUSHBACK_") && k != "PUSHBACK_BIN_DIR" && k != "PUSHBACK_ACTOR_BIN" {
+            cmd.env_remove(k);
+        }
+    }
+    cmd
+}
+
 fn stderr_to(path: &Path) -> Stdio {
     let f = std::fs::OpenOptions::new().create(true).append(true).open(path).expect("opening a stderr log");
     Stdio::from(f)
@@ -126,7 +138,7 @@ fn stderr_to(path: &Path) -> Stdio {
 
 /// Starts `pushback learner` as `launch` says and returns it with the URL it printed.
 pub fn start_learner_with(run: &Path, launch: &Launch) -> (Proc, String) {
-    let mut cmd = Command::new(bin("pushback"));
+    let mut cmd = scrubbed(Command::new(bin("pushback")));
     cmd.args(["learner", "--listen", launch.listen.unwrap_or("127.0.0.1:0"), "--run"])
         .arg(run)
         .args(launch.args)
@@ -158,13 +170,11 @@ pub fn start_actor(url: &str, envs: u32) -> Proc {
 
 /// Starts `pushback-actor --learner URL --envs K ARGS…` as `launch` says.
 pub fn start_actor_with(url: &str, envs: u32, launch: &Launch) -> Proc {
-    let child = Command::new(bin("pushback-actor"))
+    let child = scrubbed(Command::new(bin("pushback-actor")))
         .args(["--learner", url, "--envs", &envs.to_string()])
         .args(launch.args)
         .env("RUST_LOG", launch.log.unwrap_or("info"))
         .env("NO_COLOR", "1")
-        .env_remove("PUSHBACK_TOKEN")
-        .env_remove("PUSHBACK_TOKEN_FILE")
         .envs(launch.env.iter().copied())
         .stdout(Stdio::null())
         .stderr(launch.stderr.map_or_else(Stdio::piped, stderr_to))

@@ -68,8 +68,9 @@ impl From<Status> for Failure {
     }
 }
 
-/// A refused token cannot start working by itself: the actor ends (and says why) instead of
-/// knocking forever; every other refusal is retried.
+/// A refused token cannot start working by itself: the actor ends with a sentence (exit 2)
+/// rather than knocking forever; whether to try again is its supervisor's call. Every other
+/// refusal is retried.
 fn refusal(s: Status) -> Failure {
     if s.code() == Code::Unauthenticated {
         Failure::Fatal(anyhow::anyhow!("the learner refused this actor's credentials: {}", s.message()))

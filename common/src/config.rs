@@ -649,11 +649,11 @@ impl Config {
         if self.learner.queue_batches == 0 {
             return err("learner.queue_batches", "must be at least 1");
         }
-        if !positive(self.learner.sync_timeout_s) {
-            return err("learner.sync_timeout_s", "must be positive");
+        if !(positive(self.learner.sync_timeout_s) && self.learner.sync_timeout_s <= 86_400.0) {
+            return err("learner.sync_timeout_s", "must be in (0, 86400] seconds (never wait forever)");
         }
-        if !(self.learner.queue_wait_s.is_finite() && self.learner.queue_wait_s >= 0.0) {
-            return err("learner.queue_wait_s", "must be a finite number of seconds >= 0");
+        if !(self.learner.queue_wait_s >= 0.0 && self.learner.queue_wait_s <= 3_600.0) {
+            return err("learner.queue_wait_s", "must be in [0, 3600] seconds");
         }
         if !(self.learner.sync_quorum > 0.0 && self.learner.sync_quorum <= 1.0) {
             return err("learner.sync_quorum", "must be in (0, 1]");

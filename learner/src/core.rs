@@ -138,7 +138,8 @@ impl LearnerCore {
                     return Some(false);
                 }
                 // DD-PPO's preemption: a quorum of the live actors is enough (never fewer than one).
-                let quorum = ((self.cfg.learner.sync_quorum * live.len() as f64).ceil() as usize).max(1);
+                // The epsilon keeps 0.55 × 100 (= 55.00000000000001) from demanding 56.
+                let quorum = ((self.cfg.learner.sync_quorum * live.len() as f64 - 1e-9).ceil() as usize).max(1);
                 if enough_live && reported >= quorum {
                     return Some(true);
                 }

@@ -44,6 +44,8 @@ fn main() -> ExitCode {
         unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
     }
     let args = Cli::parse();
+    // Docker reads a healthcheck's 1 as unhealthy and reserves 2.
+    let failure_code = if matches!(args.command, Command::Health(_)) { 1 } else { 2 };
     let quiet_default = matches!(
         args.command,
         Command::Local(_)
@@ -87,7 +89,7 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("pushback: {e:#}");
-            ExitCode::from(2)
+            ExitCode::from(failure_code)
         }
     }
 }

@@ -262,10 +262,18 @@ impl Monitor for MonitorSvc {
 
     async fn watch(&self, _: Request<proto::WatchRequest>) -> Result<Response<Self::WatchStream>, Status> {
         let mut rx = self.0.metrics.subscribe();
+        let mut done = self.0.done.subscribe();
         let (tx, out) = mpsc::channel(16);
         tokio::spawn(async move {
             loop {
-                let m = match rx.recv().await {
+                // The stream ends when training is done (after the last update), so watchers
+                // exit cleanly instead of waiting on a learner that has nothing more to say.
+                let m = tokio::select! {
+                    biased;
+                    m = rx.recv() => m,
+                    _ = done.wait_for(|d| *d) => break,
+                };
+                let m = match m {
                     Ok(m) => m,
                     Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => continue,
                     Err(tokio::sync::broadcast::error::RecvError::Closed) => break,

@@ -80,7 +80,7 @@ impl Trainer {
                     tracing::warn!(
                         live = live.len(),
                         batches = self.core.pending_batches(),
-                        "sync timeout: updating with the batches at hand"
+                        "partial update: not every live actor reported (sync timeout, quorum or async timeout)"
                     );
                 }
                 let t0 = Instant::now();

@@ -10,6 +10,10 @@ use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
 const TOKEN: &str = "compose-test-token-0123456789abcdef";
+/// Its own tag, so the test does not replace a developer's `pushback:local`.
+const IMAGE: &str = "pushback:compose-test";
+/// Project names start with this; a run killed before its teardown is cleaned up by the next.
+const PREFIX: &str = "pushbackci";
 /// Cart-pole: 2 actors × 4 envs × 256 steps per sync update.
 const PER_UPDATE: u64 = 2 * 4 * 256;
 
@@ -97,7 +101,8 @@ impl Project {
     }
 
     /// SIGKILL to the container's main process, from the host: a crash, not `docker kill`
-    /// (which Docker counts as a deliberate stop and does not restart).
+    /// (which Docker counts as a deliberate stop and does not restart). Needs the right to
+    /// signal the container's processes: root with a rootful engine, as on CI.
     fn crash(id: &str) {
         let pid = Self::inspect(id, "{{.State.Pid}}");
         assert!(pid.parse::<u32>().is_ok_and(|p| p > 0), "container {id} has no process ({pid})");
@@ -132,6 +137,26 @@ fn leftovers(project: &str) -> Vec<String> {
     found
 }
 
+/// Takes down projects of earlier runs that died before their teardown (a CI timeout, SIGKILL).
+fn remove_stale_projects(file: &Path) {
+    let mut names = std::collections::BTreeSet::new();
+    for kind in [&["ps", "-a"][..], &["network", "ls"], &["volume", "ls"]] {
+        let fmt = "{{.Label \"com.docker.compose.project\"}}";
+        if let Ok(o) = output(Command::new("docker").args(kind).args(["--format", fmt])) {
+            names.extend(
+                String::from_utf8_lossy(&o.stdout)
+                    .split_whitespace()
+                    .filter(|n| n.starts_with(PREFIX))
+                    .map(String::from),
+            );
+        }
+    }
+    for name in names {
+        eprintln!("removing the stale compose project {name}");
+        drop(Project { name, file: file.to_path_buf(), env: vec![("PUSHBACK_IMAGE".into(), IMAGE.into())] });
+    }
+}
+
 fn u(v: &Value, k: &str) -> u64 {
     v[k].as_u64().unwrap_or(0)
 }
@@ -149,8 +174,10 @@ fn compose_cluster_trains_survives_kills_and_leaves_nothing_behind() {
         return;
     }
     let root = repo_root();
+    let file = root.join("deploy/docker-compose.yml");
+    remove_stale_projects(&file);
     let t0 = Instant::now();
-    let built = output(Command::new("bash").arg(root.join("deploy/build.sh")).env("PUSHBACK_IMAGE", "pushback:local"))
+    let built = output(Command::new("bash").arg(root.join("deploy/build.sh")).env("PUSHBACK_IMAGE", IMAGE))
         .unwrap_or_else(|e| panic!("building the image: {e}"));
     eprintln!("{} (in {:.0} s)", String::from_utf8_lossy(&built.stdout).trim(), t0.elapsed().as_secs_f64());
 
@@ -164,7 +191,7 @@ fn compose_cluster_trains_survives_kills_and_leaves_nothing_behind() {
         std::fs::set_permissions(f, std::os::unix::fs::PermissionsExt::from_mode(0o644)).unwrap();
     }
     let env = [
-        ("PUSHBACK_IMAGE", "pushback:local".to_string()),
+        ("PUSHBACK_IMAGE", IMAGE.to_string()),
         ("PUSHBACK_TASK", "cartpole".into()),
         ("PUSHBACK_STEPS", "1000000000".into()),
         ("PUSHBACK_MIN_ACTORS", "2".into()),
@@ -174,8 +201,8 @@ fn compose_cluster_trains_survives_kills_and_leaves_nothing_behind() {
         ("RUST_LOG", "info".into()),
     ];
     let project = Project {
-        name: format!("pushbackci{}", std::process::id()),
-        file: root.join("deploy/docker-compose.yml"),
+        name: format!("{PREFIX}{}", std::process::id()),
+        file: file.clone(),
         env: env.iter().map(|(k, v)| (k.to_string(), v.clone())).collect(),
     };
     project.run(&["up", "-d", "--scale", "actor=2"]).expect("compose up");

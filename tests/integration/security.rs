@@ -238,7 +238,7 @@ fn tls_carries_training_for_clients_that_trust_the_ca() {
     assert!(ok.status.success(), "health over TLS: {}", String::from_utf8_lossy(&ok.stderr));
     // Without the CA the client refuses to connect, with a sentence.
     let no_ca = Command::new(bin("pushback")).args(["health", &url]).output().unwrap();
-    assert_eq!(no_ca.status.code(), Some(2));
+    assert_eq!(no_ca.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&no_ca.stderr).contains("--tls-ca"));
 }
 

@@ -1,5 +1,6 @@
 //! `pushback health URL`: the gRPC health check (grpc.health.v1) as a command, for container
-//! healthchecks in an image that has no shell. Exit 0 when SERVING, 2 with a sentence otherwise.
+//! healthchecks in an image that has no shell. Exit 0 when SERVING, 1 with a sentence otherwise
+//! (Docker's convention; 2 is reserved there).
 
 use anyhow::{Context, bail};
 use clap::Args;

@@ -84,6 +84,8 @@ pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
         }
     };
     let failed = tokio::select! {
+        // Done first: a trainer that finished also ends its thread, and that is no failure.
+        biased;
         _ = learner.wait_done() => {
             learner.wait_actors_gone(Duration::from_secs(10)).await;
             tracing::info!("training done; shutting down");
@@ -91,7 +93,7 @@ pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
         }
         // The trainer thread ended without finishing (a failed update or checkpoint): exit
         // non-zero so a supervisor restarts the learner from its last checkpoint.
-        _ = trainer_ended => true,
+        _ = trainer_ended => !*learner.shared.done.borrow(),
         _ = tokio::signal::ctrl_c() => { tracing::info!("interrupted; writing a checkpoint"); false }
         _ = term.recv() => { tracing::info!("terminated; writing a checkpoint"); false }
     };

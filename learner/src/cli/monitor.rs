@@ -169,7 +169,20 @@ pub async fn run(a: MonitorArgs) -> anyhow::Result<()> {
         return Ok(());
     }
     let mut stream = client.watch(proto::WatchRequest {}).await.context("watch")?.into_inner();
-    while let Some(m) = stream.message().await.context("the update stream broke")? {
+    // As a container's PID 1 nothing ends it by default: Ctrl-C and SIGTERM end it cleanly.
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
+    loop {
+        let next = tokio::select! {
+            m = stream.message() => m.context("the update stream broke (the learner went away)")?,
+            _ = tokio::signal::ctrl_c() => return Ok(()),
+            _ = term.recv() => return Ok(()),
+        };
+        let Some(m) = next else {
+            if !a.json {
+                println!("the learner ended the update stream (training done or shutting down)");
+            }
+            return Ok(());
+        };
         if a.json {
             println!("{}", metrics_json(&m));
             std::io::stdout().flush().ok();
@@ -180,5 +193,4 @@ pub async fn run(a: MonitorArgs) -> anyhow::Result<()> {
             draw(&status, Some(&m));
         }
     }
-    Ok(())
 }
