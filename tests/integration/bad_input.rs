@@ -1,24 +1,12 @@
 //! Malformed input over the wire: each gets a precise status while the learner keeps training
 //! and the batch is never used. Also health and reflection for generic gRPC clients.
 
-use crate::common::{rt, status, wait_until};
+use crate::common::{rt, spec_msg, status, wait_until};
 use pushback_common::config::Config;
-use pushback_common::env::spec_for;
 use pushback_common::proto::{self, trainer_client::TrainerClient};
 use pushback_tests::*;
 use std::time::Duration;
 use tonic::Code;
-
-fn spec_msg() -> proto::EnvSpec {
-    let cfg = Config::default();
-    let spec = spec_for(cfg.task, &cfg.env);
-    proto::EnvSpec {
-        task: spec.task.clone(),
-        obs_dim: spec.obs_dim() as u32,
-        act_dim: spec.act_dim() as u32,
-        spec_hash: spec.hash(),
-    }
-}
 
 /// A well-formed batch of the default cart-pole run for `actor`.
 fn good_batch(actor: u64, spec: &proto::EnvSpec) -> proto::TrajectoryBatch {

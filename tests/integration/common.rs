@@ -1,7 +1,15 @@
 //! gRPC helpers for the tests (the process helpers live in the `pushback-tests` library).
 
+use pushback_common::config::Config;
+use pushback_common::env::spec_for;
 use pushback_common::proto::{self, monitor_client::MonitorClient};
 use std::time::Duration;
+
+/// The env spec of the default (cart-pole) run, as registration sends it.
+pub fn spec_msg() -> proto::EnvSpec {
+    let cfg = Config::default();
+    proto::EnvSpec::from(&spec_for(cfg.task, &cfg.env))
+}
 
 pub fn rt() -> tokio::runtime::Runtime {
     tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().expect("a tokio runtime")

@@ -109,8 +109,14 @@ impl Project {
         output(Command::new("kill").args(["-KILL", &pid])).expect("kill the container's process");
     }
 
-    fn restarts(id: &str) -> u64 {
-        Self::inspect(id, "{{.RestartCount}}").parse().unwrap_or(0)
+    /// Crashes container `id` and waits (bounded) until Docker has restarted it.
+    fn crash_and_await_restart(id: &str, what: &str) {
+        Self::crash(id);
+        let deadline = Instant::now() + Duration::from_secs(60);
+        while Self::inspect(id, "{{.RestartCount}}").parse::<u64>().unwrap_or(0) == 0 {
+            assert!(Instant::now() < deadline, "the crashed {what} was not restarted");
+            std::thread::sleep(Duration::from_millis(500));
+        }
     }
 }
 
@@ -226,12 +232,7 @@ fn compose_cluster_trains_survives_kills_and_leaves_nothing_behind() {
     let actors = project.containers("actor");
     assert_eq!(actors.len(), 2, "two actor containers: {actors:?}");
     let before = project.status().unwrap();
-    Project::crash(&actors[0]);
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while Project::restarts(&actors[0]) == 0 {
-        assert!(Instant::now() < deadline, "the crashed actor was not restarted");
-        std::thread::sleep(Duration::from_millis(500));
-    }
+    Project::crash_and_await_restart(&actors[0], "actor");
     let v0 = u(&before, "policy_version");
     let s = project.wait("training after the actor crash, with 2 actors", Duration::from_secs(120), |s| {
         u(s, "policy_version") >= v0 + 3 && u(s, "connected_actors") == 2
@@ -242,12 +243,7 @@ fn compose_cluster_trains_survives_kills_and_leaves_nothing_behind() {
     let learner = project.containers("learner");
     assert_eq!(learner.len(), 1);
     let before = project.status().unwrap();
-    Project::crash(&learner[0]);
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while Project::restarts(&learner[0]) == 0 {
-        assert!(Instant::now() < deadline, "the crashed learner was not restarted");
-        std::thread::sleep(Duration::from_millis(500));
-    }
+    Project::crash_and_await_restart(&learner[0], "learner");
     let first = project.wait("the restarted learner answers", Duration::from_secs(60), |_| true);
     let (t_before, t_after) = (u(&before, "timesteps"), u(&first, "timesteps"));
     assert!(

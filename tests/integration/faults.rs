@@ -3,7 +3,7 @@
 //! memory bounded and counts what it drops. Both are heavy, so `scripts/test.sh` runs them
 //! one at a time after the main suite (`--ignored --test-threads=1`).
 
-use crate::common::{rt, status};
+use crate::common::{rt, spec_msg, status};
 use pushback_common::config::Config;
 use pushback_common::env::spec_for;
 use pushback_common::proto::{self, trainer_client::TrainerClient};
@@ -196,17 +196,10 @@ fn actors_outpacing_a_slow_learner_meet_bounded_memory_and_counted_drops() {
     let pid = learner.pid();
     let rt = rt();
     let (samples, snap) = rt.block_on(async {
-        let cfg = Config::default();
-        let spec = spec_for(cfg.task, &cfg.env);
         let mut tasks = Vec::new();
         for _ in 0..ACTORS {
             let url = url.clone();
-            let spec = proto::EnvSpec {
-                task: spec.task.clone(),
-                obs_dim: spec.obs_dim() as u32,
-                act_dim: spec.act_dim() as u32,
-                spec_hash: spec.hash(),
-            };
+            let spec = spec_msg();
             tasks.push(tokio::spawn(async move {
                 let mut c = TrainerClient::connect(url).await.expect("connects");
                 let reg = proto::RegisterRequest {
@@ -259,14 +252,7 @@ fn actors_outpacing_a_slow_learner_meet_bounded_memory_and_counted_drops() {
 
 /// Registers and subscribes like an actor, then never uploads: a hung actor, not a dead one.
 async fn hung_actor(url: &str) -> tokio::task::JoinHandle<()> {
-    let cfg = Config::default();
-    let spec = spec_for(cfg.task, &cfg.env);
-    let spec = proto::EnvSpec {
-        task: spec.task.clone(),
-        obs_dim: spec.obs_dim() as u32,
-        act_dim: spec.act_dim() as u32,
-        spec_hash: spec.hash(),
-    };
+    let spec = spec_msg();
     let mut c = TrainerClient::connect(url.to_string()).await.expect("connects");
     let reg = proto::RegisterRequest { spec: Some(spec), build_version: "hung".into(), num_envs: 4 };
     let id = c.register(reg).await.expect("register").into_inner().actor_id;

@@ -2,9 +2,7 @@
 //! refused (UNAUTHENTICATED, logged without the value) while authorised actors train; TLS
 //! carries the same protocol for clients that trust the learner's CA.
 
-use crate::common::rt;
-use pushback_common::config::Config;
-use pushback_common::env::spec_for;
+use crate::common::{rt, spec_msg};
 use pushback_common::net::{Connect, Token};
 use pushback_common::proto::{self, monitor_client::MonitorClient, trainer_client::TrainerClient};
 use pushback_tests::*;
@@ -15,17 +13,6 @@ use tonic::Code;
 
 const TOKEN: &str = "s3cret-token-for-the-test-0123456789";
 const WRONG: &str = "wrong-token-for-the-test-9876543210";
-
-fn spec_msg() -> proto::EnvSpec {
-    let cfg = Config::default();
-    let spec = spec_for(cfg.task, &cfg.env);
-    proto::EnvSpec {
-        task: spec.task.clone(),
-        obs_dim: spec.obs_dim() as u32,
-        act_dim: spec.act_dim() as u32,
-        spec_hash: spec.hash(),
-    }
-}
 
 fn connect(url: &str, token: Option<&str>) -> Connect {
     Connect { token: token.map(|t| Token::new(t).unwrap()), ..Connect::plain(url) }
