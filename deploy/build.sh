@@ -1,33 +1,37 @@
 #!/usr/bin/env bash
 # One step from source to image: statically linked release binaries (glibc, +crt-static) and a
-# FROM-scratch image `${PUSHBACK_IMAGE:-pushback:local}`. Nothing is pulled.
-set -euo pipefail
+# FROM-scratch image `${PUSHBACK_IMAGE:-pushback:local}`. Nothing is pulled. Whatever fails, the
+# last line on stderr names the step.
+set -Eeuo pipefail
 cd "$(dirname "$0")/.."
+source deploy/checks.sh
+step="starting"
+trap 'echo "build.sh: the step \"$step\" failed (exit status $?)." >&2' ERR
 image=${PUSHBACK_IMAGE:-pushback:local}
 target=x86_64-unknown-linux-gnu
-# A static glibc resolves host names (actors find `learner`) without NSS modules only from 2.34
-# on; older ones would need libnss_dns.so at run time, which a scratch image does not have.
-glibc=$(ldd --version | head -n1 | grep -oE '[0-9]+\.[0-9]+$')
-if [ "$(printf '%s\n2.34\n' "$glibc" | sort -V | head -n1)" != "2.34" ]; then
-    echo "build.sh: glibc $glibc is older than 2.34; a static build could not resolve names" >&2
-    exit 1
-fi
+
+step="checking that glibc is at least 2.34"
+require_glibc_234
 # With an explicit --target, RUSTFLAGS reach only the target's crates, not build scripts or
 # proc-macros, which must stay dynamic.
+step="building static release binaries (cargo build --target $target)"
 RUSTFLAGS="-C target-feature=+crt-static" cargo build --release --target "$target" \
     -p pushback-learner -p pushback-actor --bins
+step="preparing the build context"
 ctx=target/docker-context
 rm -rf "$ctx"
 mkdir -p "$ctx/runs"
 for b in pushback pushback-actor; do
+    step="stripping $b"
     cp "target/$target/release/$b" "$ctx/$b"
     strip "$ctx/$b"
-    if readelf -d "$ctx/$b" | grep -q NEEDED; then
-        echo "build.sh: $b needs shared libraries; it cannot run FROM scratch" >&2
-        exit 1
-    fi
+    step="checking that $b needs no shared library"
+    require_static "$ctx/$b"
 done
 cp deploy/Dockerfile "$ctx/Dockerfile"
+step="building the image $image (docker build)"
 docker build --quiet -t "$image" "$ctx" >/dev/null
+step="reading the image size"
 bytes=$(docker image inspect --format '{{.Size}}' "$image")
-echo "built $image: $((bytes / 1024 / 1024)) MiB ($(du -h "$ctx/pushback" | cut -f1) pushback, $(du -h "$ctx/pushback-actor" | cut -f1) pushback-actor)"
+mib() { echo "$(($(stat -c %s "$1") / 1024 / 1024)) MiB"; }
+echo "built $image: $((bytes / 1024 / 1024)) MiB ($(mib "$ctx/pushback") pushback, $(mib "$ctx/pushback-actor") pushback-actor)"

@@ -4,6 +4,7 @@
 mod bad_input;
 mod common;
 mod compose;
+mod deploy_checks;
 mod faults;
 mod resume;
 mod security;
