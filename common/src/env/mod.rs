@@ -166,3 +166,29 @@ pub fn make_env(task: Task, config: &EnvConfig) -> Box<dyn Env> {
 pub fn spec_for(task: Task, config: &EnvConfig) -> EnvSpec {
     make_env(task, config).spec().clone()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+
+    /// Every preset's spec hash, pinned: a change here makes existing checkpoints refuse to
+    /// resume and actors of other builds refuse to connect, so it must be deliberate (bump
+    /// `DYNAMICS_VERSION` or change the config on purpose, then update these values).
+    #[test]
+    fn preset_spec_hashes_are_pinned() {
+        let want: [(Task, u64); 8] = [
+            (Task::Cartpole, 0x22b0e25c75b99b86),
+            (Task::Stand, 0x54b4006ac3e07851),
+            (Task::Walk, 0xb662c0893ca2a3fa),
+            (Task::Jpl, 0xf01c9fc4e28eda93),
+            (Task::Wsc, 0x8b1758dc1a2248ae),
+            (Task::Ranp, 0x4df86a7dea3664cc),
+            (Task::Ras, 0x84d977825305abef),
+            (Task::Rau, 0x594e1b3c08f5ee1d),
+        ];
+        let got: Vec<(Task, u64)> =
+            want.iter().map(|&(t, _)| (t, spec_for(t, &Config::preset(t).env).hash())).collect();
+        assert_eq!(got, want.to_vec(), "{got:#x?}");
+    }
+}
