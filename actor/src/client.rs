@@ -4,11 +4,13 @@
 use crate::rollout::Rollouts;
 use anyhow::Context;
 use pushback_common::config::EnvConfig;
-use pushback_common::env::{Task, make_env};
+use pushback_common::config::MAX_MESSAGE_BYTES;
+use pushback_common::env::make_env;
 use pushback_common::ids::{ActorId, PolicyVersion, Seed};
 use pushback_common::net::Connect;
 use pushback_common::policy::{InferencePolicy, PolicySnapshot};
-use pushback_common::proto::{self, MAX_MESSAGE_BYTES, trainer_client::TrainerClient};
+use pushback_common::proto::{self, trainer_client::TrainerClient};
+use pushback_common::task::Task;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::time::Duration;

@@ -1,9 +1,10 @@
 //! The rollout loop over K envs: no network, no clock; deterministic given its seeds.
 
-use pushback_common::env::{Env, EpisodeEnd};
+use pushback_common::env::Env;
 use pushback_common::ids::{ActorId, PolicyVersion, Seed};
 use pushback_common::policy::{InferencePolicy, gaussian_log_prob};
-use pushback_common::wire::{Batch, EpisodeRecord};
+use pushback_common::trajectory::EpisodeEnd;
+use pushback_common::trajectory::{Batch, EpisodeRecord};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -195,8 +196,9 @@ impl Rollouts {
 mod tests {
     use super::*;
     use pushback_common::config::EnvConfig;
-    use pushback_common::env::{Task, make_env};
+    use pushback_common::env::make_env;
     use pushback_common::policy::{ObsNormalizer, PolicyParams, PolicySnapshot, PolicySpec};
+    use pushback_common::task::Task;
 
     fn setup(seed: u64) -> (Rollouts, InferencePolicy) {
         let cfg = EnvConfig::default();

@@ -8,48 +8,14 @@
 //! ends is reported as unfinished, never counted as a fall.
 
 use crate::config::{EnvConfig, PushDirection};
-use crate::env::{Env, EpisodeEnd, Task};
+use crate::env::{Env, EpisodeEnd};
 use crate::ids::Seed;
+use crate::task::{EvalTask, Task};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-/// The paper's four evaluation tasks: the walking robot pushed from one side.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum EvalTask {
-    /// T_S: pushes in the sagittal plane from behind (α = 0°).
-    Sagittal,
-    /// T_R: from the robot's right (α = +90°).
-    Right,
-    /// T_L: from the robot's left (α = −90°).
-    Left,
-    /// T_U: α uniform in [−90°, 90°], redrawn after each hit.
-    Uniform,
-}
-
 impl EvalTask {
-    pub const ALL: [EvalTask; 4] = [EvalTask::Sagittal, EvalTask::Right, EvalTask::Left, EvalTask::Uniform];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            EvalTask::Sagittal => "sagittal",
-            EvalTask::Right => "right",
-            EvalTask::Left => "left",
-            EvalTask::Uniform => "uniform",
-        }
-    }
-
-    /// The paper's label (T_S …).
-    pub fn label(self) -> &'static str {
-        match self {
-            EvalTask::Sagittal => "T_S",
-            EvalTask::Right => "T_R",
-            EvalTask::Left => "T_L",
-            EvalTask::Uniform => "T_U",
-        }
-    }
-
     pub fn direction(self) -> PushDirection {
         match self {
             EvalTask::Sagittal => PushDirection::Back,
@@ -70,19 +36,6 @@ impl EvalTask {
         h.push.direction = self.direction();
         h.time_limit_steps = u32::MAX;
         Ok(e)
-    }
-}
-
-impl std::str::FromStr for EvalTask {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        EvalTask::ALL
-            .into_iter()
-            .find(|t| t.name().eq_ignore_ascii_case(s) || t.label().eq_ignore_ascii_case(s))
-            .ok_or_else(|| {
-                format!("unknown evaluation task `{s}`; known: sagittal (T_S), right (T_R), left (T_L), uniform (T_U)")
-            })
     }
 }
 
@@ -201,14 +154,5 @@ mod tests {
     fn empty_samples_have_no_interval_and_one_sample_is_its_own() {
         assert_eq!(bootstrap_mean_ci(&[], 100, 1), None);
         assert_eq!(bootstrap_mean_ci(&[5.0], 100, 1), Some(MeanCi { mean: 5.0, low: 5.0, high: 5.0 }));
-    }
-
-    #[test]
-    fn task_names_and_labels_parse() {
-        for t in EvalTask::ALL {
-            assert_eq!(t.name().parse::<EvalTask>().unwrap(), t);
-            assert_eq!(t.label().parse::<EvalTask>().unwrap(), t);
-        }
-        assert!("diagonal".parse::<EvalTask>().is_err());
     }
 }

@@ -11,8 +11,11 @@ pub mod ids;
 pub mod net;
 pub mod policy;
 pub mod proto;
+pub mod robot;
 pub mod spec;
+pub mod task;
 pub mod tensors;
+pub mod trajectory;
 pub mod walk;
 pub mod wire;
 

@@ -1,46 +1,10 @@
-//! Where generated proto types meet domain types. `TryFrom` is where shape and value
-//! validation lives; the learner adds what needs its state (actor ids, versions, spec hash).
+//! Where generated proto types meet the domain types of [`crate::trajectory`]: conversion
+//! only. `TryFrom` is where shape and value validation lives; the learner adds what needs its
+//! state (actor ids, versions, spec hash).
 
-use crate::env::EpisodeEnd;
 use crate::ids::{ActorId, PolicyVersion};
 use crate::proto;
-
-/// One finished episode.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct EpisodeRecord {
-    pub length: u32,
-    pub episode_return: f32,
-    pub end: EpisodeEnd,
-}
-
-/// A validated batch of `n_steps × num_envs` steps from one actor, time-major.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Batch {
-    pub actor_id: ActorId,
-    pub policy_version: PolicyVersion,
-    pub spec_hash: u64,
-    pub num_envs: usize,
-    pub n_steps: usize,
-    pub obs_dim: usize,
-    pub act_dim: usize,
-    pub observations: Vec<f32>,
-    pub actions: Vec<f32>,
-    pub log_probs: Vec<f32>,
-    pub values: Vec<f32>,
-    pub rewards: Vec<f32>,
-    pub terminated: Vec<bool>,
-    pub truncated: Vec<bool>,
-    pub final_observations: Vec<f32>,
-    pub truncated_observations: Vec<f32>,
-    pub episodes: Vec<EpisodeRecord>,
-    pub non_finite_steps: u32,
-}
-
-impl Batch {
-    pub fn steps(&self) -> usize {
-        self.n_steps * self.num_envs
-    }
-}
+use crate::trajectory::{Batch, EpisodeEnd, EpisodeRecord};
 
 /// A batch that cannot be used, and exactly why.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -67,9 +31,9 @@ pub enum BatchError {
     /// A step is flagged both terminated and truncated.
     #[error("step {index} is flagged both terminated and truncated")]
     BothEnds { index: usize },
-    /// An episode summary names an unknown end.
-    #[error("episode summary {index} has unknown end `{end}`")]
-    EpisodeEnd { index: usize, end: String },
+    /// An episode summary's `ending` is unset or not a known value.
+    #[error("episode summary {index} has ending {ending}, expected 1 (terminated), 2 (truncated) or 3 (non_finite)")]
+    EpisodeEnd { index: usize, ending: i32 },
 }
 
 impl TryFrom<proto::TrajectoryBatch> for Batch {
@@ -117,8 +81,7 @@ impl TryFrom<proto::TrajectoryBatch> for Batch {
         }
         let mut episodes = Vec::with_capacity(m.episodes.len());
         for (index, ep) in m.episodes.into_iter().enumerate() {
-            let end =
-                EpisodeEnd::parse(&ep.end).ok_or_else(|| BatchError::EpisodeEnd { index, end: ep.end.clone() })?;
+            let end = episode_end(ep.ending).ok_or(BatchError::EpisodeEnd { index, ending: ep.ending })?;
             if !ep.episode_return.is_finite() {
                 return Err(BatchError::NonFinite {
                     field: "episodes.episode_return",
@@ -148,6 +111,26 @@ impl TryFrom<proto::TrajectoryBatch> for Batch {
             episodes,
             non_finite_steps: m.non_finite_steps,
         })
+    }
+}
+
+/// The domain end of a wire `ending`; `None` for unset (0) or unknown values.
+fn episode_end(ending: i32) -> Option<EpisodeEnd> {
+    match proto::EpisodeEnd::try_from(ending).ok()? {
+        proto::EpisodeEnd::Unspecified => None,
+        proto::EpisodeEnd::Terminated => Some(EpisodeEnd::Terminated),
+        proto::EpisodeEnd::Truncated => Some(EpisodeEnd::Truncated),
+        proto::EpisodeEnd::NonFinite => Some(EpisodeEnd::NonFinite),
+    }
+}
+
+impl From<EpisodeEnd> for proto::EpisodeEnd {
+    fn from(e: EpisodeEnd) -> Self {
+        match e {
+            EpisodeEnd::Terminated => proto::EpisodeEnd::Terminated,
+            EpisodeEnd::Truncated => proto::EpisodeEnd::Truncated,
+            EpisodeEnd::NonFinite => proto::EpisodeEnd::NonFinite,
+        }
     }
 }
 
@@ -187,7 +170,7 @@ impl From<Batch> for proto::TrajectoryBatch {
                 .map(|e| proto::EpisodeSummary {
                     length: e.length,
                     episode_return: e.episode_return,
-                    end: e.end.as_str().into(),
+                    ending: proto::EpisodeEnd::from(e.end).into(),
                 })
                 .collect(),
             non_finite_steps: b.non_finite_steps,
@@ -220,7 +203,11 @@ mod tests {
             truncated,
             final_observations: vec![0.0; e * o],
             truncated_observations: vec![0.0; o],
-            episodes: vec![proto::EpisodeSummary { length: 7, episode_return: 7.0, end: "truncated".into() }],
+            episodes: vec![proto::EpisodeSummary {
+                length: 7,
+                episode_return: 7.0,
+                ending: proto::EpisodeEnd::Truncated.into(),
+            }],
             non_finite_steps: 0,
         }
     }
@@ -249,6 +236,11 @@ mod tests {
         let mut m = good();
         m.terminated[3] = true;
         assert_eq!(Batch::try_from(m), Err(BatchError::BothEnds { index: 3 }));
+        for ending in [0, 4, -1] {
+            let mut m = good();
+            m.episodes[0].ending = ending;
+            assert_eq!(Batch::try_from(m), Err(BatchError::EpisodeEnd { index: 0, ending }));
+        }
         let mut m = good();
         m.obs_dim = 0;
         assert_eq!(Batch::try_from(m), Err(BatchError::ZeroDim("obs_dim")));

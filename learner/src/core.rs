@@ -6,7 +6,7 @@ use crate::ppo::{CandleResult, Ppo, UpdateStats};
 use pushback_common::config::{Config, Mode};
 use pushback_common::ids::{ActorId, PolicyVersion, Seed};
 use pushback_common::policy::PolicySpec;
-use pushback_common::wire::{Batch, EpisodeRecord};
+use pushback_common::trajectory::{Batch, EpisodeRecord};
 use std::collections::{BTreeMap, VecDeque};
 
 /// Episodes kept for the moving statistics (Baselines' `epinfobuf` holds 100).
@@ -223,7 +223,7 @@ pub type DropCounts = BTreeMap<String, u64>;
 #[cfg(test)]
 mod tests {
     use super::*;
-    use pushback_common::env::EpisodeEnd;
+    use pushback_common::trajectory::EpisodeEnd;
 
     fn batch(actor: u64, version: u64, cfg: &Config) -> Batch {
         let (t, e, o, a) = (cfg.ppo.n_steps as usize, 2usize, 4usize, 1usize);

@@ -3,7 +3,8 @@
 //! on frames with a hit, and the step counter. Deterministic for a seed.
 
 use anyhow::Context;
-use pushback_common::env::{Scene, Task};
+use pushback_common::env::Scene;
+use pushback_common::task::Task;
 use rapier3d::prelude::Vector;
 use std::path::Path;
 

@@ -1,7 +1,7 @@
 //! The run directory's CSV logs: `progress.csv` (one row per update) and `episodes.csv` (one row
 //! per finished episode). Rows are appended and flushed, so a resume continues the same files.
 
-use pushback_common::wire::EpisodeRecord;
+use pushback_common::trajectory::EpisodeRecord;
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
 use std::path::Path;

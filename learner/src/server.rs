@@ -213,7 +213,7 @@ pub async fn spawn_grpc(
         .add_service(tonic::service::interceptor::InterceptedService::new(
             TrainerServer::new(TrainerSvc(shared.clone()))
                 .max_decoding_message_size(limit)
-                .max_encoding_message_size(proto::MAX_MESSAGE_BYTES),
+                .max_encoding_message_size(pushback_common::config::MAX_MESSAGE_BYTES),
             trainer_guard,
         ))
         .add_service(tonic::service::interceptor::InterceptedService::new(

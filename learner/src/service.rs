@@ -5,7 +5,7 @@
 use crate::shared::{Shared, TrainerMsg};
 use pushback_common::ids::ActorId;
 use pushback_common::proto::{self, monitor_server::Monitor, trainer_server::Trainer};
-use pushback_common::wire::Batch;
+use pushback_common::trajectory::Batch;
 use std::pin::Pin;
 use std::sync::Arc;
 use tokio::sync::mpsc;

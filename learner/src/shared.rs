@@ -6,7 +6,7 @@ use pushback_common::config::Config;
 use pushback_common::ids::ActorId;
 use pushback_common::proto;
 use pushback_common::spec::EnvSpec;
-use pushback_common::wire::Batch;
+use pushback_common::trajectory::Batch;
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};

@@ -2,8 +2,9 @@
 
 use crate::common::{rt, status, wait_until};
 use pushback_common::config::EnvConfig;
-use pushback_common::env::{Task, make_env};
+use pushback_common::env::make_env;
 use pushback_common::ids::Seed;
+use pushback_common::task::Task;
 use pushback_tests::*;
 use rand::{Rng, SeedableRng};
 use std::time::Duration;

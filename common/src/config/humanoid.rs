@@ -2,16 +2,16 @@
 //! `ranp`, `ras`, `rau`); each task has its own table (`[env.ras]`, …) filled from its preset.
 
 use super::{PushConfig, PushDirection, WalkCommand, WalkConfig};
-use crate::env::Task;
+use crate::task::Task;
 use serde::{Deserialize, Serialize};
 
 /// The pose an episode starts in, and the stance's nominal targets when the robot does not walk.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum InitialPose {
-    /// Legs almost straight (`nao::standing_pose`).
+    /// Legs almost straight (`crate::robot::standing_pose`).
     Standing,
-    /// The walking engine's standing posture, knees bent (`nao::walk_ready_pose`).
+    /// The walking engine's standing posture, knees bent (`crate::robot::walk_ready_pose`).
     WalkReady,
 }
 

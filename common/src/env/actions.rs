@@ -1,8 +1,8 @@
 //! Actions → joint targets: the paper's eq. 1 (absolute) and eq. 3 (residual) over the ankle
 //! (4) or hip (10) strategy's joints.
 
-use super::nao::joint_index;
 use crate::config::{ActionConfig, ActionJoints, ActionMapping};
+use crate::robot::{JointVec, joint_index};
 
 /// ŷ ∈ [−1, 1] (clamped; non-finite → 0) onto [lo, hi]: θmin + (ŷ + 1)(θmax − θmin)/2, computed as
 /// a lerp so that −1, 0 and 1 give lo, (lo + hi)/2 and hi exactly (the textbook form rounds twice
@@ -19,7 +19,7 @@ pub fn map_unit(y: f32, [lo, hi]: [f32; 2]) -> f32 {
 /// The actuated joints, their ranges and the mapping.
 #[derive(Clone, Debug)]
 pub struct ActionSpace {
-    /// Joint indices (`nao::JOINTS`), in action order.
+    /// Joint indices (`crate::robot::JOINTS`), in action order.
     pub joints: Vec<usize>,
     pub names: Vec<String>,
     /// [θmin, θmax] per action, rad.
@@ -59,7 +59,7 @@ impl ActionSpace {
 
     /// `goal` = `nominal` with the actuated joints set by eq. 1 or moved by eq. 3. Missing action
     /// values count as 0.
-    pub fn apply(&self, action: &[f32], nominal: &[f32; 22], goal: &mut [f32; 22]) {
+    pub fn apply(&self, action: &[f32], nominal: &JointVec, goal: &mut JointVec) {
         *goal = *nominal;
         for (i, (&j, &range)) in self.joints.iter().zip(&self.ranges).enumerate() {
             let v = map_unit(action.get(i).copied().unwrap_or(0.0), range);
@@ -75,6 +75,7 @@ impl ActionSpace {
 mod tests {
     use super::*;
     use crate::config::JointRanges;
+    use crate::robot::{JOINTS, N_JOINTS};
     use proptest::prelude::*;
 
     #[test]
@@ -96,14 +97,14 @@ mod tests {
             ranges: JointRanges::residual(),
         });
         assert_eq!(space.dim(), 10);
-        let nominal: [f32; 22] = std::array::from_fn(|k| 0.01 * k as f32);
+        let nominal: JointVec = std::array::from_fn(|k| 0.01 * k as f32);
         let action = [-1.0, 0.0, 1.0, 0.5, -0.5, -1.0, 0.0, 1.0, 0.5, -0.5];
-        let mut goal = [0.0; 22];
+        let mut goal = [0.0; N_JOINTS];
         space.apply(&action, &nominal, &mut goal);
         for k in 0..22 {
             match space.joints.iter().position(|&j| j == k) {
                 Some(i) => assert_eq!(goal[k], nominal[k] + map_unit(action[i], space.ranges[i])),
-                None => assert_eq!(goal[k], nominal[k], "{} is not actuated", crate::env::nao::JOINTS[k].name),
+                None => assert_eq!(goal[k], nominal[k], "{} is not actuated", JOINTS[k].name),
             }
         }
         // The right hip roll mirrors the left's range.
@@ -121,8 +122,8 @@ mod tests {
             mapping: ActionMapping::Absolute,
             ranges: JointRanges::absolute_ankles(),
         });
-        let mut goal = [0.0; 22];
-        space.apply(&[-1.0, 1.0, 0.0, 0.0], &[0.5; 22], &mut goal);
+        let mut goal = [0.0; N_JOINTS];
+        space.apply(&[-1.0, 1.0, 0.0, 0.0], &[0.5; N_JOINTS], &mut goal);
         assert_eq!(goal[space.joints[0]], -0.35);
         assert_eq!(goal[space.joints[1]], 0.25);
         assert_eq!(goal[space.joints[2]], (-0.35f32 + 0.25) / 2.0);

@@ -8,10 +8,12 @@ use super::actions::ActionSpace;
 use super::nao::{self, Nao};
 use super::pusher::{Hit, Pusher};
 use super::sensors::{self, FootAccum, SensorInput};
-use super::{Env, EpisodeEnd, StepOutcome, Task, reward};
+use super::{Env, EpisodeEnd, StepOutcome, reward};
 use crate::config::{EnvConfig, HumanoidConfig, InitialPose, NaoConfig, WalkCommand};
 use crate::ids::Seed;
+use crate::robot::{self, JointVec};
 use crate::spec::EnvSpec;
+use crate::task::Task;
 use crate::walk::{Imu, WalkEngine};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -35,7 +37,7 @@ pub struct Humanoid {
     spec: EnvSpec,
     pub robot: Nao,
     /// The stance's nominal pose (unused while walking).
-    pub pose: [f32; 22],
+    pub pose: JointVec,
     pub pattern: Pattern,
     actions: ActionSpace,
     rng: ChaCha8Rng,
@@ -47,7 +49,7 @@ pub struct Humanoid {
     /// Pushes of the current episode, as measured.
     pub hits: Vec<Hit>,
     /// The joint goal of the last step: nominal + residual, before clamping and rate limits.
-    goal: [f32; 22],
+    goal: JointVec,
 }
 
 impl Humanoid {
@@ -119,19 +121,19 @@ impl Humanoid {
 
     /// Torso tilt from vertical, radians.
     pub fn tilt(&self) -> f32 {
-        let up = self.robot.world.bodies[self.robot.bodies[nao::TORSO]].rotation() * Vector::Z;
+        let up = self.robot.world.bodies[self.robot.bodies[robot::TORSO]].rotation() * Vector::Z;
         up.z.clamp(-1.0, 1.0).acos()
     }
 
     /// The torso's horizontal forward direction (the walking direction).
     pub fn heading(&self) -> Vector {
-        let f = self.robot.world.bodies[self.robot.bodies[nao::TORSO]].rotation() * Vector::X;
+        let f = self.robot.world.bodies[self.robot.bodies[robot::TORSO]].rotation() * Vector::X;
         Vector::new(f.x, f.y, 0.0).normalize_or(Vector::X)
     }
 
     /// The torso's attitude relative to its heading and its angular velocity in its own frame.
     pub fn imu(&self) -> Imu {
-        let rb = &self.robot.world.bodies[self.robot.bodies[nao::TORSO]];
+        let rb = &self.robot.world.bodies[self.robot.bodies[robot::TORSO]];
         let up = rb.rotation() * Vector::Z;
         let h = self.heading();
         let left = Vector::Z.cross(h);
@@ -145,7 +147,7 @@ impl Humanoid {
     }
 
     /// The joint goal of the last step (nominal + residual), before clamping and rate limits.
-    pub fn last_goal(&self) -> [f32; 22] {
+    pub fn last_goal(&self) -> JointVec {
         self.goal
     }
 
@@ -171,7 +173,7 @@ impl Humanoid {
     }
 
     fn fallen(&self) -> bool {
-        let z = self.robot.world.bodies[self.robot.bodies[nao::TORSO]].translation().z;
+        let z = self.robot.world.bodies[self.robot.bodies[robot::TORSO]].translation().z;
         z < self.cfg.fall_height || self.tilt() > self.cfg.fall_tilt_deg.to_radians()
     }
 }
@@ -217,7 +219,7 @@ impl Env for Humanoid {
         let mut goal = nominal;
         self.actions.apply(action, &nominal, &mut goal);
         self.goal = goal;
-        self.prev_vel = self.robot.world.bodies[self.robot.bodies[nao::TORSO]].linvel();
+        self.prev_vel = self.robot.world.bodies[self.robot.bodies[robot::TORSO]].linvel();
         let substeps = (self.cfg.control_dt / self.cfg.physics_dt).round().max(1.0) as usize;
         let max_speed = self.cfg.max_joint_speed_deg.to_radians();
         self.feet = [FootAccum::default(); 2];
@@ -230,8 +232,8 @@ impl Env for Humanoid {
         for _ in 0..substeps {
             self.robot.command(&goal, max_speed, self.cfg.physics_dt);
             self.robot.world.step();
-            sensors::accumulate_foot(&self.robot, nao::L_FOOT, &mut self.feet[0]);
-            sensors::accumulate_foot(&self.robot, nao::R_FOOT, &mut self.feet[1]);
+            sensors::accumulate_foot(&self.robot, robot::L_FOOT, &mut self.feet[0]);
+            sensors::accumulate_foot(&self.robot, robot::R_FOOT, &mut self.feet[1]);
             if let Some(p) = self.pusher.as_mut() {
                 p.after_physics_step(&self.robot.world);
             }
@@ -266,12 +268,12 @@ impl Env for Humanoid {
     fn scene(&self) -> Option<super::Scene> {
         let r = &self.robot;
         let at = |b: usize| r.world.bodies[r.bodies[b]].translation();
-        let mut segments: Vec<[Vector; 2]> = nao::JOINTS
+        let mut segments: Vec<[Vector; 2]> = robot::JOINTS
             .iter()
             .map(|j| [at(j.parent), at(j.child)])
             .filter(|[a, b]| (*a - *b).length() > 1e-4)
             .collect();
-        for foot in [nao::L_FOOT, nao::R_FOOT] {
+        for foot in [robot::L_FOOT, robot::R_FOOT] {
             let c = r.sole_points(foot);
             for (a, b) in [(0, 1), (1, 3), (3, 2), (2, 0)] {
                 segments.push([c[a], c[b]]);
@@ -282,14 +284,14 @@ impl Env for Humanoid {
             let pose = r.world.bodies[r.bodies[arm]].position();
             segments.push([at(arm), pose * Vector::new(0.11, 0.0, 0.0)]);
         }
-        let head = r.world.bodies[r.bodies[nao::HEAD]].position();
-        segments.push([at(nao::HEAD), head * Vector::new(0.0, 0.0, 0.12)]);
+        let head = r.world.bodies[r.bodies[robot::HEAD]].position();
+        segments.push([at(robot::HEAD), head * Vector::new(0.0, 0.0, 0.12)]);
         let ball = self
             .pusher
             .as_ref()
             .filter(|p| p.active())
             .map(|p| (r.world.bodies[p.ball].translation(), self.task.push.ball_radius));
-        Some(super::Scene { segments, ball, focus: at(nao::TORSO), step: self.steps })
+        Some(super::Scene { segments, ball, focus: at(robot::TORSO), step: self.steps })
     }
 
     fn hits(&self) -> usize {
@@ -302,17 +304,17 @@ impl Env for Humanoid {
 }
 
 /// The stance pose of a task.
-fn stance(p: InitialPose) -> [f32; 22] {
+fn stance(p: InitialPose) -> JointVec {
     match p {
-        InitialPose::Standing => nao::standing_pose(),
-        InitialPose::WalkReady => nao::walk_ready_pose(),
+        InitialPose::Standing => robot::standing_pose(),
+        InitialPose::WalkReady => robot::walk_ready_pose(),
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::nao::{BODIES, JOINTS, L_FOOT, R_FOOT, SOLE_CENTRE_X, SOLE_HALF, TORSO, joint_index};
+    use crate::robot::{BODIES, JOINTS, L_FOOT, R_FOOT, SOLE_CENTRE_X, SOLE_HALF, TORSO, joint_index};
 
     fn env() -> Humanoid {
         Humanoid::stand(&EnvConfig::default())
@@ -348,8 +350,8 @@ mod tests {
 
     /// Forward kinematics of the model tables alone (no rapier), from the torso's actual pose
     /// and the joint angles: the oracle for the CoM height.
-    fn kinematic_com(torso: &Pose, angles: &[f32; 22]) -> Vector {
-        let mut pose = [*torso; 23];
+    fn kinematic_com(torso: &Pose, angles: &JointVec) -> Vector {
+        let mut pose = [*torso; robot::N_BODIES];
         for (k, j) in JOINTS.iter().enumerate() {
             let axis = [Vector::X, Vector::Y, Vector::Z][j.axis];
             let parent = pose[j.parent];
@@ -389,7 +391,7 @@ mod tests {
                 (x - SOLE_CENTRE_X).abs() <= SOLE_HALF[0] && y.abs() <= SOLE_HALF[1],
                 "CoP ({x}, {y}) outside the sole"
             );
-            assert!((o[base + 2] + nao::FOOT_HEIGHT).abs() < 0.005, "CoP z {} is not on the sole", o[base + 2]);
+            assert!((o[base + 2] + robot::FOOT_HEIGHT).abs() < 0.005, "CoP z {} is not on the sole", o[base + 2]);
         }
         let torso = *e.robot.world.bodies[e.robot.bodies[TORSO]].position();
         let want = kinematic_com(&torso, &e.robot.joint_angles());
@@ -401,7 +403,7 @@ mod tests {
         let mut e = env();
         e.reset(Seed(3));
         // Lean the torso forward by flexing both hips; let it settle.
-        let mut goal = nao::standing_pose();
+        let mut goal = robot::standing_pose();
         for name in ["l_hip_pitch", "r_hip_pitch"] {
             goal[joint_index(name)] = -0.35;
         }
@@ -423,7 +425,7 @@ mod tests {
         let mut e = env();
         e.reset(Seed(4));
         // Arms and head commanded far outside their ranges.
-        let mut goal = nao::standing_pose();
+        let mut goal = robot::standing_pose();
         for (k, j) in JOINTS.iter().enumerate() {
             if !j.leg {
                 goal[k] = if k % 2 == 0 { 10.0 } else { -10.0 };
@@ -445,7 +447,7 @@ mod tests {
         // A +1 rad step on the left shoulder roll (0.15 → 1.15 rad, range max 1.326 rad).
         e.reset(Seed(4));
         let k = joint_index("l_shoulder_roll");
-        let mut goal = nao::standing_pose();
+        let mut goal = robot::standing_pose();
         goal[k] += 1.0;
         e.pose = goal;
         let mut peak = f32::MIN;
@@ -633,8 +635,8 @@ mod tests {
     #[test]
     fn walk_ready_pose_holds_and_standing_up_from_it_works() {
         let mut e = env();
-        e.robot = Nao::new(&e.cfg, &nao::walk_ready_pose());
-        e.pose = nao::walk_ready_pose();
+        e.robot = Nao::new(&e.cfg, &robot::walk_ready_pose());
+        e.pose = robot::walk_ready_pose();
         for t in 0..500 {
             assert_eq!(e.step(&[0.0; 4]).end, None, "fell in the walk-ready pose at step {t}");
         }
@@ -642,7 +644,7 @@ mod tests {
         let crouched = e.robot.com().z;
         // Rise to the standing pose over 1 s (at full joint speed the rise throws the robot
         // backward: a walking engine must ramp it) and hold it.
-        let (from, to) = (nao::walk_ready_pose(), nao::standing_pose());
+        let (from, to) = (robot::walk_ready_pose(), robot::standing_pose());
         for t in 0..300 {
             let f = (t as f32 / 50.0).min(1.0);
             for k in 0..22 {

@@ -18,39 +18,8 @@ mod walk_tests;
 use crate::config::EnvConfig;
 use crate::ids::Seed;
 use crate::spec::EnvSpec;
-use serde::{Deserialize, Serialize};
-
-/// Why an episode ended.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-pub enum EpisodeEnd {
-    /// A terminal state (pole down, robot fallen): no value beyond it.
-    Terminated,
-    /// The time limit: the state had a future, so returns bootstrap from its value.
-    Truncated,
-    /// The physics produced a non-finite state. The step that produced it is never sent as an
-    /// ordinary step; it is counted on its own.
-    NonFinite,
-}
-
-impl EpisodeEnd {
-    /// The name used on the wire and in `episodes.csv`.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            EpisodeEnd::Terminated => "terminated",
-            EpisodeEnd::Truncated => "truncated",
-            EpisodeEnd::NonFinite => "non_finite",
-        }
-    }
-
-    pub fn parse(s: &str) -> Option<Self> {
-        match s {
-            "terminated" => Some(EpisodeEnd::Terminated),
-            "truncated" => Some(EpisodeEnd::Truncated),
-            "non_finite" => Some(EpisodeEnd::NonFinite),
-            _ => None,
-        }
-    }
-}
+use crate::task::Task;
+pub use crate::trajectory::EpisodeEnd;
 
 /// The result of one control step. The new observation is read with [`Env::observe`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -94,64 +63,6 @@ pub struct Scene {
     /// The point views follow (the torso).
     pub focus: rapier3d::prelude::Vector,
     pub step: u32,
-}
-
-/// The environment presets a run can name.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Task {
-    /// A rapier3d cart-pole: the PPO sanity task and fast smoke test.
-    Cartpole,
-    /// The NAO-sized biped in its standing pose; ankle-strategy residual actions.
-    Stand,
-    /// The biped walking with the model-based engine; ankle residuals on its targets.
-    Walk,
-    /// Paper: Joint Position Learning — standing, pushed, absolute ankle actions (eq. 1).
-    Jpl,
-    /// Paper: Walking Stabilisation Controller — standing in the walk-ready pose, pushed, ankle
-    /// residuals (eq. 3).
-    Wsc,
-    /// Paper: Running Agent, No Priors — walking, sagittal pushes, hip residuals, survival reward.
-    Ranp,
-    /// Paper: Running Agent, Sagittal — walking, sagittal pushes, hip residuals, physics reward.
-    Ras,
-    /// Paper: Running Agent, Uniform — walking, pushes from α ∈ [−90°, 90°], physics reward.
-    Rau,
-}
-
-impl Task {
-    pub const ALL: [Task; 8] =
-        [Task::Cartpole, Task::Stand, Task::Walk, Task::Jpl, Task::Wsc, Task::Ranp, Task::Ras, Task::Rau];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Task::Cartpole => "cartpole",
-            Task::Stand => "stand",
-            Task::Walk => "walk",
-            Task::Jpl => "jpl",
-            Task::Wsc => "wsc",
-            Task::Ranp => "ranp",
-            Task::Ras => "ras",
-            Task::Rau => "rau",
-        }
-    }
-}
-
-impl std::str::FromStr for Task {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Task::ALL.into_iter().find(|t| t.name().eq_ignore_ascii_case(s)).ok_or_else(|| {
-            let known: Vec<_> = Task::ALL.iter().map(|t| t.name()).collect();
-            format!("unknown task `{s}`; known tasks: {}", known.join(", "))
-        })
-    }
-}
-
-impl std::fmt::Display for Task {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
 }
 
 /// Builds the environment for `task` from the env section of the config.

@@ -1,212 +1,13 @@
-//! A NAO-sized biped in rapier3d: 23 bodies (torso, neck, head, 2 × 4 arm links, 2 × 6 leg
-//! links) and 22 revolute joints, reduced-coordinate multibody joints rooted at a free torso.
-//!
-//! Frames: world z up, x forward, y left. Every body frame is parallel to the world in the zero
-//! pose (legs straight, arms pointing forward) and sits at the body's proximal joint. Joint signs
-//! follow the real NAO (rotation about +x, +y, +z by the right-hand rule): hip/knee/ankle pitch
-//! about +y (knee > 0 flexes, hip pitch < 0 swings the thigh forward, ankle pitch > 0 lowers the
-//! toes), rolls about +x (> 0 moves the left leg outward), shoulder pitch about +y (+90° points
-//! the arm down), shoulder roll and elbow roll about +z, elbow yaw about +x, head yaw about +z.
-//! Ranges are the real NAO's leg and arm ranges in that convention (DESIGN.md §4 allows either
-//! set), right side mirrored for rolls.
-//!
-//! The hip yaw-pitch is modelled as a plain hip yaw per leg (axis +z, ±45°): NAO's single
-//! 45°-tilted, left-right-coupled joint would couple the legs' IK for no benefit to push
-//! recovery, and the paper's actions treat "hip yaw-pitch" per leg anyway.
-//!
-//! Masses are the RoboCup 3D simulator's (DESIGN.md §4); inertias are those of boxes of the
-//! link's rough size. Collisions: every body against the ground and the ball; the two legs
-//! against each other; nothing else (adjacent links never touch).
+//! The robot of [`crate::robot`] in a rapier3d world: one dynamic body per table body,
+//! reduced-coordinate multibody joints rooted at a free torso (arms and head optionally impulse
+//! joints), PD motors, collision groups, and the ground.
 
 use crate::config::{JointKind, NaoConfig};
-use rapier3d::prelude::*;
-
-/// One joint's static description.
-#[derive(Clone, Copy, Debug)]
-pub struct JointDef {
-    pub name: &'static str,
-    /// Parent body index in [`BODIES`].
-    pub parent: usize,
-    /// Child body index in [`BODIES`].
-    pub child: usize,
-    /// Joint position in the parent body's frame (m).
-    pub anchor: [f32; 3],
-    /// Rotation axis (0 = x, 1 = y, 2 = z).
-    pub axis: usize,
-    /// Range, degrees.
-    pub min_deg: f32,
-    pub max_deg: f32,
-    /// Leg joints get the leg gains; others the arm/head gains.
-    pub leg: bool,
-}
-
-/// One body: name, mass (kg), centre of mass and box half extents in the body frame (m),
-/// collider (None: the body is too small to matter; it still has mass), and collision class.
-#[derive(Clone, Copy, Debug)]
-pub struct BodyDef {
-    pub name: &'static str,
-    pub mass: f32,
-    pub com: [f32; 3],
-    pub half: [f32; 3],
-    pub collider: Option<([f32; 3], [f32; 3])>,
-    pub class: Class,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Class {
-    Body,
-    /// Arms: ground only. The ball aims at the CoM, which at its height sits between the hanging
-    /// arms; letting the ball glance off an arm would turn a push of direction α into one along
-    /// the arm's face normal. The pushes reach the trunk, as the paper's trainer intends.
-    Arm,
-    LeftLeg,
-    RightLeg,
-}
-
-const fn body(
-    name: &'static str,
-    mass: f32,
-    com: [f32; 3],
-    half: [f32; 3],
-    collider: Option<([f32; 3], [f32; 3])>,
-    class: Class,
-) -> BodyDef {
-    BodyDef { name, mass, com, half, collider, class }
-}
-
-/// Body indices.
-pub const TORSO: usize = 0;
-pub const HEAD: usize = 2;
-pub const L_FOOT: usize = 16;
-pub const R_FOOT: usize = 22;
-
-/// Sole: 160 × 80 mm, 45.19 mm below the ankle roll axis, centred 20 mm ahead of it.
-pub const FOOT_HEIGHT: f32 = 0.045_19;
-pub const SOLE_HALF: [f32; 2] = [0.08, 0.04];
-pub const SOLE_CENTRE_X: f32 = 0.02;
-const SOLE_THICK: f32 = 0.0075;
-
-pub const BODIES: [BodyDef; 23] = {
-    use Class::*;
-    let foot_col = Some(([SOLE_CENTRE_X, 0.0, -FOOT_HEIGHT + SOLE_THICK], [SOLE_HALF[0], SOLE_HALF[1], SOLE_THICK]));
-    let thigh_col = Some(([0.0, 0.0, -0.05], [0.03, 0.03, 0.04]));
-    let shank_col = Some(([0.0, 0.0, -0.05], [0.03, 0.03, 0.04]));
-    [
-        body(
-            "torso",
-            1.2171,
-            [-0.004, 0.0, 0.043],
-            [0.05, 0.07, 0.09],
-            // A vertical capsule (radius 0.055, half-height 0.115) down to the CoM's height: see `Nao::new`.
-            Some(([-0.004, 0.0, 0.035], [0.055, 0.055, 0.115])),
-            Body,
-        ),
-        body("neck", 0.05, [0.0, 0.0, 0.02], [0.01, 0.01, 0.02], None, Body),
-        body("head", 0.35, [0.0, 0.0, 0.055], [0.06, 0.06, 0.06], Some(([0.0, 0.0, 0.055], [0.06, 0.06, 0.06])), Body),
-        body("l_shoulder", 0.07, [0.0, 0.0, 0.0], [0.02, 0.02, 0.02], None, Body),
-        body(
-            "l_upper_arm",
-            0.15,
-            [0.05, 0.0, 0.0],
-            [0.05, 0.02, 0.02],
-            Some(([0.055, 0.0, 0.0], [0.04, 0.02, 0.02])),
-            Arm,
-        ),
-        body("l_elbow", 0.035, [0.0, 0.0, 0.0], [0.01, 0.01, 0.01], None, Body),
-        body(
-            "l_lower_arm",
-            0.2,
-            [0.05, 0.0, 0.0],
-            [0.055, 0.02, 0.02],
-            Some(([0.06, 0.0, 0.0], [0.05, 0.02, 0.02])),
-            Arm,
-        ),
-        body("r_shoulder", 0.07, [0.0, 0.0, 0.0], [0.02, 0.02, 0.02], None, Body),
-        body(
-            "r_upper_arm",
-            0.15,
-            [0.05, 0.0, 0.0],
-            [0.05, 0.02, 0.02],
-            Some(([0.055, 0.0, 0.0], [0.04, 0.02, 0.02])),
-            Arm,
-        ),
-        body("r_elbow", 0.035, [0.0, 0.0, 0.0], [0.01, 0.01, 0.01], None, Body),
-        body(
-            "r_lower_arm",
-            0.2,
-            [0.05, 0.0, 0.0],
-            [0.055, 0.02, 0.02],
-            Some(([0.06, 0.0, 0.0], [0.05, 0.02, 0.02])),
-            Arm,
-        ),
-        body("l_hip1", 0.09, [0.0, 0.0, 0.0], [0.02, 0.02, 0.02], None, LeftLeg),
-        body("l_hip2", 0.125, [0.0, 0.0, 0.0], [0.02, 0.02, 0.02], None, LeftLeg),
-        body("l_thigh", 0.275, [0.0, 0.0, -0.05], [0.03, 0.03, 0.05], thigh_col, LeftLeg),
-        body("l_shank", 0.225, [0.0, 0.0, -0.05], [0.03, 0.03, 0.05], shank_col, LeftLeg),
-        body("l_ankle", 0.125, [0.0, 0.0, 0.0], [0.02, 0.02, 0.02], None, LeftLeg),
-        body("l_foot", 0.2, [0.02, 0.0, -0.035], [0.08, 0.04, 0.01], foot_col, LeftLeg),
-        body("r_hip1", 0.09, [0.0, 0.0, 0.0], [0.02, 0.02, 0.02], None, RightLeg),
-        body("r_hip2", 0.125, [0.0, 0.0, 0.0], [0.02, 0.02, 0.02], None, RightLeg),
-        body("r_thigh", 0.275, [0.0, 0.0, -0.05], [0.03, 0.03, 0.05], thigh_col, RightLeg),
-        body("r_shank", 0.225, [0.0, 0.0, -0.05], [0.03, 0.03, 0.05], shank_col, RightLeg),
-        body("r_ankle", 0.125, [0.0, 0.0, 0.0], [0.02, 0.02, 0.02], None, RightLeg),
-        body("r_foot", 0.2, [0.02, 0.0, -0.035], [0.08, 0.04, 0.01], foot_col, RightLeg),
-    ]
+use crate::robot::{
+    BODIES, Class, FOOT_HEIGHT, JOINTS, JointVec, L_FOOT, N_BODIES, N_JOINTS, R_FOOT, SOLE_CENTRE_X, SOLE_HALF, TORSO,
+    axis_vec, v3,
 };
-
-const fn joint(
-    name: &'static str,
-    parent: usize,
-    child: usize,
-    anchor: [f32; 3],
-    axis: usize,
-    (min_deg, max_deg): (f32, f32),
-    leg: bool,
-) -> JointDef {
-    JointDef { name, parent, child, anchor, axis, min_deg, max_deg, leg }
-}
-
-/// The 22 joints, in observation order: head (2), left arm (4), right arm (4), left leg (6),
-/// right leg (6). Ranges in degrees (real NAO, our sign convention).
-pub const JOINTS: [JointDef; 22] = [
-    joint("head_yaw", 0, 1, [0.0, 0.0, 0.1265], 2, (-119.5, 119.5), false),
-    joint("head_pitch", 1, 2, [0.0, 0.0, 0.0], 1, (-38.5, 29.5), false),
-    joint("l_shoulder_pitch", 0, 3, [0.0, 0.098, 0.1], 1, (-119.5, 119.5), false),
-    joint("l_shoulder_roll", 3, 4, [0.0, 0.0, 0.0], 2, (-18.0, 76.0), false),
-    joint("l_elbow_yaw", 4, 5, [0.105, 0.0, 0.0], 0, (-119.5, 119.5), false),
-    joint("l_elbow_roll", 5, 6, [0.0, 0.0, 0.0], 2, (-88.5, -2.0), false),
-    joint("r_shoulder_pitch", 0, 7, [0.0, -0.098, 0.1], 1, (-119.5, 119.5), false),
-    joint("r_shoulder_roll", 7, 8, [0.0, 0.0, 0.0], 2, (-76.0, 18.0), false),
-    joint("r_elbow_yaw", 8, 9, [0.105, 0.0, 0.0], 0, (-119.5, 119.5), false),
-    joint("r_elbow_roll", 9, 10, [0.0, 0.0, 0.0], 2, (2.0, 88.5), false),
-    joint("l_hip_yaw", 0, 11, [0.0, 0.05, -0.085], 2, (-45.0, 45.0), true),
-    joint("l_hip_roll", 11, 12, [0.0, 0.0, 0.0], 0, (-21.7, 45.3), true),
-    joint("l_hip_pitch", 12, 13, [0.0, 0.0, 0.0], 1, (-88.0, 27.7), true),
-    joint("l_knee_pitch", 13, 14, [0.0, 0.0, -0.1], 1, (-5.3, 121.0), true),
-    joint("l_ankle_pitch", 14, 15, [0.0, 0.0, -0.1029], 1, (-68.2, 53.4), true),
-    joint("l_ankle_roll", 15, 16, [0.0, 0.0, 0.0], 0, (-22.8, 44.1), true),
-    joint("r_hip_yaw", 0, 17, [0.0, -0.05, -0.085], 2, (-45.0, 45.0), true),
-    joint("r_hip_roll", 17, 18, [0.0, 0.0, 0.0], 0, (-45.3, 21.7), true),
-    joint("r_hip_pitch", 18, 19, [0.0, 0.0, 0.0], 1, (-88.0, 27.7), true),
-    joint("r_knee_pitch", 19, 20, [0.0, 0.0, -0.1], 1, (-5.3, 121.0), true),
-    joint("r_ankle_pitch", 20, 21, [0.0, 0.0, -0.1029], 1, (-68.2, 53.4), true),
-    joint("r_ankle_roll", 21, 22, [0.0, 0.0, 0.0], 0, (-44.1, 22.8), true),
-];
-
-pub const N_JOINTS: usize = 22;
-
-/// Index in [`JOINTS`] by name (panics on a typo: names are compile-time constants).
-pub fn joint_index(name: &str) -> usize {
-    JOINTS.iter().position(|j| j.name == name).unwrap_or_else(|| panic!("no joint named {name}"))
-}
-
-fn axis_vec(a: usize) -> Vector {
-    [Vector::X, Vector::Y, Vector::Z][a]
-}
-
-fn v3(a: [f32; 3]) -> Vector {
-    Vector::new(a[0], a[1], a[2])
-}
+use rapier3d::prelude::*;
 
 /// Half extent of the ground box, m.
 const GROUND_HALF: f32 = 50.0;
@@ -256,24 +57,24 @@ pub enum JointRef {
 /// The robot in a physics world.
 pub struct Nao {
     pub world: PhysicsWorld,
-    pub bodies: [RigidBodyHandle; 23],
+    pub bodies: [RigidBodyHandle; N_BODIES],
     pub colliders: Vec<(usize, ColliderHandle)>,
-    pub joints: [JointRef; 22],
+    pub joints: [JointRef; N_JOINTS],
     /// Any multibody joint of the robot (they all belong to one multibody rooted at the torso).
     multibody: MultibodyJointHandle,
     pub ground: ColliderHandle,
     /// Total mass, kg.
     pub mass: f32,
     /// Current motor targets (rad), rate-limited toward the commanded ones.
-    targets: [f32; 22],
+    targets: JointVec,
     /// (stiffness N·m/rad, damping N·m·s/rad) per joint.
-    gains: [(f32, f32); 22],
+    gains: [(f32, f32); N_JOINTS],
 }
 
 impl Nao {
     /// Builds the robot standing on flat ground in `pose` (joint angles, rad, clamped to range),
     /// with its lowest sole just touching the ground.
-    pub fn new(cfg: &NaoConfig, pose: &[f32; 22]) -> Nao {
+    pub fn new(cfg: &NaoConfig, pose: &JointVec) -> Nao {
         let mut world = PhysicsWorld::new();
         world.gravity = Vector::new(0.0, 0.0, -9.81);
         world.integration_parameters.dt = cfg.physics_dt;
@@ -297,12 +98,12 @@ impl Nao {
             Some(ground_body),
         );
         // Body origins in the zero pose: accumulate joint anchors down the tree.
-        let mut origin = [Vector::ZERO; 23];
+        let mut origin = [Vector::ZERO; N_BODIES];
         origin[TORSO] = Vector::new(0.0, 0.0, 0.5);
         for j in &JOINTS {
             origin[j.child] = origin[j.parent] + v3(j.anchor);
         }
-        let mut bodies = [RigidBodyHandle::invalid(); 23];
+        let mut bodies = [RigidBodyHandle::invalid(); N_BODIES];
         let mut colliders = Vec::new();
         for (i, b) in BODIES.iter().enumerate() {
             let mp = MassProperties::new(v3(b.com), b.mass, box_inertia(b.mass, b.half));
@@ -326,10 +127,10 @@ impl Nao {
                 colliders.push((i, ch));
             }
         }
-        let mut joints = [JointRef::Impulse(ImpulseJointHandle::invalid()); 22];
+        let mut joints = [JointRef::Impulse(ImpulseJointHandle::invalid()); N_JOINTS];
         let mut multibody = MultibodyJointHandle::invalid();
         let mut next_dof = 6; // after the free root's 6 DOFs
-        let mut gains = [(0.0, 0.0); 22];
+        let mut gains = [(0.0, 0.0); N_JOINTS];
         for (k, j) in JOINTS.iter().enumerate() {
             let (stiff, damp, torque) = if j.leg {
                 (cfg.leg_stiffness, cfg.leg_damping, cfg.leg_torque_limit)
@@ -356,14 +157,15 @@ impl Nao {
             };
         }
         let mass = BODIES.iter().map(|b| b.mass).sum();
-        let mut nao = Nao { world, bodies, colliders, joints, multibody, ground, mass, targets: [0.0; 22], gains };
+        let mut nao =
+            Nao { world, bodies, colliders, joints, multibody, ground, mass, targets: [0.0; N_JOINTS], gains };
         nao.set_pose(pose);
         nao
     }
 
     /// Puts every joint at `pose` (clamped), at rest, with the lowest sole 1 mm above ground.
-    fn set_pose(&mut self, pose: &[f32; 22]) {
-        let mut clamped = [0.0f32; 22];
+    fn set_pose(&mut self, pose: &JointVec) {
+        let mut clamped = [0.0f32; N_JOINTS];
         for (k, j) in JOINTS.iter().enumerate() {
             clamped[k] = pose[k].clamp(j.min_deg.to_radians(), j.max_deg.to_radians());
         }
@@ -435,8 +237,8 @@ impl Nao {
     }
 
     /// Joint angles (rad) in [`JOINTS`] order.
-    pub fn joint_angles(&self) -> [f32; 22] {
-        let mut out = [0.0; 22];
+    pub fn joint_angles(&self) -> JointVec {
+        let mut out = [0.0; N_JOINTS];
         for (k, j) in self.joints.iter().enumerate() {
             out[k] = match j {
                 JointRef::Multibody(h, _) => {
@@ -461,7 +263,7 @@ impl Nao {
 
     /// Commands joint targets (rad): clamped to range and rate-limited to `max_speed` (rad/s)
     /// over `dt` seconds, then handed to the motors.
-    pub fn command(&mut self, goal: &[f32; 22], max_speed: f32, dt: f32) {
+    pub fn command(&mut self, goal: &JointVec, max_speed: f32, dt: f32) {
         let step = max_speed * dt;
         for (k, j) in JOINTS.iter().enumerate() {
             let g = if goal[k].is_finite() { goal[k] } else { self.targets[k] };
@@ -482,7 +284,7 @@ impl Nao {
         }
     }
 
-    pub fn targets(&self) -> &[f32; 22] {
+    pub fn targets(&self) -> &JointVec {
         &self.targets
     }
 
@@ -508,69 +310,4 @@ impl Nao {
         }
         acc / self.mass
     }
-}
-
-/// The standing pose (rad, [`JOINTS`] order): legs almost straight with a slight knee bend,
-/// arms hanging at the sides.
-pub fn standing_pose() -> [f32; 22] {
-    let mut p = [0.0f32; 22];
-    let set = |p: &mut [f32; 22], name: &str, v: f32| p[joint_index(name)] = v;
-    set(&mut p, "l_shoulder_pitch", 1.5);
-    set(&mut p, "r_shoulder_pitch", 1.5);
-    set(&mut p, "l_shoulder_roll", 0.15);
-    set(&mut p, "r_shoulder_roll", -0.15);
-    set(&mut p, "l_elbow_roll", -0.05);
-    set(&mut p, "r_elbow_roll", 0.05);
-    for side in ["l", "r"] {
-        set(&mut p, &format!("{side}_hip_pitch"), -0.05);
-        set(&mut p, &format!("{side}_knee_pitch"), 0.1);
-        set(&mut p, &format!("{side}_ankle_pitch"), -0.05);
-    }
-    p
-}
-
-/// The walk-ready pose: knees bent (hip −0.28, knee 0.73, ankle −0.45 rad keeps the soles
-/// level), the walking engine's standing posture at its default CoM height (0.26 m, over the
-/// sole centre) and the pose the paper's WSC task starts from.
-pub fn walk_ready_pose() -> [f32; 22] {
-    let mut p = standing_pose();
-    for side in ["l", "r"] {
-        p[joint_index(&format!("{side}_hip_pitch"))] = -0.28;
-        p[joint_index(&format!("{side}_knee_pitch"))] = 0.73;
-        p[joint_index(&format!("{side}_ankle_pitch"))] = -0.45;
-    }
-    p
-}
-
-/// Every body's pose from the model tables alone (no physics): forward kinematics from the
-/// torso's pose and the joint angles ([`JOINTS`] order).
-pub fn body_poses(torso: &Pose, angles: &[f32; 22]) -> [Pose; 23] {
-    let mut pose = [*torso; 23];
-    for (k, j) in JOINTS.iter().enumerate() {
-        let parent = pose[j.parent];
-        let rot = parent.rotation * Rotation::from_axis_angle(axis_vec(j.axis), angles[k]);
-        pose[j.child] = Pose::from_parts(parent * v3(j.anchor), rot);
-    }
-    pose
-}
-
-/// A joint's rotation axis in world coordinates, given the parent body's pose.
-pub fn joint_axis(k: usize, parent: &Pose) -> Vector {
-    parent.rotation * axis_vec(JOINTS[k].axis)
-}
-
-/// A body's centre of mass in world coordinates, given its pose.
-pub fn body_com(b: usize, pose: &Pose) -> Vector {
-    *pose * v3(BODIES[b].com)
-}
-
-/// The whole robot's centre of mass from the model tables alone: [`body_poses`] weighted by
-/// the bodies' masses.
-pub fn kinematic_com(torso: &Pose, angles: &[f32; 22]) -> Vector {
-    let pose = body_poses(torso, angles);
-    let mut acc = Vector::ZERO;
-    for (b, p) in pose.iter().enumerate() {
-        acc += body_com(b, p) * BODIES[b].mass;
-    }
-    acc / BODIES.iter().map(|b| b.mass).sum::<f32>()
 }

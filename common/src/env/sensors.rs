@@ -7,14 +7,15 @@
 //! | 6–8 | `l_cop_{x,y,z}` | m, left foot frame (origin at the ankle roll axis) |
 //! | 9–11 | `l_force_{x,y,z}` | N, left foot frame; force the ground exerts on the sole |
 //! | 12–14, 15–17 | `r_cop_*`, `r_force_*` | the same for the right foot |
-//! | 18–37 | joint names | rad, the 20 non-head joints in `nao::JOINTS` order |
+//! | 18–37 | joint names | rad, the 20 non-head joints in `crate::robot::JOINTS` order |
 //! | 38 | `com_height` | m above the ground |
 //!
 //! Foot forces are the contact impulses between sole and ground summed over a control cycle's
 //! physics steps, divided by the cycle length (the average force). The centre of pressure is the
 //! impulse-weighted mean contact point; with no contact both are zero.
 
-use super::nao::{self, JOINTS, Nao};
+use super::nao::Nao;
+use crate::robot::{self, JOINTS};
 use rapier3d::prelude::*;
 
 pub const OBS_DIM: usize = 39;
@@ -87,14 +88,14 @@ pub struct SensorInput<'a> {
 
 /// Writes the 39-dim observation into `out`.
 pub fn observe(n: &Nao, input: SensorInput<'_>, out: &mut [f32]) {
-    let torso = &n.world.bodies[n.bodies[nao::TORSO]];
+    let torso = &n.world.bodies[n.bodies[robot::TORSO]];
     let inv = torso.rotation().inverse();
     let gyro = inv * torso.angvel();
     let accel = (torso.linvel() - input.prev_torso_vel) / input.control_dt + Vector::new(0.0, 0.0, 9.81);
     let acc = inv * accel;
     out[0..3].copy_from_slice(&[gyro.x, gyro.y, gyro.z]);
     out[3..6].copy_from_slice(&[acc.x, acc.y, acc.z]);
-    for (i, (foot, accum)) in [nao::L_FOOT, nao::R_FOOT].iter().zip(&input.feet).enumerate() {
+    for (i, (foot, accum)) in [robot::L_FOOT, robot::R_FOOT].iter().zip(&input.feet).enumerate() {
         let pose = n.world.bodies[n.bodies[*foot]].position();
         let (cop, force) = if accum.normal > 0.0 {
             let cop_world = accum.weighted_point / accum.normal;

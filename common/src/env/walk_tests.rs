@@ -1,10 +1,10 @@
 //! Acceptance tests of the walking engine on the simulated robot (`walk` task, no residuals).
 
 use super::humanoid::Humanoid;
-use super::nao::{self, TORSO};
 use super::{Env, EpisodeEnd};
 use crate::config::{EnvConfig, WalkCommand};
 use crate::ids::Seed;
+use crate::robot::{self, TORSO};
 
 /// What a walk did: steps survived, displacement along and across the initial heading (m), the
 /// final heading change (rad), max tilt (deg).
@@ -117,11 +117,11 @@ fn starts_from_and_stops_to_the_walk_ready_pose() {
     let moved = (torso(&e) - settled).length();
     assert!(moved < 0.01, "the torso still moved {moved} m in the last 2 s");
     assert!(e.tilt().to_degrees() < 5.0, "tilt {}°", e.tilt().to_degrees());
-    let ready = nao::walk_ready_pose();
+    let ready = robot::walk_ready_pose();
     let angles = e.robot.joint_angles();
     for name in ["hip_pitch", "knee_pitch", "ankle_pitch", "hip_roll", "ankle_roll"] {
         for side in ["l", "r"] {
-            let k = nao::joint_index(&format!("{side}_{name}"));
+            let k = robot::joint_index(&format!("{side}_{name}"));
             assert!((angles[k] - ready[k]).abs() < 0.15, "{side}_{name} at {} rad, walk-ready {}", angles[k], ready[k]);
         }
     }
@@ -141,7 +141,7 @@ fn residual_actions_add_to_the_engines_targets() {
     e.step(&a);
     let nominal = *e.engine().unwrap().targets();
     let goal = e.last_goal();
-    let ankles = ["l_ankle_pitch", "l_ankle_roll", "r_ankle_pitch", "r_ankle_roll"].map(nao::joint_index);
+    let ankles = ["l_ankle_pitch", "l_ankle_roll", "r_ankle_pitch", "r_ankle_roll"].map(robot::joint_index);
     for k in 0..22 {
         let want = match ankles.iter().position(|&j| j == k) {
             Some(i) => {
@@ -150,7 +150,7 @@ fn residual_actions_add_to_the_engines_targets() {
             }
             None => nominal[k],
         };
-        assert!((goal[k] - want).abs() < 1e-6, "{}: goal {} want {want}", nao::JOINTS[k].name, goal[k]);
+        assert!((goal[k] - want).abs() < 1e-6, "{}: goal {} want {want}", robot::JOINTS[k].name, goal[k]);
     }
 }
 
@@ -200,7 +200,7 @@ fn probe() {
             cmd.vx, cmd.vy, cmd.omega, w.steps, w.fell, w.forward, w.lateral, w.turned, w.max_tilt
         );
     }
-    let _ = nao::TORSO;
+    let _ = robot::TORSO;
 }
 
 #[test]
@@ -240,7 +240,7 @@ fn trace() {
             break;
         }
     }
-    let _ = nao::TORSO;
+    let _ = robot::TORSO;
 }
 
 #[test]
@@ -264,7 +264,7 @@ fn slip() {
         for _ in 0..1500 {
             let out = e.step(&[0.0; 4]);
             e.observe(&mut o);
-            for (i, (f, fz)) in [(nao::L_FOOT, o[11]), (nao::R_FOOT, o[17])].into_iter().enumerate() {
+            for (i, (f, fz)) in [(robot::L_FOOT, o[11]), (robot::R_FOOT, o[17])].into_iter().enumerate() {
                 let c = e.robot.sole_points(f);
                 let p = (c[0] + c[1] + c[2] + c[3]) * 0.25;
                 let loaded = fz > 30.0;

@@ -21,21 +21,20 @@
 //!    three fixed-point corrections of the torso position, each an IK of both legs
 //!    (`kinematics`) and a forward-kinematics CoM. Torso yaw is the feet's mean yaw.
 //! 5. **Arms** swing opposite to the legs (`arm_swing` rad per metre of fore-aft foot spread).
-//! 6. **Stabiliser** (optional, `stabilizer`): the torso's measured pitch and roll (an IMU's
-//!    attitude) and rates are fed back to both ankles' pitch and roll. It is off by default:
-//!    see docs/walking.md for the baseline run with and without it.
+//! 6. **Stabiliser** (`stabilizer`, on by default): the torso's measured pitch and roll rates
+//!    (an IMU's gyro; attitude gains exist and default to 0) are fed back to the loaded ankles'
+//!    pitch and roll. docs/walking.md has the baseline with and without it.
 //!
 //! The engine is open loop apart from the stabiliser: it walks its own odometry and never
 //! reads where the robot really is, like the paper's baseline engine. The env applies
 //! `nominal + residual`: [`WalkEngine::step`] returns the nominal targets; a policy's residual is
 //! added by the task layer (`env::humanoid`).
 
-pub mod kinematics;
 pub mod preview;
 
 use crate::config::{WalkCommand, WalkConfig};
-use crate::env::nao::{self, JOINTS, N_JOINTS, joint_index};
-use kinematics::{FootPose, leg_ik, mul, rot_y, rot_z, transpose};
+use crate::robot::leg_ik::{self as kinematics, FootPose, HIP, leg_ik, mul, rot_y, rot_z, transpose};
+use crate::robot::{self, JOINTS, JointVec, N_JOINTS, joint_index};
 use preview::Preview;
 use rapier3d::prelude::{Pose, Rotation, Vector};
 use std::collections::VecDeque;
@@ -156,14 +155,14 @@ pub struct WalkEngine {
     /// Pendulum state per axis: position, velocity, acceleration.
     com: [[f64; 3]; 2],
     /// Joint angles at reset and the ticks since, for the initial blend.
-    start_pose: [f32; N_JOINTS],
+    start_pose: JointVec,
     ticks: usize,
     /// The posture's arm and head angles (the standing pose's).
-    rest: [f32; N_JOINTS],
+    rest: JointVec,
     legs: [[usize; 6]; 2],
     /// Reusable reference-ZMP buffers.
     refs: [Vec<f64>; 2],
-    targets: [f32; N_JOINTS],
+    targets: JointVec,
     /// Turn rate added to planned steps to hold the odometry heading, rad/s.
     heading_correction: f32,
     leg_stiffness: f32,
@@ -193,9 +192,9 @@ impl WalkEngine {
             elapsed: 0,
             feet: [Pose2::default(); 2],
             com: [[0.0; 3]; 2],
-            start_pose: nao::walk_ready_pose(),
+            start_pose: robot::walk_ready_pose(),
             ticks: 0,
-            rest: nao::walk_ready_pose(),
+            rest: robot::walk_ready_pose(),
             legs: [leg_joints(Side::Left), leg_joints(Side::Right)],
             refs: [Vec::with_capacity(horizon), Vec::with_capacity(horizon)],
             targets: [0.0; N_JOINTS],
@@ -206,13 +205,13 @@ impl WalkEngine {
             desired_yaw: 0.0,
             torso: Pose::IDENTITY,
         };
-        e.reset(&nao::walk_ready_pose());
+        e.reset(&robot::walk_ready_pose());
         e
     }
 
     /// Starts standing with the feet side by side at the odometry origin, blending from the
     /// robot's `current` joint angles into the engine's posture.
-    pub fn reset(&mut self, current: &[f32; N_JOINTS]) {
+    pub fn reset(&mut self, current: &JointVec) {
         let w = self.cfg.foot_separation as f64 / 2.0;
         self.feet = [Pose2::new(0.0, w, 0.0), Pose2::new(0.0, -w, 0.0)];
         let mid = self.mid_zmp(&self.feet);
@@ -278,7 +277,7 @@ impl WalkEngine {
     }
 
     /// The last nominal targets.
-    pub fn targets(&self) -> &[f32; N_JOINTS] {
+    pub fn targets(&self) -> &JointVec {
         &self.targets
     }
 
@@ -466,7 +465,7 @@ impl WalkEngine {
     }
 
     /// One control cycle: advances the plan and the pendulum and returns the nominal targets.
-    pub fn step(&mut self, imu: &Imu) -> &[f32; N_JOINTS] {
+    pub fn step(&mut self, imu: &Imu) -> &JointVec {
         if self.yaw0.is_none() {
             self.yaw0 = Some(imu.yaw);
         }
@@ -551,11 +550,11 @@ impl WalkEngine {
     /// whole robot above it for a supporting leg, the links below it for a hanging one, blended
     /// by the load share) divided by the motor stiffness is added to its target, so the PD motors
     /// hold the IK's angles under load instead of sagging by torque/stiffness.
-    fn compensate_compliance(&self, q: &mut [f32; N_JOINTS]) {
-        let poses = nao::body_poses(&self.torso, q);
-        let total_m: f32 = nao::BODIES.iter().map(|b| b.mass).sum();
+    fn compensate_compliance(&self, q: &mut JointVec) {
+        let poses = robot::body_poses(&self.torso, q);
+        let total_m: f32 = robot::BODIES.iter().map(|b| b.mass).sum();
         let total_mc =
-            poses.iter().enumerate().fold(Vector::ZERO, |a, (b, p)| a + nao::body_com(b, p) * nao::BODIES[b].mass);
+            poses.iter().enumerate().fold(Vector::ZERO, |a, (b, p)| a + robot::body_com(b, p) * robot::BODIES[b].mass);
         let g = Vector::new(0.0, 0.0, -9.81);
         for side in [Side::Left, Side::Right] {
             let leg = &self.legs[side.idx()];
@@ -565,10 +564,10 @@ impl WalkEngine {
             for k in (0..6).rev() {
                 let j = leg[k];
                 let child = JOINTS[j].child;
-                m_d += nao::BODIES[child].mass;
-                mc_d += nao::body_com(child, &poses[child]) * nao::BODIES[child].mass;
+                m_d += robot::BODIES[child].mass;
+                mc_d += robot::body_com(child, &poses[child]) * robot::BODIES[child].mass;
                 let pj = poses[child].translation;
-                let axis = nao::joint_axis(j, &poses[JOINTS[j].parent]);
+                let axis = robot::joint_axis(j, &poses[JOINTS[j].parent]);
                 let m_p = total_m - m_d;
                 let c_p = (total_mc - mc_d) / m_p;
                 let c_d = mc_d / m_d;
@@ -622,9 +621,9 @@ impl WalkEngine {
             for side in [Side::Left, Side::Right] {
                 let f = &feet[side.idx()];
                 let rt = &frames[side.idx()];
-                let hip = [0.0, side.sign() * 0.05, -0.085];
+                let hip = [HIP[0], side.sign() * HIP[1], HIP[2]];
                 let ankle_world =
-                    [f.x - torso[0], f.y - torso[1], nao::FOOT_HEIGHT as f64 + lift[side.idx()] - torso[2]];
+                    [f.x - torso[0], f.y - torso[1], robot::FOOT_HEIGHT as f64 + lift[side.idx()] - torso[2]];
                 let a = kinematics::apply(rt, &ankle_world);
                 let pos = [a[0] - hip[0], a[1] - hip[1], a[2] - hip[2]];
                 let foot_rot = mul(rt, &rot_z(f.yaw));
@@ -639,7 +638,7 @@ impl WalkEngine {
                 Vector::new(torso[0] as f32, torso[1] as f32, torso[2] as f32),
                 Rotation::from_rotation_z(yaw as f32) * Rotation::from_rotation_y(cfg.torso_pitch),
             );
-            let com = nao::kinematic_com(&pose, &q);
+            let com = robot::kinematic_com(&pose, &q);
             for i in 0..3 {
                 torso[i] += want[i] - com[i] as f64;
             }
@@ -664,7 +663,7 @@ impl WalkEngine {
     }
 
     /// Shoulder pitch swings against the same side's foot.
-    fn arms(&self, q: &mut [f32; N_JOINTS], feet: &[Pose2; 2], yaw: f64) {
+    fn arms(&self, q: &mut JointVec, feet: &[Pose2; 2], yaw: f64) {
         let (s, c) = yaw.sin_cos();
         let fwd = |f: &Pose2| c * f.x + s * f.y;
         let spread = (fwd(&feet[0]) - fwd(&feet[1])) as f32;

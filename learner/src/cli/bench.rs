@@ -7,11 +7,13 @@ use crate::shared::{Shared, SharedInit, TrainerMsg};
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use prost::Message;
+use pushback_common::config::MAX_MESSAGE_BYTES;
 use pushback_common::config::{Config, Mode, PpoConfig};
-use pushback_common::env::{Env, Task, make_env, spec_for};
+use pushback_common::env::{Env, make_env, spec_for};
 use pushback_common::ids::Seed;
 use pushback_common::policy::{InferencePolicy, ObsNormalizer, PolicyParams, PolicySnapshot, PolicySpec};
-use pushback_common::proto::{self, MAX_MESSAGE_BYTES, trainer_client::TrainerClient};
+use pushback_common::proto::{self, trainer_client::TrainerClient};
+use pushback_common::task::Task;
 use rand::{Rng, SeedableRng};
 use std::time::{Duration, Instant};
 
@@ -435,7 +437,8 @@ fn bench_walk() {
 
 /// `pushback eval`'s inner loop on one thread (multiply by the workers for a box's rate).
 fn bench_eval() {
-    use pushback_common::eval::{EvalTask, run_stream};
+    use pushback_common::eval::run_stream;
+    use pushback_common::task::EvalTask;
     let steps = 10_000;
     println!("bench eval: one evaluation stream, one thread, {steps} control steps, sagittal pushes");
     let cfg = Config::preset(Task::Walk);

@@ -13,7 +13,7 @@ pub mod report;
 use anyhow::Context;
 use clap::Args;
 use pushback_common::config::{Config, Mode};
-use pushback_common::env::Task;
+use pushback_common::task::Task;
 use std::path::{Path, PathBuf};
 
 /// Config flags shared by `local` and `learner`: preset, then file, then these.

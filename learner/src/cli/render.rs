@@ -101,7 +101,7 @@ mod tests {
         std::fs::write(&cfg, toml).unwrap();
         let out = dir.join("x.gif");
         let config =
-            ConfigArgs { task: Some(pushback_common::env::Task::Stand), config: Some(cfg), ..Default::default() };
+            ConfigArgs { task: Some(pushback_common::task::Task::Stand), config: Some(cfg), ..Default::default() };
         run(RenderArgs { steps: 150, out: out.clone(), policy: None, episode_seed: 1, config }).unwrap();
         let mut opts = gif::DecodeOptions::new();
         opts.set_color_output(gif::ColorOutput::Indexed);
@@ -125,7 +125,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("pushback-render-walk-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let out = dir.join("w.gif");
-        let config = ConfigArgs { task: Some(pushback_common::env::Task::Walk), ..Default::default() };
+        let config = ConfigArgs { task: Some(pushback_common::task::Task::Walk), ..Default::default() };
         run(RenderArgs { steps: 60, out: out.clone(), policy: None, episode_seed: 1, config }).unwrap();
         let gif = std::fs::read(&out).unwrap();
         assert_eq!(&gif[..3], b"GIF");

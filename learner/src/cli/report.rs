@@ -12,8 +12,9 @@ use crate::render::{FONT, write_rgb_png};
 use anyhow::{Context, bail};
 use clap::Args;
 use pushback_common::config::Config;
-use pushback_common::env::Task;
-use pushback_common::eval::{EvalTask, MeanCi, bootstrap_mean_ci};
+use pushback_common::eval::{MeanCi, bootstrap_mean_ci};
+use pushback_common::task::EvalTask;
+use pushback_common::task::Task;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 

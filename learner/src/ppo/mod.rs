@@ -14,7 +14,7 @@ use loss::{LossCoefs, LossInput, ppo_loss};
 use pushback_common::config::PpoConfig;
 use pushback_common::policy::{ActorCritic, ObsNormalizer, PolicyParams, PolicySnapshot, PolicySpec};
 use pushback_common::tensors::{TensorBag, TensorError};
-use pushback_common::wire::Batch;
+use pushback_common::trajectory::Batch;
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;

@@ -1,6 +1,6 @@
 //! Analytic inverse kinematics of one NAO leg and the matching forward kinematics, in f64.
 //!
-//! The chain (`env::nao::JOINTS`): hip yaw (z) → hip roll (x) → hip pitch (y), all at the hip
+//! The chain ([`super::JOINTS`]): hip yaw (z) → hip roll (x) → hip pitch (y), all at the hip
 //! joint centre; the knee (y) `THIGH` below; the ankle pitch (y) `TIBIA` below that; the ankle
 //! roll (x) at the same point. A foot pose here is the ankle frame (origin at the ankle roll
 //! axis, axes of the foot body) relative to the hip joint centre, in torso axes. Both legs share
@@ -13,12 +13,17 @@
 //! workspace boundary along the hip–ankle line (fully stretched or fully folded), so the
 //! result is always finite.
 
-/// Hip joint centre to knee, m.
+// The lengths are the joint table's anchors written as f64 literals (an f32 anchor widened to
+// f64 is not the decimal value); `lengths_agree_with_the_joint_table` ties them together.
+
+/// Hip joint centre to knee, m (the knee's anchor in the thigh).
 pub const THIGH: f64 = 0.1;
-/// Knee to ankle, m.
+/// Knee to ankle, m (the ankle pitch's anchor in the shank).
 pub const TIBIA: f64 = 0.1029;
-/// The knee's flexion range (rad) used by the IK; the robot's knee range is −5.3°..121°.
+/// The knee's flexion range (rad) used by the IK: just inside the table's 121° (2.1118 rad).
 pub const KNEE_MAX: f64 = 2.11;
+/// The left hip joint centre in the torso frame, m (the hip yaw's anchor); the right mirrors y.
+pub const HIP: Vec3 = [0.0, 0.05, -0.085];
 
 pub type Vec3 = [f64; 3];
 /// Row-major rotation matrix.
@@ -84,7 +89,7 @@ impl FootPose {
 }
 
 /// Leg joint angles in chain order: hip yaw, hip roll, hip pitch, knee, ankle pitch, ankle roll
-/// (rad, the `env::nao` sign convention).
+/// (rad, the [`super`] sign convention).
 pub type LegAngles = [f64; 6];
 
 /// The ankle frame for `q`.
@@ -136,6 +141,30 @@ pub fn leg_ik(target: &FootPose) -> (LegAngles, bool) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::robot::{JOINTS, joint_index};
+
+    #[test]
+    fn lengths_agree_with_the_joint_table() {
+        let close = |a: f64, b: f32| (a - f64::from(b)).abs() < 1e-7;
+        for side in ["l", "r"] {
+            let j = |n: &str| &JOINTS[joint_index(&format!("{side}_{n}"))];
+            assert!(close(THIGH, -j("knee_pitch").anchor[2]));
+            assert!(close(TIBIA, -j("ankle_pitch").anchor[2]));
+            let sign = if side == "l" { 1.0 } else { -1.0 };
+            let hip = j("hip_yaw").anchor;
+            assert!(close(HIP[0], hip[0]) && close(sign * HIP[1], hip[1]) && close(HIP[2], hip[2]), "{hip:?}");
+            // The chain the IK assumes: yaw, roll, pitch at the hip; knee; ankle pitch, roll.
+            let axes: Vec<usize> = ["hip_yaw", "hip_roll", "hip_pitch", "knee_pitch", "ankle_pitch", "ankle_roll"]
+                .map(|n| j(n).axis)
+                .into();
+            assert_eq!(axes, [2, 0, 1, 1, 1, 0]);
+            for n in ["hip_roll", "hip_pitch", "ankle_roll"] {
+                assert_eq!(j(n).anchor, [0.0; 3], "{n} sits on the previous joint");
+            }
+            let knee = j("knee_pitch");
+            assert!(KNEE_MAX <= f64::from(knee.max_deg).to_radians() && KNEE_MAX > 2.1);
+        }
+    }
 
     fn pose_error(a: &FootPose, b: &FootPose) -> (f64, f64) {
         let dp = norm(&[a.pos[0] - b.pos[0], a.pos[1] - b.pos[1], a.pos[2] - b.pos[2]]);

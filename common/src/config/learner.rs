@@ -1,0 +1,55 @@
+//! Learner-side settings.
+
+use serde::{Deserialize, Serialize};
+
+/// Largest gRPC message either side encodes or decodes, in bytes.
+///
+/// Raised deliberately from tonic's 4 MiB default: a batch of 2048 steps × 16 envs × 39 floats of
+/// observations plus the other columns is about 6 MiB, and weights of a 256-unit net are well
+/// under 1 MiB. 64 MiB bounds what one malformed or hostile message can make the learner allocate.
+pub const MAX_MESSAGE_BYTES: usize = 64 * 1024 * 1024;
+
+/// Learner-side settings: checkpoints, limits, sync timeout.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LearnerConfig {
+    /// Write a checkpoint every this many updates (and always at the end).
+    pub checkpoint_every: u64,
+    /// Checkpoints kept on disk; older ones are deleted after a newer one is complete.
+    pub keep_checkpoints: usize,
+    /// Sync mode: seconds to wait for every connected actor's batch before updating with the
+    /// batches at hand (the update is then marked partial in metrics).
+    pub sync_timeout_s: f64,
+    /// Registered actors at most; more get RESOURCE_EXHAUSTED.
+    pub max_actors: u32,
+    /// Envs per actor at most; more get RESOURCE_EXHAUSTED.
+    pub max_envs_per_actor: u32,
+    /// Validated batches waiting for the trainer at most; beyond, uploads wait (backpressure).
+    pub queue_batches: usize,
+    /// Seconds an upload waits for room in the full queue before its batch is dropped (counted
+    /// as `queue_full`); the upload stream stays open, so a fast actor loses only that batch.
+    pub queue_wait_s: f64,
+    /// Sync mode: update once this fraction of the live actors has delivered the current
+    /// version's batch (DD-PPO preempts stragglers at 0.6); 1.0 waits for all. An update without
+    /// every live actor is marked partial in metrics; a straggler's late batch is dropped as stale.
+    pub sync_quorum: f64,
+    /// Largest gRPC message the learner decodes, in bytes (at most the build's 64 MiB cap); a
+    /// larger batch gets RESOURCE_EXHAUSTED.
+    pub max_message_bytes: usize,
+}
+
+impl Default for LearnerConfig {
+    fn default() -> Self {
+        LearnerConfig {
+            checkpoint_every: 10,
+            keep_checkpoints: 3,
+            sync_timeout_s: 30.0,
+            max_actors: 256,
+            max_envs_per_actor: 256,
+            queue_batches: 64,
+            queue_wait_s: 5.0,
+            sync_quorum: 1.0,
+            max_message_bytes: MAX_MESSAGE_BYTES,
+        }
+    }
+}

@@ -1,0 +1,266 @@
+//! The one typed run config, layered: the task's preset, then a TOML file, then CLI flags.
+//! The resolved config is logged at start and saved as `config.toml` in the run directory.
+//!
+//! PPO defaults follow OpenAI Baselines' PPO2 MuJoCo settings (`baselines/ppo2/defaults.py`,
+//! `mujoco()`), which the paper used, unless a field says otherwise.
+
+mod cartpole;
+mod env;
+mod humanoid;
+mod learner;
+mod nao;
+mod ppo;
+mod push;
+mod walk;
+
+pub use cartpole::*;
+pub use env::*;
+pub use humanoid::*;
+pub use learner::*;
+pub use nao::*;
+pub use ppo::*;
+pub use push::*;
+pub use walk::*;
+
+use crate::task::Task;
+use serde::{Deserialize, Serialize};
+
+/// How actors and learner take turns.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// Exact PPO: every batch of an update comes from the current policy version; actors wait for
+    /// the next version after each batch (DD-PPO / Baselines semantics).
+    Sync,
+    /// Throughput: actors never wait; batches older than `max_policy_lag` versions are dropped.
+    Async,
+}
+
+impl std::str::FromStr for Mode {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "sync" => Ok(Mode::Sync),
+            "async" => Ok(Mode::Async),
+            _ => Err(format!("unknown mode `{s}`; use sync or async")),
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    pub task: Task,
+    /// Base seed of the run; every other seed is derived from it.
+    pub seed: u64,
+    /// Training stops once this many env steps have been used in updates.
+    pub total_timesteps: u64,
+    /// Actor processes that `pushback local` starts.
+    pub actors: u32,
+    /// Environments per actor process.
+    pub envs_per_actor: u32,
+    pub mode: Mode,
+    /// Async mode: batches whose policy version lags the learner's by more than this are dropped.
+    pub max_policy_lag: u64,
+    pub ppo: PpoConfig,
+    pub learner: LearnerConfig,
+    pub env: EnvConfig,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config::preset(Task::Cartpole)
+    }
+}
+
+/// A config that fails [`Config::validate`], with the field and the reason.
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[error("config field `{field}`: {reason}")]
+pub struct ConfigError {
+    pub field: &'static str,
+    pub reason: String,
+}
+
+impl Config {
+    /// The defaults for `task`: Baselines PPO2 MuJoCo, adjusted where the task needs it.
+    pub fn preset(task: Task) -> Config {
+        let mut c = Config {
+            task,
+            seed: 1,
+            total_timesteps: 1_000_000,
+            actors: 2,
+            envs_per_actor: 4,
+            mode: Mode::Sync,
+            max_policy_lag: 2,
+            ppo: PpoConfig::default(),
+            learner: LearnerConfig::default(),
+            env: EnvConfig::default(),
+        };
+        match task {
+            Task::Cartpole => {
+                // Cart-pole episodes are short: smaller batches give more updates per minute.
+                c.total_timesteps = 200_000;
+                c.ppo.n_steps = 256;
+                c.ppo.num_minibatches = 8;
+            }
+            Task::Stand | Task::Walk | Task::Jpl | Task::Wsc | Task::Ranp | Task::Ras | Task::Rau => {
+                c.ppo.n_steps = 512;
+                c.ppo.num_minibatches = 16;
+                // The paper's network widths: 8 units for JPL and WSC, 64 for the walking tasks.
+                if matches!(task, Task::Jpl | Task::Wsc) {
+                    c.ppo.hidden = 8;
+                }
+                // The paper's walking tasks move ten hip residuals: at std 1 (log std 0) the
+                // exploration alone topples the robot in ~80 steps; std 0.37 learned RAS to
+                // 2,500-step episodes in 1.5M steps (docs/results.md).
+                if matches!(task, Task::Ranp | Task::Ras | Task::Rau) {
+                    c.ppo.log_std_init = -1.0;
+                }
+            }
+        }
+        c
+    }
+
+    /// Layers a TOML document over the preset of the task it names (or `default_task`).
+    pub fn from_toml_layered(text: &str, default_task: Task) -> Result<Config, String> {
+        Config::preset(default_task).layered(text)
+    }
+
+    /// This config with a TOML document layered over it: the document's keys replace this
+    /// config's, tables merge key by key. A document naming another task starts from that
+    /// task's preset instead of this config.
+    pub fn layered(self, text: &str) -> Result<Config, String> {
+        let over: toml::Table = toml::from_str(text).map_err(|e| e.to_string())?;
+        let base = match over.get("task") {
+            Some(t) => {
+                let task = t.as_str().ok_or("`task` must be a string")?.parse::<Task>()?;
+                if task == self.task { self } else { Config::preset(task) }
+            }
+            None => self,
+        };
+        let base = toml::Table::try_from(base).map_err(|e| e.to_string())?;
+        merge(base, over).try_into().map_err(|e: toml::de::Error| e.to_string())
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("config is plain data and always serialises")
+    }
+
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let err = |field, reason: &str| Err(ConfigError { field, reason: reason.into() });
+        let p = &self.ppo;
+        if p.n_steps == 0 {
+            return err("ppo.n_steps", "must be at least 1");
+        }
+        if p.num_minibatches == 0 {
+            return err("ppo.num_minibatches", "must be at least 1");
+        }
+        if p.update_epochs == 0 {
+            return err("ppo.update_epochs", "must be at least 1");
+        }
+        if !(0.0..=1.0).contains(&p.gamma) {
+            return err("ppo.gamma", "must be in [0, 1]");
+        }
+        if !(0.0..=1.0).contains(&p.gae_lambda) {
+            return err("ppo.gae_lambda", "must be in [0, 1]");
+        }
+        if !positive(p.clip_coef) {
+            return err("ppo.clip_coef", "must be positive");
+        }
+        if !positive(p.learning_rate) {
+            return err("ppo.learning_rate", "must be positive");
+        }
+        if !positive(p.max_grad_norm) {
+            return err("ppo.max_grad_norm", "must be positive");
+        }
+        if p.hidden == 0 || p.hidden > 4096 {
+            return err("ppo.hidden", "must be in 1..=4096");
+        }
+        if !positive(p.obs_clip) {
+            return err("ppo.obs_clip", "must be positive");
+        }
+        if self.envs_per_actor == 0 {
+            return err("envs_per_actor", "must be at least 1");
+        }
+        if self.envs_per_actor > self.learner.max_envs_per_actor {
+            return err("envs_per_actor", "exceeds learner.max_envs_per_actor");
+        }
+        if self.total_timesteps == 0 {
+            return err("total_timesteps", "must be at least 1");
+        }
+        if self.learner.keep_checkpoints == 0 {
+            return err("learner.keep_checkpoints", "must be at least 1");
+        }
+        if self.learner.queue_batches == 0 {
+            return err("learner.queue_batches", "must be at least 1");
+        }
+        if !(positive(self.learner.sync_timeout_s) && self.learner.sync_timeout_s <= 86_400.0) {
+            return err("learner.sync_timeout_s", "must be in (0, 86400] seconds (never wait forever)");
+        }
+        if !(self.learner.queue_wait_s >= 0.0 && self.learner.queue_wait_s <= 3_600.0) {
+            return err("learner.queue_wait_s", "must be in [0, 3600] seconds");
+        }
+        if !(self.learner.sync_quorum > 0.0 && self.learner.sync_quorum <= 1.0) {
+            return err("learner.sync_quorum", "must be in (0, 1]");
+        }
+        if self.learner.max_message_bytes < 1024 || self.learner.max_message_bytes > MAX_MESSAGE_BYTES {
+            return err("learner.max_message_bytes", "must be in 1024..=67108864 (the build's cap)");
+        }
+        if self.learner.max_actors == 0 {
+            return err("learner.max_actors", "must be at least 1");
+        }
+        let c = &self.env.cartpole;
+        if !(c.physics_dt > 0.0 && c.control_dt >= c.physics_dt) {
+            return err("env.cartpole.physics_dt", "needs 0 < physics_dt <= control_dt");
+        }
+        Ok(())
+    }
+}
+
+/// True for finite or infinite positive numbers, false for zero, negatives and NaN.
+fn positive(x: f64) -> bool {
+    x > 0.0
+}
+
+fn merge(mut base: toml::Table, over: toml::Table) -> toml::Table {
+    for (k, v) in over {
+        match (base.remove(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => {
+                base.insert(k, toml::Value::Table(merge(b, o)));
+            }
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+    base
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_validates_and_round_trips() {
+        let c = Config::default();
+        c.validate().unwrap();
+        let back = Config::from_toml_layered(&c.to_toml(), Task::Cartpole).unwrap();
+        assert_eq!(back, c);
+    }
+
+    #[test]
+    fn layering_keeps_preset_fields() {
+        let c = Config::from_toml_layered("[ppo]\ngamma = 0.9\n", Task::Cartpole).unwrap();
+        assert_eq!(c.ppo.gamma, 0.9);
+        assert_eq!(c.ppo.n_steps, Config::preset(Task::Cartpole).ppo.n_steps);
+    }
+
+    #[test]
+    fn unknown_fields_and_bad_values_are_refused() {
+        assert!(Config::from_toml_layered("[ppo]\ngama = 0.9\n", Task::Cartpole).is_err());
+        let mut c = Config::default();
+        c.ppo.gamma = 1.5;
+        assert_eq!(c.validate().unwrap_err().field, "ppo.gamma");
+    }
+}

@@ -1,0 +1,71 @@
+//! PPO hyperparameters.
+
+use serde::{Deserialize, Serialize};
+
+/// PPO hyperparameters, named as in CleanRL / Baselines.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PpoConfig {
+    /// Steps per env per batch (Baselines `nsteps` = 2048).
+    pub n_steps: u32,
+    /// Minibatches per epoch (Baselines `nminibatches` = 32).
+    pub num_minibatches: u32,
+    /// Passes over each batch (Baselines `noptepochs` = 10).
+    pub update_epochs: u32,
+    /// Discount (Baselines `gamma` = 0.99).
+    pub gamma: f64,
+    /// GAE λ (Baselines `lam` = 0.95).
+    pub gae_lambda: f64,
+    /// Surrogate clip range ε (Baselines `cliprange` = 0.2).
+    pub clip_coef: f64,
+    /// Clip the value loss around the behaviour values with `clip_coef` (Baselines: yes).
+    pub clip_vloss: bool,
+    /// Value-loss weight (Baselines `vf_coef` = 0.5).
+    pub vf_coef: f64,
+    /// Entropy bonus weight (Baselines MuJoCo `ent_coef` = 0.0).
+    pub ent_coef: f64,
+    /// Adam step size at the start (Baselines MuJoCo `lr` = 3e-4, annealed linearly to 0).
+    pub learning_rate: f64,
+    /// Anneal the learning rate linearly to 0 over `total_timesteps` (Baselines MuJoCo: yes).
+    pub anneal_lr: bool,
+    /// Adam ε (Baselines uses 1e-5, not PyTorch's 1e-8).
+    pub adam_eps: f64,
+    /// Global gradient-norm clip (Baselines `max_grad_norm` = 0.5).
+    pub max_grad_norm: f64,
+    /// Normalise advantages per minibatch (Baselines: yes).
+    pub norm_adv: bool,
+    /// Stop an update's epochs early once approx KL exceeds this (Baselines: off).
+    pub target_kl: Option<f64>,
+    /// Width of both hidden tanh layers (Baselines `num_hidden` = 64; the paper uses 8 for JPL
+    /// and WSC).
+    pub hidden: u32,
+    /// Initial log standard deviation of the Gaussian policy (Baselines: 0).
+    pub log_std_init: f64,
+    /// Normalised observations are clipped to ±this (Baselines `VecNormalize` `clipob` = 10).
+    pub obs_clip: f64,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        PpoConfig {
+            n_steps: 2048,
+            num_minibatches: 32,
+            update_epochs: 10,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            clip_coef: 0.2,
+            clip_vloss: true,
+            vf_coef: 0.5,
+            ent_coef: 0.0,
+            learning_rate: 3e-4,
+            anneal_lr: true,
+            adam_eps: 1e-5,
+            max_grad_norm: 0.5,
+            norm_adv: true,
+            target_kl: None,
+            hidden: 64,
+            log_std_init: 0.0,
+            obs_clip: 10.0,
+        }
+    }
+}

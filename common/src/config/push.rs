@@ -1,0 +1,60 @@
+//! The ball pusher.
+
+use serde::{Deserialize, Serialize};
+
+/// Where the ball comes from (see `env::pusher`; α is the ball velocity's angle to the walking
+/// direction, counter-clockwise).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PushDirection {
+    /// α = 0°: from behind, pushing forward.
+    Back,
+    /// α = 180°: from the front, pushing backward.
+    Front,
+    /// α = +90°: from the right, pushing left.
+    Right,
+    /// α = −90°: from the left, pushing right.
+    Left,
+    /// α drawn uniformly from [−90°, 90°] after each hit (seeded).
+    Uniform,
+}
+
+/// The ball pusher.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PushConfig {
+    pub enabled: bool,
+    /// kg (the RoboCup soccer ball is 0.026).
+    pub ball_mass: f32,
+    /// m (the soccer ball is 0.042).
+    pub ball_radius: f32,
+    /// ‖v_ball‖, m/s. 35 (with the 0.026 kg ball, ≈ 1.5 N·s a hit) makes the walking baseline
+    /// fall within 200–10,000 steps on every evaluation task; 10 is survived (docs/walking.md).
+    pub speed: f32,
+    /// R_collision: start distance from the CoM, m.
+    pub distance: f32,
+    /// Control steps the ball waits parked between pushes…
+    pub wait_steps: u32,
+    /// … plus a seeded uniform draw of 0..=this many (20 = one gait cycle: pushes meet the
+    /// walk in every phase instead of always the same one).
+    pub wait_jitter_steps: u32,
+    pub direction: PushDirection,
+    /// Ball restitution (bounciness), 0–1.
+    pub restitution: f32,
+}
+
+impl Default for PushConfig {
+    fn default() -> Self {
+        PushConfig {
+            enabled: false,
+            ball_mass: 0.026,
+            ball_radius: 0.042,
+            speed: 35.0,
+            distance: 1.0,
+            wait_steps: 100,
+            wait_jitter_steps: 20,
+            direction: PushDirection::Back,
+            restitution: 0.8,
+        }
+    }
+}
