@@ -1,7 +1,6 @@
 //! The actor's side of the wire: run config, registration, weight subscription, batch upload,
 //! and reconnection with exponential backoff and jitter.
 
-use crate::rollout::Rollouts;
 use anyhow::Context;
 use pushback_common::config::EnvConfig;
 use pushback_common::config::MAX_MESSAGE_BYTES;
@@ -10,6 +9,7 @@ use pushback_common::ids::{ActorId, PolicyVersion, Seed};
 use pushback_common::net::Connect;
 use pushback_common::policy::{InferencePolicy, PolicySnapshot};
 use pushback_common::proto::{self, trainer_client::TrainerClient};
+use pushback_common::rollout::Rollouts;
 use pushback_common::task::Task;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -3,7 +3,7 @@
 
 use clap::Parser;
 use pushback_actor::client::{ActorOptions, Exit, run_until_signal};
-use pushback_actor::connect_args::ConnectArgs;
+use pushback_common::connect_args::ConnectArgs;
 use std::process::ExitCode;
 
 #[derive(Parser, Debug)]

@@ -5,6 +5,7 @@
 //! generated code lives in [`proto`] and meets the domain types only in [`wire`].
 
 pub mod config;
+pub mod connect_args;
 pub mod env;
 pub mod eval;
 pub mod ids;
@@ -12,6 +13,7 @@ pub mod net;
 pub mod policy;
 pub mod proto;
 pub mod robot;
+pub mod rollout;
 pub mod spec;
 pub mod task;
 pub mod tensors;

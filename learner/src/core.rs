@@ -7,7 +7,7 @@ use pushback_common::config::{Config, Mode};
 use pushback_common::ids::{ActorId, PolicyVersion, Seed};
 use pushback_common::policy::PolicySpec;
 use pushback_common::trajectory::{Batch, EpisodeRecord};
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::VecDeque;
 
 /// Episodes kept for the moving statistics (Baselines' `epinfobuf` holds 100).
 pub const EPISODE_WINDOW: usize = 100;
@@ -216,9 +216,6 @@ impl LearnerCore {
         }
     }
 }
-
-/// Drop reasons counted in metrics.
-pub type DropCounts = BTreeMap<String, u64>;
 
 #[cfg(test)]
 mod tests {

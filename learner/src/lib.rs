@@ -2,13 +2,19 @@
 //! and the `pushback` CLI.
 
 pub mod auth;
+pub mod bench;
 pub mod checkpoint;
 pub mod cli;
 pub mod core;
+pub mod evaluation;
+pub mod metrics;
 pub mod ppo;
 pub mod render;
+pub mod report;
+pub mod run_policy;
 pub mod runlog;
 pub mod server;
 pub mod service;
+pub mod session;
 pub mod shared;
 pub mod trainer;

@@ -2,8 +2,12 @@
 //! robot as a stick figure from the side (x–z) and from the front (y–z), the ball, a red marker
 //! on frames with a hit, and the step counter. Deterministic for a seed.
 
-use anyhow::Context;
-use pushback_common::env::Scene;
+use crate::run_policy::RunPolicy;
+use anyhow::{Context, bail};
+use pushback_common::config::Config;
+use pushback_common::env::{Scene, make_env};
+use pushback_common::ids::Seed;
+use pushback_common::policy::InferencePolicy;
 use pushback_common::task::Task;
 use rapier3d::prelude::Vector;
 use std::path::Path;
@@ -167,4 +171,53 @@ pub fn write_rgb_png(path: &Path, width: usize, height: usize, rgb: &[u8]) -> an
 /// Does `task` have a picture? (Cart-pole has none yet.)
 pub fn renderable(task: Task) -> bool {
     task != Task::Cartpole
+}
+
+/// A drawn episode.
+pub struct RenderedEpisode {
+    /// The reset state, then one frame per control step until the budget or the episode ends.
+    pub frames: Vec<Canvas>,
+    pub hits: usize,
+    /// Mean impulse per hit, N·s (0 without hits).
+    pub mean_impulse: f32,
+}
+
+/// Runs `cfg`'s task from `seed` for at most `steps` control steps, with `policy`'s mean action
+/// (zero actions without one: the stance or the walking engine alone), drawing every step.
+pub fn render_episode(
+    cfg: &Config,
+    policy: Option<&RunPolicy>,
+    seed: Seed,
+    steps: u32,
+) -> anyhow::Result<RenderedEpisode> {
+    if !renderable(cfg.task) {
+        bail!("task {} has no picture; render stand (or a later humanoid task)", cfg.task);
+    }
+    let mut env = make_env(cfg.task, &cfg.env);
+    let (obs_dim, act_dim) = (env.spec().obs_dim(), env.spec().act_dim());
+    if let Some(p) = policy {
+        p.check_dims(obs_dim, act_dim, cfg.task)?;
+    }
+    let mut policy = policy.map(|p| InferencePolicy::new(p.snapshot.clone()));
+    env.reset(seed);
+    let (mut obs, mut action, mut value) = (vec![0.0f32; obs_dim], vec![0.0f32; act_dim], [0.0f32]);
+    let mut frames = Vec::with_capacity(steps as usize + 1);
+    let scene = env.scene().expect("renderable tasks have scenes");
+    frames.push(draw(&scene, false));
+    let mut hits = env.hits();
+    for _ in 0..steps {
+        env.observe(&mut obs);
+        if let Some(p) = policy.as_mut() {
+            p.forward(&obs, &mut action, &mut value);
+        }
+        let out = env.step(&action);
+        let hit = env.hits() > hits;
+        hits = env.hits();
+        frames.push(draw(&env.scene().expect("renderable tasks have scenes"), hit));
+        if out.end.is_some() {
+            break;
+        }
+    }
+    let mean_impulse = if hits > 0 { env.push_impulse_total() / hits as f32 } else { 0.0 };
+    Ok(RenderedEpisode { frames, hits, mean_impulse })
 }

@@ -1,28 +1,11 @@
-//! The run directory's CSV logs: `progress.csv` (one row per update) and `episodes.csv` (one row
-//! per finished episode). Rows are appended and flushed, so a resume continues the same files.
+//! The run directory's CSV logs: `progress.csv` (one row per update, columns from
+//! `metrics::COLUMNS`) and `episodes.csv` (one row per finished episode). Rows are appended and
+//! flushed, so a resume continues the same files.
 
 use pushback_common::trajectory::EpisodeRecord;
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
 use std::path::Path;
-
-/// Column names of `progress.csv`, CleanRL/Baselines style.
-pub const PROGRESS_COLUMNS: &[&str] = &[
-    "iteration",
-    "timesteps",
-    "policy_version",
-    "eplenmean",
-    "eprewmean",
-    "losses/policy_loss",
-    "losses/value_loss",
-    "losses/entropy",
-    "losses/approx_kl",
-    "losses/clipfrac",
-    "losses/explained_variance",
-    "charts/learning_rate",
-    "charts/sps",
-    "time_elapsed",
-];
 
 pub struct CsvLog {
     out: BufWriter<File>,

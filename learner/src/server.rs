@@ -108,7 +108,7 @@ impl Learner {
             rx,
             handle: tokio::runtime::Handle::current(),
             checkpoint_dir: ckpt_dir,
-            progress: CsvLog::open(&run_dir.join("progress.csv"), runlog::PROGRESS_COLUMNS)?,
+            progress: CsvLog::open(&run_dir.join("progress.csv"), &crate::metrics::csv_header())?,
             episodes: CsvLog::open(&run_dir.join("episodes.csv"), runlog::EPISODE_COLUMNS)?,
         };
         let trainer = std::thread::Builder::new().name("trainer".into()).spawn(move || trainer.run())?;

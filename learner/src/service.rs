@@ -2,6 +2,7 @@
 //! batches become domain [`Batch`]es through `TryFrom`, and every refusal is one precise
 //! `Status`.
 
+use crate::metrics::DropReason;
 use crate::shared::{Shared, TrainerMsg};
 use pushback_common::ids::ActorId;
 use pushback_common::proto::{self, monitor_server::Monitor, trainer_server::Trainer};
@@ -26,14 +27,14 @@ impl TrainerSvc {
     fn check(&self, batch: &Batch) -> Result<(), Status> {
         let s = &self.0;
         if batch.spec_hash != s.spec_hash {
-            s.count_drop("spec_mismatch");
+            s.count_drop(DropReason::SpecMismatch);
             return Err(Status::failed_precondition(format!(
                 "batch spec hash {:#018x} differs from the learner's {:#018x} (task {})",
                 batch.spec_hash, s.spec_hash, s.spec.task
             )));
         }
         if batch.obs_dim != s.spec.obs_dim() || batch.act_dim != s.spec.act_dim() {
-            s.count_drop("invalid");
+            s.count_drop(DropReason::Invalid);
             return Err(Status::invalid_argument(format!(
                 "batch has obs_dim {} and act_dim {}, the task {} has {} and {}",
                 batch.obs_dim,
@@ -48,21 +49,21 @@ impl TrainerSvc {
             reg.actors.get(&batch.actor_id).map(|a| a.num_envs)
         };
         let Some(envs) = envs else {
-            s.count_drop("unknown_actor");
+            s.count_drop(DropReason::UnknownActor);
             return Err(Status::failed_precondition(format!(
                 "{} is not registered (the learner may have restarted); register again",
                 batch.actor_id
             )));
         };
         if batch.num_envs != envs as usize {
-            s.count_drop("invalid");
+            s.count_drop(DropReason::Invalid);
             return Err(Status::invalid_argument(format!(
                 "batch has num_envs {}, {} registered with {envs}",
                 batch.num_envs, batch.actor_id
             )));
         }
         if batch.n_steps != s.cfg.ppo.n_steps as usize {
-            s.count_drop("invalid");
+            s.count_drop(DropReason::Invalid);
             return Err(Status::invalid_argument(format!(
                 "batch has n_steps {}, the run uses {}",
                 batch.n_steps, s.cfg.ppo.n_steps
@@ -70,7 +71,7 @@ impl TrainerSvc {
         }
         let current = s.current_version();
         if batch.policy_version.0 > current {
-            s.count_drop("future_version");
+            s.count_drop(DropReason::FutureVersion);
             return Err(Status::failed_precondition(format!(
                 "batch claims policy version {} but the newest is {current}",
                 batch.policy_version.0
@@ -157,7 +158,7 @@ impl Trainer for TrainerSvc {
                 // tonic reports a message over the decoding limit as OUT_OF_RANGE; to the
                 // sender it is a limit it ran into, which gRPC spells RESOURCE_EXHAUSTED.
                 Err(status) if status.code() == tonic::Code::OutOfRange => {
-                    self.0.count_drop("too_large");
+                    self.0.count_drop(DropReason::TooLarge);
                     return Err(Status::resource_exhausted(format!(
                         "batch exceeds the learner's message limit of {} bytes ({})",
                         self.0.cfg.learner.max_message_bytes,
@@ -165,12 +166,12 @@ impl Trainer for TrainerSvc {
                     )));
                 }
                 Err(status) => {
-                    self.0.count_drop("transport");
+                    self.0.count_drop(DropReason::Transport);
                     return Err(status);
                 }
             };
             let batch = Batch::try_from(msg).map_err(|e| {
-                self.0.count_drop("invalid");
+                self.0.count_drop(DropReason::Invalid);
                 Status::invalid_argument(format!("invalid batch: {e}"))
             })?;
             self.check(&batch)?;
@@ -184,7 +185,7 @@ impl Trainer for TrainerSvc {
                     summary.steps_accepted += steps;
                 }
                 Err(mpsc::error::SendTimeoutError::Timeout(_)) => {
-                    self.0.count_drop("queue_full");
+                    self.0.count_drop(DropReason::QueueFull);
                     tracing::debug!("trainer queue full; dropped a batch");
                 }
                 Err(mpsc::error::SendTimeoutError::Closed(_)) => {

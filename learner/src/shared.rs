@@ -1,7 +1,8 @@
 //! State shared by the gRPC handlers and the trainer thread: the actor registry, the current
 //! weights (a watch channel every subscriber reads), metrics broadcast, drop counters, status.
 
-use crate::core::{DropCounts, LiveActor};
+use crate::core::LiveActor;
+use crate::metrics::{DropCounts, DropReason, drop_counts_proto};
 use pushback_common::config::Config;
 use pushback_common::ids::ActorId;
 use pushback_common::proto;
@@ -134,17 +135,16 @@ impl Shared {
         (Arc::new(shared), rx)
     }
 
-    pub fn count_drop(&self, reason: &str) {
-        *self.drops.lock().expect("drop counter lock").entry(reason.to_string()).or_default() += 1;
+    pub fn count_drop(&self, reason: DropReason) {
+        *self.drops.lock().expect("drop counter lock").entry(reason).or_default() += 1;
+    }
+
+    pub fn drops(&self) -> DropCounts {
+        self.drops.lock().expect("drop counter lock").clone()
     }
 
     pub fn drop_counts(&self) -> Vec<proto::DropCount> {
-        self.drops
-            .lock()
-            .expect("drop counter lock")
-            .iter()
-            .map(|(reason, &count)| proto::DropCount { reason: reason.clone(), count })
-            .collect()
+        drop_counts_proto(&self.drops.lock().expect("drop counter lock"))
     }
 
     pub fn current_version(&self) -> u64 {

@@ -3,6 +3,7 @@
 
 use crate::checkpoint::{self, Manifest};
 use crate::core::{Ingest, LearnerCore, UpdateReport};
+use crate::metrics::{DropReason, UpdateRecord};
 use crate::runlog::{self, CsvLog};
 use crate::shared::{Shared, TrainerMsg};
 use anyhow::Context;
@@ -56,7 +57,7 @@ impl Trainer {
                         }
                         Ingest::Stale { lag } => {
                             tracing::debug!(actor_id = actor, lag, "dropped stale batch");
-                            self.shared.count_drop("stale");
+                            self.shared.count_drop(DropReason::Stale);
                         }
                     }
                 }
@@ -125,11 +126,10 @@ impl Trainer {
         update_seconds: f64,
     ) -> anyhow::Result<()> {
         let ep = self.core.episode_stats();
-        let m = proto::UpdateMetrics {
+        let record = UpdateRecord {
             iteration: r.iteration,
             timesteps: r.timesteps,
             policy_version: r.version.0,
-            steps_per_second: sps,
             episode_length_mean: ep.length_mean,
             episode_length_p50: ep.length_p50,
             episode_length_p95: ep.length_p95,
@@ -140,44 +140,22 @@ impl Trainer {
             approx_kl: r.stats.approx_kl,
             clip_fraction: r.stats.clip_fraction,
             explained_variance: r.stats.explained_variance,
+            grad_norm: r.stats.grad_norm,
+            learning_rate: r.learning_rate,
+            steps_per_second: sps,
+            time_elapsed: elapsed,
+            update_seconds,
             connected_actors: live as u32,
-            dropped_batches: self.shared.drop_counts(),
+            episodes: ep.total,
             policy_lag_min: r.lag_min,
             policy_lag_mean: r.lag_mean,
             policy_lag_max: r.lag_max,
-            learning_rate: r.learning_rate,
-            episodes: ep.total,
             partial: r.partial,
-            update_seconds,
+            dropped_batches: self.shared.drops(),
         };
-        tracing::info!(
-            iteration = r.iteration,
-            timesteps = r.timesteps,
-            version = r.version.0,
-            eplenmean = ep.length_mean,
-            policy_loss = r.stats.policy_loss,
-            value_loss = r.stats.value_loss,
-            approx_kl = r.stats.approx_kl,
-            sps,
-            "update"
-        );
-        let row = vec![
-            r.iteration.to_string(),
-            r.timesteps.to_string(),
-            r.version.0.to_string(),
-            ep.length_mean.to_string(),
-            ep.return_mean.to_string(),
-            r.stats.policy_loss.to_string(),
-            r.stats.value_loss.to_string(),
-            r.stats.entropy.to_string(),
-            r.stats.approx_kl.to_string(),
-            r.stats.clip_fraction.to_string(),
-            r.stats.explained_variance.to_string(),
-            r.learning_rate.to_string(),
-            format!("{sps:.1}"),
-            format!("{elapsed:.3}"),
-        ];
-        self.progress.row(&row).context("writing progress.csv")?;
+        record.log();
+        self.progress.row(&record.csv_row()).context("writing progress.csv")?;
+        let m = proto::UpdateMetrics::from(&record);
         {
             let mut st = self.shared.status.lock().expect("status lock");
             st.timesteps = r.timesteps;

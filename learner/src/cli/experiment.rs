@@ -4,8 +4,8 @@
 //! interrupted experiment is continued by running the same command again.
 
 use super::ConfigArgs;
-use super::local::train;
 use crate::server::ResumePolicy;
+use crate::session::train;
 use anyhow::{Context, bail};
 use clap::Args;
 use std::path::PathBuf;

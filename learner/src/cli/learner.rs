@@ -62,7 +62,7 @@ impl LearnerArgs {
 pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
     let security = a.security()?;
     let saved = a.run.join("config.toml");
-    let base = (saved.exists() && a.config.config.is_none()).then_some(saved.as_path());
+    let base = (saved.exists() && a.config.preset.config.is_none()).then_some(saved.as_path());
     let cfg = a.config.resolve(base)?;
     let learner = Learner::start(LearnerOptions {
         cfg,

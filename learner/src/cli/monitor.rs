@@ -1,9 +1,10 @@
 //! `pushback monitor`: a status snapshot, then one update per PPO iteration, redrawn in place
 //! (plain ANSI) or printed as one JSON object per line (`--json`).
 
+use crate::metrics::UpdateRecord;
 use anyhow::Context;
 use clap::Args;
-use pushback_actor::connect_args::ConnectArgs;
+use pushback_common::connect_args::ConnectArgs;
 use pushback_common::proto::{self, monitor_client::MonitorClient};
 use serde_json::json;
 use std::io::Write;
@@ -23,32 +24,9 @@ pub struct MonitorArgs {
     pub connect: ConnectArgs,
 }
 
+/// An update as the monitor prints it: the metrics schema's JSON (`metrics::UpdateRecord`).
 pub fn metrics_json(m: &proto::UpdateMetrics) -> serde_json::Value {
-    let drops: serde_json::Map<String, serde_json::Value> =
-        m.dropped_batches.iter().map(|d| (d.reason.clone(), json!(d.count))).collect();
-    json!({
-        "iteration": m.iteration,
-        "timesteps": m.timesteps,
-        "policy_version": m.policy_version,
-        "steps_per_second": m.steps_per_second,
-        "episode_length_mean": m.episode_length_mean,
-        "episode_length_p50": m.episode_length_p50,
-        "episode_length_p95": m.episode_length_p95,
-        "reward_mean": m.reward_mean,
-        "policy_loss": m.policy_loss,
-        "value_loss": m.value_loss,
-        "entropy": m.entropy,
-        "approx_kl": m.approx_kl,
-        "clip_fraction": m.clip_fraction,
-        "explained_variance": m.explained_variance,
-        "connected_actors": m.connected_actors,
-        "dropped_batches": drops,
-        "policy_lag": {"min": m.policy_lag_min, "mean": m.policy_lag_mean, "max": m.policy_lag_max},
-        "learning_rate": m.learning_rate,
-        "episodes": m.episodes,
-        "partial": m.partial,
-        "update_seconds": m.update_seconds,
-    })
+    UpdateRecord::from(m).to_json()
 }
 
 fn status_json(s: &proto::StatusSnapshot) -> serde_json::Value {

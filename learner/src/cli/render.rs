@@ -1,13 +1,10 @@
 //! `pushback render --task T [--policy RUN_DIR] --steps N --out FILE.gif`.
 
-use super::ConfigArgs;
-use crate::checkpoint;
-use crate::render::{draw, renderable, write_filmstrip, write_gif};
-use anyhow::{Context, bail};
+use super::PresetArgs;
+use crate::render::{render_episode, write_filmstrip, write_gif};
+use crate::run_policy::RunPolicy;
 use clap::Args;
-use pushback_common::env::make_env;
 use pushback_common::ids::Seed;
-use pushback_common::policy::{InferencePolicy, ObsNormalizer, PolicyParams, PolicySnapshot};
 use std::path::PathBuf;
 
 #[derive(Args, Debug)]
@@ -22,67 +19,27 @@ pub struct RenderArgs {
     /// Without it the env gets zero actions (the stance or the walking engine alone).
     #[arg(long)]
     pub policy: Option<PathBuf>,
-    /// Episode seed.
+    /// Episode seed (mixed with the config's seed).
     #[arg(long, default_value_t = 1)]
     pub episode_seed: u64,
+    /// The env: task preset and config file.
     #[command(flatten)]
-    pub config: ConfigArgs,
+    pub config: PresetArgs,
 }
 
 pub fn run(a: RenderArgs) -> anyhow::Result<()> {
     let cfg = a.config.resolve(None)?;
-    if !renderable(cfg.task) {
-        bail!("task {} has no picture; render stand (or a later humanoid task)", cfg.task);
-    }
-    let mut env = make_env(cfg.task, &cfg.env);
-    let (obs_dim, act_dim) = (env.spec().obs_dim(), env.spec().act_dim());
-    let mut policy = match &a.policy {
-        Some(p) => {
-            let dir = if p.join("checkpoints").is_dir() { p.join("checkpoints") } else { p.clone() };
-            let (m, bag) =
-                checkpoint::load_latest(&dir).with_context(|| format!("loading a policy from {}", p.display()))?;
-            let params = PolicyParams::from_bag(&bag).context("checkpoint tensors")?;
-            let obs_norm = ObsNormalizer::read_from(&bag, params.spec.obs_dim).context("checkpoint normalisation")?;
-            if params.spec.obs_dim != obs_dim || params.spec.act_dim != act_dim {
-                bail!(
-                    "checkpoint {} has obs {} / act {}, task {} has {obs_dim} / {act_dim}",
-                    m.policy_version,
-                    params.spec.obs_dim,
-                    params.spec.act_dim,
-                    cfg.task
-                );
-            }
-            Some(InferencePolicy::new(PolicySnapshot { params, obs_norm }))
-        }
-        None => None,
-    };
-    env.reset(Seed(cfg.seed).derive(a.episode_seed));
-    let (mut obs, mut action, mut value) = (vec![0.0f32; obs_dim], vec![0.0f32; act_dim], [0.0f32]);
-    let mut frames = Vec::with_capacity(a.steps as usize + 1);
-    let scene = env.scene().expect("renderable tasks have scenes");
-    frames.push(draw(&scene, false));
-    let mut hits = env.hits();
-    for _ in 0..a.steps {
-        env.observe(&mut obs);
-        if let Some(p) = policy.as_mut() {
-            p.forward(&obs, &mut action, &mut value);
-        }
-        let out = env.step(&action);
-        let hit = env.hits() > hits;
-        hits = env.hits();
-        frames.push(draw(&env.scene().expect("renderable tasks have scenes"), hit));
-        if out.end.is_some() {
-            break;
-        }
-    }
-    write_gif(&a.out, &frames)?;
+    let policy = a.policy.as_deref().map(RunPolicy::load).transpose()?;
+    let ep = render_episode(&cfg, policy.as_ref(), Seed(cfg.seed).derive(a.episode_seed), a.steps)?;
+    write_gif(&a.out, &ep.frames)?;
     let strip = a.out.with_extension("png");
-    write_filmstrip(&strip, &frames)?;
-    let mean_impulse = if hits > 0 { env.push_impulse_total() / hits as f32 } else { 0.0 };
+    write_filmstrip(&strip, &ep.frames)?;
     println!(
-        "wrote {} ({} frames, {hits} hits, mean push {mean_impulse:.3} N·s) and {}",
+        "wrote {} ({} frames, {} hits, mean push {:.3} N·s) and {}",
         a.out.display(),
-        frames.len(),
+        ep.frames.len(),
+        ep.hits,
+        ep.mean_impulse,
         strip.display()
     );
     Ok(())
@@ -100,8 +57,7 @@ mod tests {
         let cfg = dir.join("push.toml");
         std::fs::write(&cfg, toml).unwrap();
         let out = dir.join("x.gif");
-        let config =
-            ConfigArgs { task: Some(pushback_common::task::Task::Stand), config: Some(cfg), ..Default::default() };
+        let config = PresetArgs { task: Some(pushback_common::task::Task::Stand), config: Some(cfg) };
         run(RenderArgs { steps: 150, out: out.clone(), policy: None, episode_seed: 1, config }).unwrap();
         let mut opts = gif::DecodeOptions::new();
         opts.set_color_output(gif::ColorOutput::Indexed);
@@ -125,7 +81,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("pushback-render-walk-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let out = dir.join("w.gif");
-        let config = ConfigArgs { task: Some(pushback_common::task::Task::Walk), ..Default::default() };
+        let config = PresetArgs { task: Some(pushback_common::task::Task::Walk), config: None };
         run(RenderArgs { steps: 60, out: out.clone(), policy: None, episode_seed: 1, config }).unwrap();
         let gif = std::fs::read(&out).unwrap();
         assert_eq!(&gif[..3], b"GIF");

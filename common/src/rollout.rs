@@ -1,10 +1,11 @@
-//! The rollout loop over K envs: no network, no clock; deterministic given its seeds.
+//! The rollout loop over K envs: no network, and deterministic given its seeds. It reads the
+//! clock only when `timing` is set (the e2e benchmark), which never changes what it computes.
 
-use pushback_common::env::Env;
-use pushback_common::ids::{ActorId, PolicyVersion, Seed};
-use pushback_common::policy::{InferencePolicy, gaussian_log_prob};
-use pushback_common::trajectory::EpisodeEnd;
-use pushback_common::trajectory::{Batch, EpisodeRecord};
+use crate::env::Env;
+use crate::ids::{ActorId, PolicyVersion, Seed};
+use crate::policy::{InferencePolicy, gaussian_log_prob};
+use crate::trajectory::EpisodeEnd;
+use crate::trajectory::{Batch, EpisodeRecord};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -92,7 +93,7 @@ impl Rollouts {
         self.slots.len()
     }
 
-    pub fn spec(&self) -> &pushback_common::spec::EnvSpec {
+    pub fn spec(&self) -> &crate::spec::EnvSpec {
         self.slots[0].env.spec()
     }
 
@@ -195,10 +196,10 @@ impl Rollouts {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use pushback_common::config::EnvConfig;
-    use pushback_common::env::make_env;
-    use pushback_common::policy::{ObsNormalizer, PolicyParams, PolicySnapshot, PolicySpec};
-    use pushback_common::task::Task;
+    use crate::config::EnvConfig;
+    use crate::env::make_env;
+    use crate::policy::{ObsNormalizer, PolicyParams, PolicySnapshot, PolicySpec};
+    use crate::task::Task;
 
     fn setup(seed: u64) -> (Rollouts, InferencePolicy) {
         let cfg = EnvConfig::default();
@@ -212,7 +213,7 @@ mod tests {
     fn batch_is_valid_and_deterministic() {
         let (mut r, mut p) = setup(5);
         let b = r.collect(&mut p, 200, ActorId(1), PolicyVersion(0));
-        let proto_b: pushback_common::proto::TrajectoryBatch = b.clone().into();
+        let proto_b: crate::proto::TrajectoryBatch = b.clone().into();
         let back = Batch::try_from(proto_b).expect("a rollout batch passes validation");
         assert_eq!(back, b);
         assert!(b.episodes.len() >= 3, "random cart-pole episodes are short");

@@ -1,7 +1,7 @@
 //! The flags every client of a learner shares (actor, monitor, health probe): token and TLS.
 
+use crate::net::{Connect, Token};
 use clap::Args;
-use pushback_common::net::{Connect, Token};
 use std::path::PathBuf;
 use std::time::Duration;
 

@@ -1,0 +1,424 @@
+//! The benchmarks of `pushback bench …`: each prints its figures (single thread unless
+//! stated; release builds).
+
+use crate::ppo::{Ppo, Rollout};
+use crate::server::{ResumePolicy, spawn_grpc};
+use crate::session::{self, train};
+use crate::shared::{Shared, SharedInit, TrainerMsg};
+use anyhow::{Context, bail};
+use prost::Message;
+use pushback_common::config::MAX_MESSAGE_BYTES;
+use pushback_common::config::{Config, Mode, PpoConfig};
+use pushback_common::env::{Env, make_env, spec_for};
+use pushback_common::ids::Seed;
+use pushback_common::policy::{InferencePolicy, ObsNormalizer, PolicyParams, PolicySnapshot, PolicySpec};
+use pushback_common::proto::{self, trainer_client::TrainerClient};
+use pushback_common::task::Task;
+use rand::{Rng, SeedableRng};
+use std::time::{Duration, Instant};
+
+pub fn bench_ppo() -> anyhow::Result<()> {
+    let spec = PolicySpec { obs_dim: 39, act_dim: 10, hidden: 64 };
+    let n = 4096;
+    let epochs = 4;
+    let cfg = PpoConfig { num_minibatches: (n / 256) as u32, update_epochs: epochs, ..PpoConfig::default() };
+    let mut ppo = Ppo::new(spec, cfg, 1)?;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let mut draw = |k: usize| -> Vec<f32> { (0..k).map(|_| rng.random_range(-1.0..1.0)).collect() };
+    let rollout = Rollout {
+        observations: draw(n * 39),
+        actions: draw(n * 10),
+        old_log_probs: vec![-9.2; n],
+        old_values: draw(n),
+        advantages: draw(n),
+        returns: draw(n),
+    };
+    ppo.update(&rollout, 3e-4, 0)?; // warm-up
+    let mut rates = Vec::new();
+    for rep in 0..5 {
+        let t = Instant::now();
+        ppo.update(&rollout, 3e-4, rep + 1)?;
+        rates.push((n * epochs as usize) as f64 / t.elapsed().as_secs_f64());
+    }
+    rates.sort_by(f64::total_cmp);
+    println!(
+        "bench ppo: 64-unit net, obs 39, act 10, batch {n}, minibatch 256, {epochs} epochs, RAYON_NUM_THREADS={}",
+        std::env::var("RAYON_NUM_THREADS").unwrap_or_default()
+    );
+    println!("  samples·epoch/s: median {:.0}, min {:.0}, max {:.0} (5 updates)", rates[2], rates[0], rates[4]);
+    Ok(())
+}
+
+pub fn bench_inference() -> anyhow::Result<()> {
+    println!("bench inference: hand-written f32 forward (what actors run), 10,000 timed calls each, obs 39, act 10");
+    for hidden in [8usize, 64] {
+        for batch in [1usize, 8] {
+            let spec = PolicySpec { obs_dim: 39, act_dim: 10, hidden };
+            let snap =
+                PolicySnapshot { params: PolicyParams::init(spec, 0.0, 1), obs_norm: ObsNormalizer::new(39, 10.0) };
+            let mut p = InferencePolicy::new(snap);
+            let obs: Vec<f32> = (0..batch * 39).map(|i| (i as f32 * 0.1).sin()).collect();
+            let (mut m, mut v) = (vec![0.0; batch * 10], vec![0.0; batch]);
+            for _ in 0..1000 {
+                p.forward(&obs, &mut m, &mut v);
+            }
+            let mut ns: Vec<u64> = (0..10_000)
+                .map(|_| {
+                    let t = Instant::now();
+                    p.forward(std::hint::black_box(&obs), &mut m, &mut v);
+                    t.elapsed().as_nanos() as u64
+                })
+                .collect();
+            ns.sort_unstable();
+            let q = |f: f64| ns[((ns.len() - 1) as f64 * f) as usize] as f64 / 1000.0;
+            println!(
+                "  hidden {hidden:>2}, batch {batch}: p50 {:.2} µs, p99 {:.2} µs, max {:.2} µs",
+                q(0.5),
+                q(0.99),
+                *ns.last().expect("10,000 samples") as f64 / 1000.0
+            );
+        }
+    }
+    Ok(())
+}
+
+/// `seconds` of uploads from `actors` synthetic actors.
+pub async fn bench_ingest(seconds: f64, actors: usize) -> anyhow::Result<()> {
+    // The real gRPC server and validation path; the trainer is replaced by a drain that counts,
+    // so the figure is what ingest can accept, not what PPO can consume.
+    let cfg = Config::preset(Task::Cartpole);
+    let spec = spec_for(cfg.task, &cfg.env);
+    let (shared, mut rx) = Shared::new(SharedInit {
+        cfg: cfg.clone(),
+        spec: spec.clone(),
+        min_actors: 1,
+        version: 0,
+        timesteps: 0,
+        first_actor_id: 0,
+    });
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
+    let url = format!("http://{}", listener.local_addr()?);
+    let (server, stop) = spawn_grpc(shared.clone(), listener, &Default::default()).await?;
+    let drain = tokio::spawn(async move {
+        let mut steps = 0u64;
+        while let Some(m) = rx.recv().await {
+            if let TrainerMsg::Batch(b) = m {
+                steps += b.steps() as u64;
+            }
+        }
+        steps
+    });
+    let envs = 16u32;
+    let t_steps = cfg.ppo.n_steps;
+    let deadline = Instant::now() + Duration::from_secs_f64(seconds);
+    let mut tasks = Vec::new();
+    let mut bytes_per_step = 0.0;
+    for _ in 0..actors {
+        let mut client = TrainerClient::connect(url.clone()).await?.max_encoding_message_size(MAX_MESSAGE_BYTES);
+        let reg = client
+            .register(proto::RegisterRequest {
+                spec: Some((&spec).into()),
+                build_version: "bench".into(),
+                num_envs: envs,
+            })
+            .await?
+            .into_inner();
+        let batch =
+            synthetic_batch(reg.actor_id, spec.hash(), envs as usize, t_steps as usize, spec.obs_dim(), spec.act_dim());
+        bytes_per_step = batch.encoded_len() as f64 / f64::from(envs * t_steps);
+        tasks.push(tokio::spawn(async move {
+            let (tx, rx) = tokio::sync::mpsc::channel(4);
+            let up = tokio::spawn(async move {
+                client.upload_trajectories(tokio_stream::wrappers::ReceiverStream::new(rx)).await
+            });
+            while Instant::now() < deadline {
+                if tx.send(batch.clone()).await.is_err() {
+                    break;
+                }
+            }
+            drop(tx);
+            up.await.ok().and_then(|r| r.ok()).map(|r| r.into_inner().steps_accepted).unwrap_or(0)
+        }));
+    }
+    let t0 = Instant::now();
+    let mut accepted = 0;
+    for t in tasks {
+        accepted += t.await?;
+    }
+    let secs = t0.elapsed().as_secs_f64();
+    let _ = stop.send(());
+    let _ = tokio::time::timeout(Duration::from_secs(2), server).await;
+    drop(shared);
+    let drained =
+        tokio::time::timeout(Duration::from_secs(2), drain).await.ok().and_then(|r| r.ok()).unwrap_or(accepted);
+    println!(
+        "bench ingest: {} synthetic actors × {envs} envs × {t_steps} steps per batch, cart-pole dims (obs {}, act {}), loopback, validation on, {:.1} s",
+        actors,
+        spec.obs_dim(),
+        spec.act_dim(),
+        secs
+    );
+    println!(
+        "  accepted {:.0} steps/s ({} steps, {} reached the trainer queue), {:.1} bytes/step on the wire",
+        accepted as f64 / secs,
+        accepted,
+        drained,
+        bytes_per_step
+    );
+    Ok(())
+}
+
+fn synthetic_batch(actor: u64, hash: u64, e: usize, t: usize, o: usize, a: usize) -> proto::TrajectoryBatch {
+    let n = t * e;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(actor);
+    let mut draw = |k: usize| -> Vec<f32> { (0..k).map(|_| rng.random_range(-1.0..1.0)).collect() };
+    proto::TrajectoryBatch {
+        actor_id: actor,
+        policy_version: 0,
+        spec_hash: hash,
+        num_envs: e as u32,
+        n_steps: t as u32,
+        obs_dim: o as u32,
+        act_dim: a as u32,
+        observations: draw(n * o),
+        actions: draw(n * a),
+        log_probs: draw(n),
+        values: draw(n),
+        rewards: vec![1.0; n],
+        terminated: vec![false; n],
+        truncated: vec![false; n],
+        final_observations: draw(e * o),
+        truncated_observations: vec![],
+        episodes: vec![],
+        non_finite_steps: 0,
+    }
+}
+
+/// Control steps/s of `k` envs stepped with the policy's action sampling but no network (the
+/// ceiling of what one actor core can produce), and the share of it spent in inference.
+fn envs_alone(task: Task, k: usize, steps: usize) -> (f64, f64) {
+    let cfg = Config::preset(task);
+    let envs = (0..k).map(|_| make_env(task, &cfg.env)).collect();
+    let mut r = pushback_common::rollout::Rollouts::new(envs, Seed(1));
+    r.timing = true;
+    let spec = PolicySpec { obs_dim: r.spec().obs_dim(), act_dim: r.spec().act_dim(), hidden: cfg.ppo.hidden as usize };
+    let mut p = InferencePolicy::new(PolicySnapshot {
+        params: PolicyParams::init(spec, 0.0, 1),
+        obs_norm: ObsNormalizer::new(spec.obs_dim, 10.0),
+    });
+    let t = Instant::now();
+    let n_steps = steps / k;
+    let _ = r.collect(&mut p, n_steps, pushback_common::ids::ActorId(1), pushback_common::ids::PolicyVersion(0));
+    let secs = t.elapsed().as_secs_f64();
+    ((n_steps * k) as f64 / secs, r.times.inference / secs)
+}
+
+/// `steps` env steps per run on `task`, sync and async, 1 and 2 actors.
+pub async fn bench_e2e(task: Task, steps: u64) -> anyhow::Result<()> {
+    let base = std::env::temp_dir().join(format!("pushback-bench-e2e-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    session::actor_binary().context("the e2e bench starts real actor processes")?;
+    let k = 8usize;
+    let alone_steps = if task == Task::Cartpole { 200_000 } else { 8_000 };
+    let (alone, inference_share) = tokio::task::spawn_blocking(move || envs_alone(task, k, alone_steps)).await?;
+    println!("bench e2e: task {}, {k} envs per actor, {} steps per run, RAYON_NUM_THREADS=1", task, steps);
+    println!(
+        "  envs alone (rollout loop with inference, no network), one core: {alone:.0} steps/s, {:.1}% of it in policy inference",
+        100.0 * inference_share
+    );
+    for mode in [Mode::Sync, Mode::Async] {
+        for actors in [1u32, 2] {
+            let mut cfg = Config::preset(task);
+            cfg.actors = actors;
+            cfg.envs_per_actor = k as u32;
+            cfg.total_timesteps = steps;
+            cfg.mode = mode;
+            cfg.learner.checkpoint_every = 1_000_000;
+            let dir = base.join(format!("{mode:?}-{actors}"));
+            let out = train(cfg, dir, ResumePolicy::Refuse, false).await?;
+            if out.interrupted {
+                bail!("interrupted");
+            }
+            let sps = out.status.timesteps as f64 / out.wall_seconds;
+            let learn = out.update_seconds / out.wall_seconds;
+            println!(
+                "  {mode:?}, {actors} actor(s): {sps:.0} steps/s end to end = {:.0}% of {actors} × envs alone; the trainer spent {:.0}% of the wall time in PPO updates",
+                100.0 * sps / (alone * f64::from(actors)),
+                100.0 * learn
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&base);
+    Ok(())
+}
+
+/// Standing still with zero actions for `steps` control steps at physics step `dt`:
+/// (control steps/s, max torso tilt in degrees, fell).
+fn stand_probe(dt: f32, iterations: usize, arms: pushback_common::config::JointKind, steps: usize) -> (f64, f64, bool) {
+    let mut cfg = Config::preset(Task::Stand);
+    cfg.env.nao.physics_dt = dt;
+    cfg.env.nao.solver_iterations = iterations;
+    cfg.env.nao.arm_joints = arms;
+    let mut env = pushback_common::env::humanoid::Humanoid::stand(&cfg.env);
+    env.reset(Seed(1));
+    let mut max_tilt = 0.0f64;
+    let t = Instant::now();
+    let mut fell = false;
+    for _ in 0..steps {
+        let out = env.step(&[0.0; 4]);
+        max_tilt = max_tilt.max(f64::from(env.tilt().to_degrees()));
+        if out.end.is_some() {
+            fell = out.end != Some(pushback_common::env::EpisodeEnd::Truncated);
+            break;
+        }
+    }
+    (steps as f64 / t.elapsed().as_secs_f64(), max_tilt, fell)
+}
+
+pub fn bench_env(task: Task) -> anyhow::Result<()> {
+    if task == Task::Stand {
+        use pushback_common::config::JointKind;
+        println!("bench env: stand, zero action, 1000 control steps per setting:");
+        // rapier's solver iterations are substeps: each recomputes the multibody mass matrix.
+        for arms in [JointKind::Multibody, JointKind::Impulse] {
+            for iterations in [4usize, 3, 2, 1] {
+                for dt in [0.002f32, 0.005, 0.01, 0.02] {
+                    let (sps, tilt, fell) = stand_probe(dt, iterations, arms, 1000);
+                    println!(
+                        "  arms/head {arms:?}, {iterations} solver iterations, physics step {:>4.1} ms: {sps:.0} control steps/s, max tilt {tilt:.2}°{}",
+                        dt * 1000.0,
+                        if fell { ", FELL" } else { "" }
+                    );
+                }
+            }
+        }
+    }
+    if task == Task::Walk {
+        bench_walk();
+    }
+    let cfg = Config::preset(task);
+    let mut env = make_env(task, &cfg.env);
+    let act_dim = env.spec().act_dim();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+    let mut action = vec![0.0f32; act_dim];
+    let mut obs = vec![0.0f32; env.spec().obs_dim()];
+    let steps = if task == Task::Cartpole { 200_000 } else { 20_000 };
+    let mut episodes = 0u64;
+    env.reset(Seed(0));
+    let t = Instant::now();
+    for _ in 0..steps {
+        for x in &mut action {
+            *x = rng.random_range(-1.0..=1.0);
+        }
+        let out = env.step(&action);
+        env.observe(&mut obs);
+        if out.end.is_some() {
+            episodes += 1;
+            env.reset(Seed(episodes));
+        }
+    }
+    let secs = t.elapsed().as_secs_f64();
+    println!("bench env: task {task}, one env, one thread, random actions, {steps} control steps ({episodes} resets)");
+    println!("  {:.0} control steps/s ({:.2} µs/step)", steps as f64 / secs, secs * 1e6 / steps as f64);
+    let n = 32;
+    let before = resident_bytes();
+    let mut envs: Vec<Box<dyn Env>> = (0..n).map(|_| make_env(task, &cfg.env)).collect();
+    for e in envs.iter_mut() {
+        e.step(&action);
+    }
+    let after = resident_bytes();
+    match (before, after) {
+        (Some(b), Some(a)) => println!(
+            "  memory: {:.1} KiB resident per env ({n} envs built and stepped)",
+            a.saturating_sub(b) as f64 / 1024.0 / n as f64
+        ),
+        _ => println!("  memory: /proc/self/statm unavailable"),
+    }
+    drop(envs);
+    Ok(())
+}
+
+/// Zero actions for `steps` control steps (reset after a fall): (control steps/s, falls).
+fn zero_action_rate(task: Task, env_cfg: &pushback_common::config::EnvConfig, steps: u64) -> (f64, u64) {
+    let mut env = make_env(task, env_cfg);
+    let act = vec![0.0f32; env.spec().act_dim()];
+    let mut obs = vec![0.0f32; env.spec().obs_dim()];
+    env.reset(Seed(1));
+    let mut falls = 0;
+    let t = Instant::now();
+    for _ in 0..steps {
+        let out = env.step(&act);
+        env.observe(&mut obs);
+        if out.end.is_some() {
+            falls += 1;
+            env.reset(Seed(falls + 1));
+        }
+    }
+    (steps as f64 / t.elapsed().as_secs_f64(), falls)
+}
+
+/// The walking engine with the pusher against the standing robot, in one run, and the engine's
+/// own cost.
+fn bench_walk() {
+    use pushback_common::walk::{Imu, WalkEngine};
+    let steps = 20_000;
+    let stand = Config::preset(Task::Stand);
+    let (stand_sps, _) = zero_action_rate(Task::Stand, &stand.env, steps);
+    let mut walk = Config::preset(Task::Walk);
+    walk.env.walk.push.enabled = true;
+    walk.env.walk.push.direction = pushback_common::config::PushDirection::Uniform;
+    let (walk_sps, falls) = zero_action_rate(Task::Walk, &walk.env, steps);
+    println!("bench env: walk, zero action (the walking engine alone), pushes on (uniform α, default strength):");
+    println!("  stand, zero action: {stand_sps:.0} control steps/s");
+    println!(
+        "  walk + pusher:      {walk_sps:.0} control steps/s ({:.1}% of stand; {falls} falls and resets in {steps} steps)",
+        100.0 * walk_sps / stand_sps
+    );
+    let mut engine = WalkEngine::new(&walk.env.walk.engine, walk.env.nao.control_dt, walk.env.nao.leg_stiffness);
+    engine.set_command(walk.env.walk.command);
+    let n = 200_000;
+    let t = Instant::now();
+    let mut acc = 0.0f32;
+    for _ in 0..n {
+        acc += engine.step(&Imu::default())[12];
+    }
+    let us = t.elapsed().as_secs_f64() * 1e6 / n as f64;
+    println!(
+        "  the engine alone: {us:.2} µs per control step ({:.1}% of a walk step; checksum {acc:.1})",
+        100.0 * us * walk_sps / 1e6
+    );
+}
+
+/// `pushback eval`'s inner loop on one thread (multiply by the workers for a box's rate).
+pub fn bench_eval() {
+    use pushback_common::eval::run_stream;
+    use pushback_common::task::EvalTask;
+    let steps = 10_000;
+    println!("bench eval: one evaluation stream, one thread, {steps} control steps, sagittal pushes");
+    let cfg = Config::preset(Task::Walk);
+    let env_cfg = EvalTask::Sagittal.apply(Task::Walk, &cfg.env).expect("walk walks");
+    let mut env = make_env(Task::Walk, &env_cfg);
+    let t = Instant::now();
+    let eps = run_stream(env.as_mut(), Seed(1), steps, &mut |_, a| a.fill(0.0));
+    let sps = steps as f64 / t.elapsed().as_secs_f64();
+    println!("  baseline (walk, zero residual): {sps:.0} steps/s ({} falls)", eps.terminated);
+    let ras = Config::preset(Task::Ras);
+    let env_cfg = EvalTask::Sagittal.apply(Task::Ras, &ras.env).expect("ras walks");
+    let mut env = make_env(Task::Ras, &env_cfg);
+    let spec = PolicySpec { obs_dim: env.spec().obs_dim(), act_dim: env.spec().act_dim(), hidden: 64 };
+    let snap =
+        PolicySnapshot { params: PolicyParams::init(spec, 0.0, 1), obs_norm: ObsNormalizer::new(spec.obs_dim, 10.0) };
+    let mut policy = InferencePolicy::new(snap);
+    let mut value = [0.0f32];
+    let t = Instant::now();
+    let eps = run_stream(env.as_mut(), Seed(1), steps, &mut |o, a| policy.forward(o, a, &mut value));
+    let sps = steps as f64 / t.elapsed().as_secs_f64();
+    println!("  64-unit policy (ras, untrained weights, mean action): {sps:.0} steps/s ({} falls)", eps.terminated);
+}
+
+/// Resident set size of this process, bytes (Linux).
+fn resident_bytes() -> Option<u64> {
+    let statm = std::fs::read_to_string("/proc/self/statm").ok()?;
+    let pages: u64 = statm.split_whitespace().nth(1)?.parse().ok()?;
+    Some(pages * 4096)
+}

@@ -1,0 +1,91 @@
+//! Learning curves: each session's `progress.csv`, resampled on one timestep grid, with the
+//! mean across sessions and its 95% bootstrap band.
+
+use crate::metrics::column;
+use anyhow::{Context, bail};
+use pushback_common::eval::{MeanCi, bootstrap_mean_ci};
+use pushback_common::task::Task;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+/// One experiment's curve: per timestep of the first session, the mean episode length across
+/// sessions with its CI.
+#[derive(Debug, Serialize)]
+pub struct Curve {
+    pub name: String,
+    pub task: String,
+    pub sessions: usize,
+    pub points: Vec<(f64, MeanCi)>,
+}
+
+/// (timesteps, mean episode length) rows of a progress.csv.
+fn read_progress(p: &Path) -> anyhow::Result<Vec<(f64, f64)>> {
+    let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name);
+    let (ts_name, len_name) = (column("timesteps").csv, column("episode_length_mean").csv);
+    let (Some(ts), Some(len)) = (col(ts_name), col(len_name)) else {
+        bail!("{}: no {ts_name}/{len_name} columns", p.display());
+    };
+    let mut out = Vec::new();
+    for (i, line) in lines.enumerate() {
+        let f: Vec<&str> = line.split(',').collect();
+        let parse = |k: usize| f.get(k).and_then(|v| v.parse::<f64>().ok());
+        match (parse(ts), parse(len)) {
+            (Some(t), Some(l)) if l.is_finite() => out.push((t, l)),
+            (Some(_), Some(_)) => {}
+            _ => bail!("{}: row {} is malformed", p.display(), i + 2),
+        }
+    }
+    Ok(out)
+}
+
+/// Linear interpolation of a curve at `t` (clamped to its ends).
+pub fn at(curve: &[(f64, f64)], t: f64) -> f64 {
+    match curve.iter().position(|&(x, _)| x >= t) {
+        Some(0) => curve[0].1,
+        Some(i) => {
+            let ((x0, y0), (x1, y1)) = (curve[i - 1], curve[i]);
+            if x1 > x0 { y0 + (y1 - y0) * (t - x0) / (x1 - x0) } else { y1 }
+        }
+        None => curve.last().map_or(0.0, |p| p.1),
+    }
+}
+
+pub fn sessions(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.join("progress.csv").is_file())
+        .collect();
+    v.sort();
+    if v.is_empty() && dir.join("progress.csv").is_file() {
+        v.push(dir.to_path_buf());
+    }
+    Ok(v)
+}
+
+pub fn build_curve(dir: &Path, resamples: usize) -> anyhow::Result<Curve> {
+    let runs = sessions(dir)?;
+    if runs.is_empty() {
+        bail!("{}: no session with a progress.csv", dir.display());
+    }
+    let curves: Vec<Vec<(f64, f64)>> =
+        runs.iter().map(|r| read_progress(&r.join("progress.csv"))).collect::<Result<_, _>>()?;
+    let grid: Vec<f64> = curves.iter().max_by_key(|c| c.len()).expect("non-empty").iter().map(|p| p.0).collect();
+    let mut points = Vec::new();
+    for (i, &t) in grid.iter().enumerate() {
+        let ys: Vec<f64> = curves.iter().filter(|c| !c.is_empty()).map(|c| at(c, t)).collect();
+        if let Some(ci) = bootstrap_mean_ci(&ys, resamples, i as u64) {
+            points.push((t, ci));
+        }
+    }
+    let task = std::fs::read_to_string(runs[0].join("config.toml"))
+        .ok()
+        .and_then(|t| pushback_common::config::Config::from_toml_layered(&t, Task::Cartpole).ok())
+        .map(|c| c.task.name().to_string())
+        .unwrap_or_else(|| "unknown".into());
+    let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "experiment".into());
+    Ok(Curve { name, task, sessions: runs.len(), points })
+}
