@@ -64,3 +64,43 @@ impl Batch {
         self.n_steps * self.num_envs
     }
 }
+
+/// The dimensions of a batch.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct BatchShape {
+    pub n_steps: usize,
+    pub num_envs: usize,
+    pub obs_dim: usize,
+    pub act_dim: usize,
+}
+
+impl Batch {
+    /// A valid batch of `shape` with deterministic filler: observations and actions a smooth
+    /// pattern in [−1, 1], log-probabilities −0.9, values 0, rewards 1, no episode end. Tests and
+    /// benchmarks start from it and set the fields they care about.
+    pub fn synthetic(actor_id: ActorId, policy_version: PolicyVersion, spec_hash: u64, shape: BatchShape) -> Batch {
+        let BatchShape { n_steps, num_envs, obs_dim, act_dim } = shape;
+        let n = n_steps * num_envs;
+        let wave = |len: usize, k: f32| (0..len).map(|i| (i as f32 * k).sin()).collect::<Vec<f32>>();
+        Batch {
+            actor_id,
+            policy_version,
+            spec_hash,
+            num_envs,
+            n_steps,
+            obs_dim,
+            act_dim,
+            observations: wave(n * obs_dim, 0.37),
+            actions: wave(n * act_dim, 0.11),
+            log_probs: vec![-0.9; n],
+            values: vec![0.0; n],
+            rewards: vec![1.0; n],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
+            final_observations: wave(num_envs * obs_dim, 0.23),
+            truncated_observations: vec![],
+            episodes: vec![],
+            non_finite_steps: 0,
+        }
+    }
+}

@@ -10,10 +10,11 @@ use prost::Message;
 use pushback_common::config::MAX_MESSAGE_BYTES;
 use pushback_common::config::{Config, Mode, PpoConfig};
 use pushback_common::env::{Env, make_env, spec_for};
-use pushback_common::ids::Seed;
+use pushback_common::ids::{ActorId, PolicyVersion, Seed};
 use pushback_common::policy::{InferencePolicy, ObsNormalizer, PolicyParams, PolicySnapshot, PolicySpec};
 use pushback_common::proto::{self, trainer_client::TrainerClient};
 use pushback_common::task::Task;
+use pushback_common::trajectory::{Batch, BatchShape};
 use rand::{Rng, SeedableRng};
 use std::time::{Duration, Instant};
 
@@ -169,29 +170,8 @@ pub async fn bench_ingest(seconds: f64, actors: usize) -> anyhow::Result<()> {
 }
 
 fn synthetic_batch(actor: u64, hash: u64, e: usize, t: usize, o: usize, a: usize) -> proto::TrajectoryBatch {
-    let n = t * e;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(actor);
-    let mut draw = |k: usize| -> Vec<f32> { (0..k).map(|_| rng.random_range(-1.0..1.0)).collect() };
-    proto::TrajectoryBatch {
-        actor_id: actor,
-        policy_version: 0,
-        spec_hash: hash,
-        num_envs: e as u32,
-        n_steps: t as u32,
-        obs_dim: o as u32,
-        act_dim: a as u32,
-        observations: draw(n * o),
-        actions: draw(n * a),
-        log_probs: draw(n),
-        values: draw(n),
-        rewards: vec![1.0; n],
-        terminated: vec![false; n],
-        truncated: vec![false; n],
-        final_observations: draw(e * o),
-        truncated_observations: vec![],
-        episodes: vec![],
-        non_finite_steps: 0,
-    }
+    let shape = BatchShape { n_steps: t, num_envs: e, obs_dim: o, act_dim: a };
+    Batch::synthetic(ActorId(actor), PolicyVersion(0), hash, shape).into()
 }
 
 /// Control steps/s of `k` envs stepped with the policy's action sampling but no network (the

@@ -220,35 +220,14 @@ impl LearnerCore {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use pushback_common::trajectory::EpisodeEnd;
+    use pushback_common::trajectory::{BatchShape, EpisodeEnd};
 
     fn batch(actor: u64, version: u64, cfg: &Config) -> Batch {
-        let (t, e, o, a) = (cfg.ppo.n_steps as usize, 2usize, 4usize, 1usize);
-        let n = t * e;
-        Batch {
-            actor_id: ActorId(actor),
-            policy_version: PolicyVersion(version),
-            spec_hash: 0,
-            num_envs: e,
-            n_steps: t,
-            obs_dim: o,
-            act_dim: a,
-            observations: (0..n * o).map(|i| (i as f32).sin()).collect(),
-            actions: vec![0.0; n * a],
-            log_probs: vec![-0.9; n],
-            values: vec![0.0; n],
-            rewards: vec![1.0; n],
-            terminated: vec![false; n],
-            truncated: vec![false; n],
-            final_observations: vec![0.0; e * o],
-            truncated_observations: vec![],
-            episodes: vec![EpisodeRecord {
-                length: 10 * actor as u32,
-                episode_return: 1.0,
-                end: EpisodeEnd::Terminated,
-            }],
-            non_finite_steps: 0,
-        }
+        let shape = BatchShape { n_steps: cfg.ppo.n_steps as usize, num_envs: 2, obs_dim: 4, act_dim: 1 };
+        let mut b = Batch::synthetic(ActorId(actor), PolicyVersion(version), 0, shape);
+        b.episodes =
+            vec![EpisodeRecord { length: 10 * actor as u32, episode_return: 1.0, end: EpisodeEnd::Terminated }];
+        b
     }
 
     fn core(mode: Mode) -> LearnerCore {

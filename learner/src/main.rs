@@ -35,6 +35,8 @@ enum Command {
     Experiment(cli::experiment::ExperimentArgs),
     /// Table 1 (Markdown, CSV, JSON) and learning curves (SVG, PNG) from experiments.
     Report(cli::report::ReportArgs),
+    /// Diagnostics of the walking engine on the simulated robot.
+    Diagnose(cli::diagnose::DiagnoseArgs),
 }
 
 fn main() -> ExitCode {
@@ -56,6 +58,7 @@ fn main() -> ExitCode {
             | Command::Eval(_)
             | Command::Experiment(_)
             | Command::Report(_)
+            | Command::Diagnose(_)
     );
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -83,6 +86,7 @@ fn main() -> ExitCode {
             Command::Eval(a) => cli::eval::run(a),
             Command::Experiment(a) => cli::experiment::run(a).await,
             Command::Report(a) => cli::report::run(a),
+            Command::Diagnose(a) => cli::diagnose::run(a),
         }
     });
     match result {

@@ -3,34 +3,22 @@
 
 use crate::common::{rt, spec_msg, status, wait_until};
 use pushback_common::config::Config;
+use pushback_common::ids::{ActorId, PolicyVersion};
 use pushback_common::proto::{self, trainer_client::TrainerClient};
+use pushback_common::trajectory::{Batch, BatchShape};
 use pushback_tests::*;
 use std::time::Duration;
 use tonic::Code;
 
 /// A well-formed batch of the default cart-pole run for `actor`.
 fn good_batch(actor: u64, spec: &proto::EnvSpec) -> proto::TrajectoryBatch {
-    let (t, e, o, a) = (Config::default().ppo.n_steps as usize, 1usize, spec.obs_dim as usize, spec.act_dim as usize);
-    proto::TrajectoryBatch {
-        actor_id: actor,
-        policy_version: 0,
-        spec_hash: spec.spec_hash,
-        num_envs: e as u32,
-        n_steps: t as u32,
-        obs_dim: o as u32,
-        act_dim: a as u32,
-        observations: vec![0.01; t * e * o],
-        actions: vec![0.0; t * e * a],
-        log_probs: vec![-0.9; t * e],
-        values: vec![0.0; t * e],
-        rewards: vec![1.0; t * e],
-        terminated: vec![false; t * e],
-        truncated: vec![false; t * e],
-        final_observations: vec![0.0; e * o],
-        truncated_observations: vec![],
-        episodes: vec![],
-        non_finite_steps: 0,
-    }
+    let shape = BatchShape {
+        n_steps: Config::default().ppo.n_steps as usize,
+        num_envs: 1,
+        obs_dim: spec.obs_dim as usize,
+        act_dim: spec.act_dim as usize,
+    };
+    Batch::synthetic(ActorId(actor), PolicyVersion(0), spec.spec_hash, shape).into()
 }
 
 async fn upload(

@@ -6,9 +6,11 @@
 use crate::common::{rt, spec_msg, status};
 use pushback_common::config::Config;
 use pushback_common::env::spec_for;
+use pushback_common::ids::{ActorId, PolicyVersion};
 use pushback_common::proto::{self, trainer_client::TrainerClient};
 use pushback_common::spec::Fnv1a;
 use pushback_common::tensors::TensorBag;
+use pushback_common::trajectory::{Batch, BatchShape};
 use pushback_tests::*;
 use rand::{Rng, SeedableRng};
 use std::path::Path;
@@ -146,27 +148,10 @@ fn sigkill_while_checkpointing_always_restarts_from_a_complete_checkpoint() {
 fn synthetic_batch(actor: u64, envs: usize, n_steps: usize) -> proto::TrajectoryBatch {
     let cfg = Config::default();
     let spec = spec_for(cfg.task, &cfg.env);
-    let (o, a, n) = (spec.obs_dim(), spec.act_dim(), n_steps * envs);
-    proto::TrajectoryBatch {
-        actor_id: actor,
-        policy_version: 0,
-        spec_hash: spec.hash(),
-        num_envs: envs as u32,
-        n_steps: n_steps as u32,
-        obs_dim: o as u32,
-        act_dim: a as u32,
-        observations: (0..n * o).map(|i| ((i % 97) as f32) * 0.01).collect(),
-        actions: vec![0.1; n * a],
-        log_probs: vec![-0.9; n],
-        values: vec![0.0; n],
-        rewards: vec![1.0; n],
-        terminated: (0..n).map(|i| i % 50 == 49).collect(),
-        truncated: vec![false; n],
-        final_observations: vec![0.0; envs * o],
-        truncated_observations: vec![],
-        episodes: vec![],
-        non_finite_steps: 0,
-    }
+    let shape = BatchShape { n_steps, num_envs: envs, obs_dim: spec.obs_dim(), act_dim: spec.act_dim() };
+    let mut b = Batch::synthetic(ActorId(actor), PolicyVersion(0), spec.hash(), shape);
+    b.terminated = (0..n_steps * envs).map(|i| i % 50 == 49).collect();
+    b.into()
 }
 
 #[test]

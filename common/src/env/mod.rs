@@ -12,6 +12,7 @@ pub mod nao;
 pub mod pusher;
 pub mod reward;
 pub mod sensors;
+pub mod walk_probe;
 #[cfg(test)]
 mod walk_tests;
 

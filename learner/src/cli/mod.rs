@@ -1,6 +1,7 @@
 //! The `pushback` subcommands.
 
 pub mod bench;
+pub mod diagnose;
 pub mod eval;
 pub mod experiment;
 pub mod health;

@@ -320,32 +320,20 @@ pub fn explained_variance(values: &[f32], returns: &[f32]) -> f64 {
 mod tests {
     use super::*;
     use pushback_common::ids::{ActorId, PolicyVersion};
+    use pushback_common::trajectory::BatchShape;
 
     fn toy_batch(spec: PolicySpec, t: usize, e: usize) -> Batch {
         let n = t * e;
-        let mut truncated = vec![false; n];
-        truncated[e] = true;
-        Batch {
-            actor_id: ActorId(1),
-            policy_version: PolicyVersion(0),
-            spec_hash: 0,
-            num_envs: e,
-            n_steps: t,
-            obs_dim: spec.obs_dim,
-            act_dim: spec.act_dim,
-            observations: (0..n * spec.obs_dim).map(|i| (i as f32 * 0.37).sin()).collect(),
-            actions: (0..n * spec.act_dim).map(|i| (i as f32 * 0.11).cos()).collect(),
-            log_probs: vec![-1.0; n],
-            values: vec![0.0; n],
-            // Reward = first observation: a learnable target for the value function.
-            rewards: (0..n).map(|i| (i as f32 * spec.obs_dim as f32 * 0.37).sin()).collect(),
-            terminated: vec![false; n],
-            truncated,
-            final_observations: vec![0.1; e * spec.obs_dim],
-            truncated_observations: vec![0.2; spec.obs_dim],
-            episodes: vec![],
-            non_finite_steps: 0,
-        }
+        let shape = BatchShape { n_steps: t, num_envs: e, obs_dim: spec.obs_dim, act_dim: spec.act_dim };
+        let mut b = Batch::synthetic(ActorId(1), PolicyVersion(0), 0, shape);
+        b.actions = (0..n * spec.act_dim).map(|i| (i as f32 * 0.11).cos()).collect();
+        b.log_probs = vec![-1.0; n];
+        // Reward = first observation: a learnable target for the value function.
+        b.rewards = (0..n).map(|i| (i as f32 * spec.obs_dim as f32 * 0.37).sin()).collect();
+        b.truncated[e] = true;
+        b.final_observations = vec![0.1; e * spec.obs_dim];
+        b.truncated_observations = vec![0.2; spec.obs_dim];
+        b
     }
 
     #[test]
