@@ -6,6 +6,7 @@ mod common;
 mod compose;
 mod deploy_checks;
 mod faults;
+mod in_process;
 mod resume;
 mod security;
 mod train;
