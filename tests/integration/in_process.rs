@@ -15,10 +15,7 @@ use std::time::Duration;
 use tokio::sync::watch;
 
 fn cartpole(steps: u64) -> Config {
-    let mut cfg = Config::default();
-    cfg.total_timesteps = steps;
-    cfg.envs_per_actor = 2;
-    cfg
+    Config { total_timesteps: steps, envs_per_actor: 2, ..Config::default() }
 }
 
 async fn start(cfg: Config, name: &str) -> (Learner, std::path::PathBuf) {
@@ -52,7 +49,8 @@ fn in_process_actors_train_to_the_budget() {
             .map(|_| {
                 let (url, stop) = (url.clone(), stop.clone());
                 std::thread::spawn(move || {
-                    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();
+                    let rt =
+                        tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();
                     rt.block_on(Actor::new(ActorOptions::new(url)).run(stop))
                 })
             })

@@ -7,6 +7,7 @@ mod compose;
 mod deploy_checks;
 mod faults;
 mod in_process;
+mod layering;
 mod resume;
 mod security;
 mod train;

@@ -19,7 +19,7 @@
 //! 4. **Whole-body posture.** The torso is placed so that the *whole robot's* CoM — legs and
 //!    arms included, from the model's mass table — sits on the pendulum's CoM at `com_height`:
 //!    three fixed-point corrections of the torso position, each an IK of both legs
-//!    (`kinematics`) and a forward-kinematics CoM. Torso yaw is the feet's mean yaw.
+//!    (`robot::leg_ik`) and a forward-kinematics CoM (`posture`). Torso yaw is the feet's mean yaw.
 //! 5. **Arms** swing opposite to the legs (`arm_swing` rad per metre of fore-aft foot spread).
 //! 6. **Stabiliser** (`stabilizer`, on by default): the torso's measured pitch and roll rates
 //!    (an IMU's gyro; attitude gains exist and default to 0) are fed back to the loaded ankles'
@@ -30,13 +30,13 @@
 //! `nominal + residual`: [`WalkEngine::step`] returns the nominal targets; a policy's residual is
 //! added by the task layer (`env::humanoid`).
 
+mod posture;
 pub mod preview;
 
 use crate::config::{WalkCommand, WalkConfig};
-use crate::robot::leg_ik::{self as kinematics, FootPose, HIP, leg_ik, mul, rot_y, rot_z, transpose};
-use crate::robot::{self, JOINTS, JointVec, N_JOINTS, joint_index};
+use crate::robot::{self, JointVec, N_JOINTS, joint_index};
 use preview::Preview;
-use rapier3d::prelude::{Pose, Rotation, Vector};
+use rapier3d::prelude::Pose;
 use std::collections::VecDeque;
 
 /// A pose on the ground plane: position (m) and yaw (rad).
@@ -464,6 +464,20 @@ impl WalkEngine {
         }
     }
 
+    /// Foot poses now (the swing foot in flight) and each foot's lift above the ground.
+    fn current_feet(&self) -> ([Pose2; 2], [f64; 2]) {
+        let mut feet = self.feet;
+        let mut lift = [0.0; 2];
+        if let Some(Phase::Swing { support, from, to, ticks, .. }) = self.plan.front() {
+            let s = (self.elapsed as f64 / *ticks as f64).clamp(0.0, 1.0);
+            let h = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s);
+            let i = support.other().idx();
+            feet[i] = from.lerp(to, h);
+            lift[i] = self.cfg.step_height as f64 * (1.0 - (std::f64::consts::TAU * s).cos()) / 2.0;
+        }
+        (feet, lift)
+    }
+
     /// One control cycle: advances the plan and the pendulum and returns the nominal targets.
     pub fn step(&mut self, imu: &Imu) -> &JointVec {
         if self.yaw0.is_none() {
@@ -544,133 +558,6 @@ impl WalkEngine {
                 (((p[0] - r[0]) * d[0] + (p[1] - r[1]) * d[1]) / len2).clamp(0.0, 1.0) as f32
             }
         }
-    }
-
-    /// Feed-forward for the motors' compliance: each leg joint's static gravity torque (the
-    /// whole robot above it for a supporting leg, the links below it for a hanging one, blended
-    /// by the load share) divided by the motor stiffness is added to its target, so the PD motors
-    /// hold the IK's angles under load instead of sagging by torque/stiffness.
-    fn compensate_compliance(&self, q: &mut JointVec) {
-        let poses = robot::body_poses(&self.torso, q);
-        let total_m: f32 = robot::BODIES.iter().map(|b| b.mass).sum();
-        let total_mc =
-            poses.iter().enumerate().fold(Vector::ZERO, |a, (b, p)| a + robot::body_com(b, p) * robot::BODIES[b].mass);
-        let g = Vector::new(0.0, 0.0, -9.81);
-        for side in [Side::Left, Side::Right] {
-            let leg = &self.legs[side.idx()];
-            let w = if side == Side::Left { self.load_left } else { 1.0 - self.load_left };
-            let (mut m_d, mut mc_d) = (0.0f32, Vector::ZERO);
-            let mut tau = [0.0f32; 6];
-            for k in (0..6).rev() {
-                let j = leg[k];
-                let child = JOINTS[j].child;
-                m_d += robot::BODIES[child].mass;
-                mc_d += robot::body_com(child, &poses[child]) * robot::BODIES[child].mass;
-                let pj = poses[child].translation;
-                let axis = robot::joint_axis(j, &poses[JOINTS[j].parent]);
-                let m_p = total_m - m_d;
-                let c_p = (total_mc - mc_d) / m_p;
-                let c_d = mc_d / m_d;
-                let support = axis.dot((c_p - pj).cross(g * m_p));
-                let hang = -axis.dot((c_d - pj).cross(g * m_d));
-                tau[k] = w * support + (1.0 - w) * hang;
-            }
-            for k in 0..6 {
-                q[leg[k]] += (tau[k] / self.leg_stiffness).clamp(-0.2, 0.2);
-            }
-        }
-    }
-
-    /// Foot poses now (the swing foot in flight) and each foot's lift above the ground.
-    fn current_feet(&self) -> ([Pose2; 2], [f64; 2]) {
-        let mut feet = self.feet;
-        let mut lift = [0.0; 2];
-        if let Some(Phase::Swing { support, from, to, ticks, .. }) = self.plan.front() {
-            let s = (self.elapsed as f64 / *ticks as f64).clamp(0.0, 1.0);
-            let h = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s);
-            let i = support.other().idx();
-            feet[i] = from.lerp(to, h);
-            lift[i] = self.cfg.step_height as f64 * (1.0 - (std::f64::consts::TAU * s).cos()) / 2.0;
-        }
-        (feet, lift)
-    }
-
-    /// Joint targets placing the whole-body CoM on the pendulum with the feet at `feet`.
-    fn posture(&mut self, feet: &[Pose2; 2], lift: [f64; 2], imu: &Imu) {
-        let cfg = &self.cfg;
-        let yaw = (feet[0].yaw + feet[1].yaw) / 2.0;
-        let rot = mul(&rot_z(yaw), &rot_y(cfg.torso_pitch as f64));
-        // Each leg is solved in a torso frame: the planned one for a loaded leg; for a swinging
-        // one (with `tilt_compensation`) the measured attitude, so a tilted torso still puts
-        // the foot flat where it was planned.
-        let leg_frame = |w: f32| {
-            if !cfg.tilt_compensation {
-                return transpose(&rot);
-            }
-            let a = (1.0 - w) as f64;
-            let pitch = cfg.torso_pitch as f64 + a * (imu.pitch - cfg.torso_pitch) as f64;
-            let roll = a * imu.roll as f64;
-            transpose(&mul(&mul(&rot_z(yaw), &rot_y(pitch)), &kinematics::rot_x(roll)))
-        };
-        let frames = [leg_frame(self.load_left), leg_frame(1.0 - self.load_left)];
-        let want = [self.com[0][0], self.com[1][0], cfg.com_height as f64];
-        // Initial guess: the torso origin sits ~5 cm above the CoM.
-        let mut torso = [want[0], want[1], want[2] + 0.05];
-        let mut q = self.rest;
-        for _ in 0..3 {
-            for side in [Side::Left, Side::Right] {
-                let f = &feet[side.idx()];
-                let rt = &frames[side.idx()];
-                let hip = [HIP[0], side.sign() * HIP[1], HIP[2]];
-                let ankle_world =
-                    [f.x - torso[0], f.y - torso[1], robot::FOOT_HEIGHT as f64 + lift[side.idx()] - torso[2]];
-                let a = kinematics::apply(rt, &ankle_world);
-                let pos = [a[0] - hip[0], a[1] - hip[1], a[2] - hip[2]];
-                let foot_rot = mul(rt, &rot_z(f.yaw));
-                let (angles, _) = leg_ik(&FootPose { pos, rot: foot_rot });
-                for (k, &j) in self.legs[side.idx()].iter().enumerate() {
-                    let def = &JOINTS[j];
-                    q[j] = (angles[k] as f32).clamp(def.min_deg.to_radians(), def.max_deg.to_radians());
-                }
-            }
-            self.arms(&mut q, feet, yaw);
-            let pose = Pose::from_parts(
-                Vector::new(torso[0] as f32, torso[1] as f32, torso[2] as f32),
-                Rotation::from_rotation_z(yaw as f32) * Rotation::from_rotation_y(cfg.torso_pitch),
-            );
-            let com = robot::kinematic_com(&pose, &q);
-            for i in 0..3 {
-                torso[i] += want[i] - com[i] as f64;
-            }
-            self.torso = pose;
-        }
-        if cfg.compliance_compensation && self.leg_stiffness > 0.0 {
-            self.compensate_compliance(&mut q);
-        }
-        let cfg = &self.cfg;
-        if cfg.stabilizer {
-            let pitch_err = imu.pitch - cfg.torso_pitch;
-            let dp = cfg.stab_pitch_gain * pitch_err + cfg.stab_pitch_rate_gain * imu.gyro[1];
-            let dr = cfg.stab_roll_gain * imu.roll + cfg.stab_roll_rate_gain * imu.gyro[0];
-            // Only a loaded foot can push the body; a swinging one would just land tilted.
-            for (i, leg) in self.legs.iter().enumerate() {
-                let w = if i == 0 { self.load_left } else { 1.0 - self.load_left };
-                q[leg[4]] += dp * w;
-                q[leg[5]] += dr * w;
-            }
-        }
-        self.targets = q;
-    }
-
-    /// Shoulder pitch swings against the same side's foot.
-    fn arms(&self, q: &mut JointVec, feet: &[Pose2; 2], yaw: f64) {
-        let (s, c) = yaw.sin_cos();
-        let fwd = |f: &Pose2| c * f.x + s * f.y;
-        let spread = (fwd(&feet[0]) - fwd(&feet[1])) as f32;
-        let swing = self.cfg.arm_swing * spread;
-        let (l, r) = (joint_index("l_shoulder_pitch"), joint_index("r_shoulder_pitch"));
-        q[l] = self.rest[l] + swing;
-        q[r] = self.rest[r] - swing;
     }
 }
 
