@@ -2,34 +2,67 @@
 
 use serde::{Deserialize, Serialize};
 
-/// How the arm and head joints are simulated (the legs are always multibody DOFs).
+/// How much of each arm is simulated (the legs always have all 12 DOFs).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
-pub enum JointKind {
-    /// Reduced coordinates in the one multibody (28 DOFs in all).
-    Multibody,
-    /// Impulse joints hanging off the torso (the multibody keeps 18 DOFs): 2.4× faster, but with
-    /// 4 solver iterations the arm chains converge poorly (an elbow commanded to −1.54 rad stops
-    /// at −0.78; 16 iterations reach −1.24), so it is not the default.
-    Impulse,
+pub enum ArmModel {
+    /// Four DOFs per arm (shoulder pitch and roll, elbow yaw and roll) in the one multibody.
+    Full,
+    /// The shoulder pitch only (what the walking engine swings); the upper and lower arm are one
+    /// rigid body bent at the reset pose's shoulder roll and elbow angles.
+    Swing,
+    /// Welded to the torso at the reset pose: no arm DOF.
+    Rigid,
+}
+
+/// Whether the head's two joints are simulated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum HeadModel {
+    /// Head yaw and pitch as multibody DOFs.
+    Jointed,
+    /// Neck and head welded to the torso at the reset pose (no observation reads them).
+    Rigid,
+}
+
+/// How a joint's PD motor is integrated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MotorKind {
+    /// rapier's force-based motor constraint, solved with the contacts, torque-limited.
+    Constraint,
+    /// An implicit joint spring to the target and implicit joint damping in the multibody's
+    /// mass matrix: no constraint to solve, but no torque limit either.
+    Implicit,
 }
 
 /// The NAO-sized biped: physics, motors, sensors, falls (see `env::nao`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct NaoConfig {
-    /// Physics step, s. 10 ms (2 per control step); see `pushback bench env --task stand` and
-    /// docs/humanoid.md for stability and speed at 2, 5, 10 and 20 ms.
+    /// Physics step, s. 20 ms: one per control step (`pushback bench env --task stand --sweep`
+    /// and docs/humanoid.md compare 10 and 20 ms with their iterations).
     pub physics_dt: f32,
     /// Control step, s: the RoboCup 3D simulator's 20 ms cycle; one env step.
     pub control_dt: f32,
     /// rapier solver iterations per physics step. They are substeps (each recomputes the
-    /// multibody mass matrix), so cost is proportional to them: 3 at 10 ms (3.3 ms substeps) holds
-    /// the standing robot within 0.7° at 1230 control steps/s; 4 holds 0.4° at 950.
+    /// multibody mass matrix), so cost is proportional to them: 5 at 20 ms (4 ms substeps) with
+    /// the reduced arms, the welded head and 0.01 kg·m² armature holds the standing robot within
+    /// 0.2° and leaks less momentum than v1's 10 ms × 3 (docs/humanoid.md).
     pub solver_iterations: usize,
-    /// Arm and head joints: multibody DOFs or impulse joints (see docs/humanoid.md for the cost
-    /// of each).
-    pub arm_joints: JointKind,
+    /// Projected Gauss-Seidel sweeps per substep (rapier's `num_internal_pgs_iterations`):
+    /// contact and motor constraints converge further without another mass matrix.
+    pub pgs_iterations: usize,
+    /// Simulated arm DOFs: 4 per arm, the shoulder pitch only, or none.
+    pub arms: ArmModel,
+    /// Head joints simulated or welded.
+    pub head: HeadModel,
+    /// Motor integration (constraint or implicit spring-damper).
+    pub motor: MotorKind,
+    /// Reflected rotor inertia added to every simulated joint's DOF, kg·m² (MuJoCo's `armature`).
+    /// 0.01 is a few times the NAO's estimate (rotor ≈ 8·10⁻⁸ kg·m² × 130–201² gearing ≈
+    /// 1.4–3.2·10⁻³); below it the 20 ms step leaks more momentum than v1 (docs/humanoid.md).
+    pub armature: f32,
     /// Coulomb friction of the robot and the ground (combined by rapier's average rule).
     pub friction: f32,
     /// Leg motor stiffness, N·m/rad (ForceBased: torque = k (target − θ) − d θ̇).
@@ -61,10 +94,14 @@ pub struct NaoConfig {
 impl Default for NaoConfig {
     fn default() -> Self {
         NaoConfig {
-            physics_dt: 0.01,
+            physics_dt: 0.02,
             control_dt: 0.02,
-            solver_iterations: 3,
-            arm_joints: JointKind::Multibody,
+            solver_iterations: 5,
+            pgs_iterations: 1,
+            arms: ArmModel::Swing,
+            head: HeadModel::Rigid,
+            motor: MotorKind::Constraint,
+            armature: 0.01,
             friction: 1.0,
             leg_stiffness: 60.0,
             leg_damping: 1.5,
@@ -77,6 +114,24 @@ impl Default for NaoConfig {
             fall_tilt_deg: 50.0,
             reset_noise_deg: 0.5,
             sensor_noise: 0.0,
+        }
+    }
+}
+
+impl NaoConfig {
+    /// The robot model of `DYNAMICS_VERSION` 1, before the simulator-speed work: all 22 joints
+    /// simulated, 10 ms physics steps with 3 solver iterations, motor constraints, no armature.
+    /// Benchmarks and the momentum test compare against it.
+    pub fn dynamics_v1() -> NaoConfig {
+        NaoConfig {
+            physics_dt: 0.01,
+            solver_iterations: 3,
+            pgs_iterations: 1,
+            arms: ArmModel::Full,
+            head: HeadModel::Jointed,
+            motor: MotorKind::Constraint,
+            armature: 0.0,
+            ..NaoConfig::default()
         }
     }
 }

@@ -28,8 +28,9 @@ pub struct PushConfig {
     pub ball_mass: f32,
     /// m (the soccer ball is 0.042).
     pub ball_radius: f32,
-    /// ‖v_ball‖, m/s. 35 (with the 0.026 kg ball, ≈ 1.5 N·s a hit) makes the walking baseline
-    /// fall within 200–10,000 steps on every evaluation task; 10 is survived (docs/walking.md).
+    /// ‖v_ball‖, m/s. 53 makes the walking baseline of `DYNAMICS_VERSION` 2 fall within
+    /// 200–10,000 steps on every evaluation task (the sagittal pushes have a cliff: 50 m/s
+    /// topples it about once in 20,000 steps, 53 once in 800); 10 is survived (docs/walking.md).
     pub speed: f32,
     /// R_collision: start distance from the CoM, m.
     pub distance: f32,
@@ -49,7 +50,7 @@ impl Default for PushConfig {
             enabled: false,
             ball_mass: 0.026,
             ball_radius: 0.042,
-            speed: 35.0,
+            speed: 53.0,
             distance: 1.0,
             wait_steps: 100,
             wait_jitter_steps: 20,

@@ -21,7 +21,11 @@ use rand_distr::{Distribution, StandardNormal};
 use rapier3d::prelude::*;
 
 /// Bumped when a change alters the trajectories of a task for the same seed and config.
-const DYNAMICS_VERSION: u32 = 1;
+///
+/// 2: the simulator-speed model (docs/humanoid.md): arms reduced to the shoulder pitch, head
+/// welded, one 20 ms physics step of 5 substeps per control cycle, 0.01 kg·m² armature, and the
+/// ball's restitution combined by `Max` (0.8 acts, not 0.4).
+const DYNAMICS_VERSION: u32 = 2;
 
 /// Where the nominal joint targets come from.
 pub enum Pattern {
@@ -267,7 +271,7 @@ impl Env for Humanoid {
 
     fn scene(&self) -> Option<super::Scene> {
         let r = &self.robot;
-        let at = |b: usize| r.world.bodies[r.bodies[b]].translation();
+        let at = |b: usize| r.body_pose(b).translation;
         let mut segments: Vec<[Vector; 2]> = robot::JOINTS
             .iter()
             .map(|j| [at(j.parent), at(j.child)])
@@ -281,11 +285,9 @@ impl Env for Humanoid {
             segments.push([at(foot), (c[0] + c[1]) * 0.5]);
         }
         for arm in [6, 10] {
-            let pose = r.world.bodies[r.bodies[arm]].position();
-            segments.push([at(arm), pose * Vector::new(0.11, 0.0, 0.0)]);
+            segments.push([at(arm), r.body_pose(arm) * Vector::new(0.11, 0.0, 0.0)]);
         }
-        let head = r.world.bodies[r.bodies[robot::HEAD]].position();
-        segments.push([at(robot::HEAD), head * Vector::new(0.0, 0.0, 0.12)]);
+        segments.push([at(robot::HEAD), r.body_pose(robot::HEAD) * Vector::new(0.0, 0.0, 0.12)]);
         let ball = self
             .pusher
             .as_ref()

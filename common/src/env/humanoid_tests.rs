@@ -127,11 +127,12 @@ fn joint_limits_hold_and_steps_do_not_overshoot() {
             assert!(*a >= j.min_deg.to_radians() - tol && *a <= j.max_deg.to_radians() + tol, "{} at {a} rad", j.name);
         }
     }
-    // A +1 rad step on the left shoulder roll (0.15 → 1.15 rad, range max 1.326 rad).
+    // A +0.5 rad step on the left shoulder pitch (1.5 → 2.0 rad, range max 2.086 rad), the arm
+    // joint every arm model simulates.
     e.reset(Seed(4));
-    let k = joint_index("l_shoulder_roll");
+    let k = joint_index("l_shoulder_pitch");
     let mut goal = robot::standing_pose();
-    goal[k] += 1.0;
+    goal[k] += 0.5;
     e.pose = goal;
     let mut peak = f32::MIN;
     for _ in 0..100 {
@@ -385,5 +386,39 @@ fn paper_task_presets() {
             // Seven terms in (0, 1]: a walking robot earns most but not all of them.
             RewardKind::Physics => assert!(per_step > 4.0 && per_step < 7.0, "{task}: {per_step} per step"),
         }
+    }
+}
+
+/// Every arm and head model keeps the robot's whole mass, stands, and reads its frozen joints
+/// at their reset angles; the reduced models have fewer multibody DOFs.
+#[test]
+fn reduced_models_keep_the_mass_and_freeze_what_they_weld() {
+    use crate::config::{ArmModel, HeadModel};
+    let total: f32 = BODIES.iter().map(|b| b.mass).sum();
+    for (arms, head, frozen) in [
+        (ArmModel::Full, HeadModel::Jointed, 0),
+        (ArmModel::Swing, HeadModel::Rigid, 8),
+        (ArmModel::Rigid, HeadModel::Rigid, 10),
+    ] {
+        let mut cfg = EnvConfig::default();
+        cfg.nao.arms = arms;
+        cfg.nao.head = head;
+        let mut e = Humanoid::stand(&cfg);
+        e.reset(Seed(2));
+        let before = e.robot.joint_angles();
+        for _ in 0..100 {
+            assert_eq!(e.step(&[0.0; 4]).end, None, "{arms:?}/{head:?} fell");
+        }
+        let after = e.robot.joint_angles();
+        let welded: Vec<usize> =
+            (0..JOINTS.len()).filter(|&k| matches!(e.robot.joints[k], super::nao::JointRef::Frozen(_))).collect();
+        assert_eq!(welded.len(), frozen, "{arms:?}/{head:?}");
+        for k in welded {
+            assert_eq!(before[k], after[k], "{} moved while frozen", JOINTS[k].name);
+        }
+        let mut handles = e.robot.bodies.to_vec();
+        handles.dedup();
+        let sim_mass: f32 = handles.iter().map(|h| e.robot.world.bodies[*h].mass()).sum();
+        assert!((sim_mass - total).abs() < 1e-4, "{arms:?}/{head:?}: {sim_mass} kg of {total}");
     }
 }

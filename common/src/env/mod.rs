@@ -8,6 +8,7 @@
 pub mod actions;
 pub mod cartpole;
 pub mod humanoid;
+pub mod momentum;
 pub mod nao;
 pub mod pusher;
 pub mod reward;
@@ -90,14 +91,14 @@ mod tests {
     #[test]
     fn preset_spec_hashes_are_pinned() {
         let want: [(Task, u64); 8] = [
-            (Task::Cartpole, 0x22b0e25c75b99b86),
-            (Task::Stand, 0x54b4006ac3e07851),
-            (Task::Walk, 0xb662c0893ca2a3fa),
-            (Task::Jpl, 0xf01c9fc4e28eda93),
-            (Task::Wsc, 0x8b1758dc1a2248ae),
-            (Task::Ranp, 0x4df86a7dea3664cc),
-            (Task::Ras, 0x84d977825305abef),
-            (Task::Rau, 0x594e1b3c08f5ee1d),
+            (Task::Cartpole, 0x77d8f5d204838384),
+            (Task::Stand, 0x6c4eeff306011ae8),
+            (Task::Walk, 0x48c8fc4fa03be54d),
+            (Task::Jpl, 0xa22b469af3501606),
+            (Task::Wsc, 0xe4f1958c21671801),
+            (Task::Ranp, 0x003125022a0dd0b7),
+            (Task::Ras, 0x18b515febf82928e),
+            (Task::Rau, 0x33d98bc100cb91d0),
         ];
         let got: Vec<(Task, u64)> =
             want.iter().map(|&(t, _)| (t, spec_for(t, &Config::preset(t).env).hash())).collect();

@@ -1,11 +1,15 @@
-//! The robot of [`crate::robot`] in a rapier3d world: one dynamic body per table body,
-//! reduced-coordinate multibody joints rooted at a free torso (arms and head optionally impulse
-//! joints), PD motors, collision groups, and the ground.
+//! The robot of [`crate::robot`] in a rapier3d world: reduced-coordinate multibody joints rooted
+//! at a free torso, PD motors (constraints or implicit springs), collision groups, the ground.
+//!
+//! Every table joint is either a multibody DOF or frozen at its reset angle
+//! (`NaoConfig::arms`, `NaoConfig::head`): the child body of a frozen joint is welded into its
+//! parent's simulated body — its mass properties and collider move there — so the multibody has
+//! fewer links and DOFs. Frozen joints' descendants are frozen too.
 
-use crate::config::{JointKind, NaoConfig};
+use crate::config::{ArmModel, HeadModel, MotorKind, NaoConfig};
 use crate::robot::{
     BODIES, Class, FOOT_HEIGHT, JOINTS, JointVec, L_FOOT, N_BODIES, N_JOINTS, R_FOOT, SOLE_CENTRE_X, SOLE_HALF, TORSO,
-    axis_vec, v3,
+    axis_vec, joint_index, v3,
 };
 use rapier3d::prelude::*;
 
@@ -45,19 +49,46 @@ fn box_inertia(mass: f32, h: [f32; 3]) -> Vector {
     Vector::new(i(h[1], h[2]), i(h[0], h[2]), i(h[0], h[1]))
 }
 
-/// A joint is either a DOF of the legs' multibody or an impulse joint (arms and head, when
-/// `NaoConfig::arm_joints` says so).
+/// How a table joint is simulated.
 #[derive(Clone, Copy, Debug)]
 pub enum JointRef {
     /// The handle and the joint's DOF index in the multibody's generalised coordinates.
     Multibody(MultibodyJointHandle, usize),
-    Impulse(ImpulseJointHandle),
+    /// Not simulated: welded at this angle (rad).
+    Frozen(f32),
+}
+
+/// The joints `cfg` freezes.
+fn frozen_joints(cfg: &NaoConfig) -> [bool; N_JOINTS] {
+    let mut frozen = [false; N_JOINTS];
+    let mut freeze = |name: &str| frozen[joint_index(name)] = true;
+    if cfg.head == HeadModel::Rigid {
+        freeze("head_yaw");
+        freeze("head_pitch");
+    }
+    for side in ["l", "r"] {
+        let joints: &[&str] = match cfg.arms {
+            ArmModel::Full => &[],
+            ArmModel::Swing => &["shoulder_roll", "elbow_yaw", "elbow_roll"],
+            ArmModel::Rigid => &["shoulder_pitch", "shoulder_roll", "elbow_yaw", "elbow_roll"],
+        };
+        for j in joints {
+            freeze(&format!("{side}_{j}"));
+        }
+    }
+    frozen
 }
 
 /// The robot in a physics world.
 pub struct Nao {
     pub world: PhysicsWorld,
+    /// Per table body, the simulated body it belongs to (itself unless welded into an ancestor).
+    /// The torso and the leg links are always their own.
     pub bodies: [RigidBodyHandle; N_BODIES],
+    /// Per table body, its pose in the frame of the simulated body it belongs to.
+    rel: [Pose; N_BODIES],
+    /// Every simulated body once.
+    sim_bodies: Vec<RigidBodyHandle>,
     pub colliders: Vec<(usize, ColliderHandle)>,
     pub joints: [JointRef; N_JOINTS],
     /// Any multibody joint of the robot (they all belong to one multibody rooted at the torso).
@@ -69,6 +100,7 @@ pub struct Nao {
     targets: JointVec,
     /// (stiffness N·m/rad, damping N·m·s/rad) per joint.
     gains: [(f32, f32); N_JOINTS],
+    motor: MotorKind,
 }
 
 impl Nao {
@@ -79,13 +111,11 @@ impl Nao {
         world.gravity = Vector::new(0.0, 0.0, -9.81);
         world.integration_parameters.dt = cfg.physics_dt;
         world.integration_parameters.num_solver_iterations = cfg.solver_iterations;
+        world.integration_parameters.num_internal_pgs_iterations = cfg.pgs_iterations.max(1);
         // rapier solves friction only in the unbiased pass by default; with a multibody standing
         // on two soles that lets the feet creep (the robot turned 0.12 rad/s and slid 24 cm per
         // 20 s at rest). Solving friction in the bias pass too holds them (2.5 mm per 20 s).
         world.integration_parameters.friction_in_bias_pass = true;
-        // Warm-start impulse joints (the arms and head, when they are impulse joints): they
-        // converge within the solver's few iterations instead of sagging past their limits.
-        world.integration_parameters.warmstart_joints = true;
         let ground_body = world.insert_body(RigidBodyBuilder::fixed());
         let ground = world.insert_collider(
             // A 100 m box (not a half-space: parry's half-space contacts let a standing foot creep
@@ -97,20 +127,46 @@ impl Nao {
                 .collision_groups(ground_groups()),
             Some(ground_body),
         );
-        // Body origins in the zero pose: accumulate joint anchors down the tree.
+        let clamped: JointVec =
+            std::array::from_fn(|k| pose[k].clamp(JOINTS[k].min_deg.to_radians(), JOINTS[k].max_deg.to_radians()));
+        // Which simulated body each table body belongs to, and where it sits in it.
+        let frozen = frozen_joints(cfg);
+        let mut sim_of: [usize; N_BODIES] = std::array::from_fn(|b| b);
+        let mut rel = [Pose::IDENTITY; N_BODIES];
+        for (k, j) in JOINTS.iter().enumerate() {
+            if frozen[k] {
+                sim_of[j.child] = sim_of[j.parent];
+                rel[j.child] = rel[j.parent]
+                    * Pose::from_parts(v3(j.anchor), Rotation::from_axis_angle(axis_vec(j.axis), clamped[k]));
+            } else {
+                assert_eq!(sim_of[j.parent], j.parent, "{}: a simulated joint below a frozen one", j.name);
+            }
+        }
+        // Simulated body origins in the zero pose: accumulate joint anchors down the tree.
         let mut origin = [Vector::ZERO; N_BODIES];
         origin[TORSO] = Vector::new(0.0, 0.0, 0.5);
         for j in &JOINTS {
             origin[j.child] = origin[j.parent] + v3(j.anchor);
         }
         let mut bodies = [RigidBodyHandle::invalid(); N_BODIES];
-        let mut colliders = Vec::new();
+        let mut sim_bodies = Vec::new();
         for (i, b) in BODIES.iter().enumerate() {
-            let mp = MassProperties::new(v3(b.com), b.mass, box_inertia(b.mass, b.half));
+            if sim_of[i] != i {
+                continue;
+            }
+            let mut mp = MassProperties::new(v3(b.com), b.mass, box_inertia(b.mass, b.half));
+            for (w, wb) in BODIES.iter().enumerate().filter(|&(w, _)| w != i && sim_of[w] == i) {
+                mp += MassProperties::new(v3(wb.com), wb.mass, box_inertia(wb.mass, wb.half)).transform_by(&rel[w]);
+            }
             let h = world.insert_body(
                 RigidBodyBuilder::dynamic().translation(origin[i]).additional_mass_properties(mp).can_sleep(false),
             );
             bodies[i] = h;
+            sim_bodies.push(h);
+        }
+        let mut colliders = Vec::new();
+        for (i, b) in BODIES.iter().enumerate() {
+            bodies[i] = bodies[sim_of[i]];
             if let Some((c, half)) = b.collider {
                 // The torso is a vertical capsule reaching down to the CoM's height, so a ball
                 // aimed at the CoM meets a surface whose normal lies along its flight and the push
@@ -120,14 +176,19 @@ impl Nao {
                 } else {
                     ColliderBuilder::cuboid(half[0], half[1], half[2])
                 };
+                let placed = if sim_of[i] == i {
+                    shape.translation(v3(c))
+                } else {
+                    shape.position(rel[i] * Pose::from_translation(v3(c)))
+                };
                 let ch = world.insert_collider(
-                    shape.translation(v3(c)).density(0.0).friction(cfg.friction).collision_groups(groups(b.class)),
-                    Some(h),
+                    placed.density(0.0).friction(cfg.friction).collision_groups(groups(b.class)),
+                    Some(bodies[i]),
                 );
                 colliders.push((i, ch));
             }
         }
-        let mut joints = [JointRef::Impulse(ImpulseJointHandle::invalid()); N_JOINTS];
+        let mut joints = [JointRef::Frozen(0.0); N_JOINTS];
         let mut multibody = MultibodyJointHandle::invalid();
         let mut next_dof = 6; // after the free root's 6 DOFs
         let mut gains = [(0.0, 0.0); N_JOINTS];
@@ -138,52 +199,71 @@ impl Nao {
                 (cfg.arm_stiffness, cfg.arm_damping, cfg.arm_torque_limit)
             };
             gains[k] = (stiff, damp);
-            let target = pose[k].clamp(j.min_deg.to_radians(), j.max_deg.to_radians());
-            let jb = RevoluteJointBuilder::new(axis_vec(j.axis))
+            if frozen[k] {
+                joints[k] = JointRef::Frozen(clamped[k]);
+                continue;
+            }
+            let mut jb = RevoluteJointBuilder::new(axis_vec(j.axis))
                 .local_anchor1(v3(j.anchor))
                 .local_anchor2(Vector::ZERO)
-                .limits([j.min_deg.to_radians(), j.max_deg.to_radians()])
-                .motor_model(MotorModel::ForceBased)
-                .motor_position(target, stiff, damp)
-                .motor_max_force(torque);
-            joints[k] = if j.leg || cfg.arm_joints == JointKind::Multibody {
-                multibody = world
-                    .insert_multibody_joint(bodies[j.parent], bodies[j.child], jb)
-                    .expect("the robot's joints form a tree");
-                next_dof += 1;
-                JointRef::Multibody(multibody, next_dof - 1)
-            } else {
-                JointRef::Impulse(world.insert_impulse_joint(bodies[j.parent], bodies[j.child], jb))
-            };
+                .limits([j.min_deg.to_radians(), j.max_deg.to_radians()]);
+            if cfg.motor == MotorKind::Constraint {
+                jb = jb
+                    .motor_model(MotorModel::ForceBased)
+                    .motor_position(clamped[k], stiff, damp)
+                    .motor_max_force(torque);
+            }
+            multibody = world
+                .insert_multibody_joint(bodies[j.parent], bodies[j.child], jb)
+                .expect("the robot's joints form a tree");
+            joints[k] = JointRef::Multibody(multibody, next_dof);
+            next_dof += 1;
         }
         let mass = BODIES.iter().map(|b| b.mass).sum();
-        let mut nao =
-            Nao { world, bodies, colliders, joints, multibody, ground, mass, targets: [0.0; N_JOINTS], gains };
-        nao.set_pose(pose);
+        let mut nao = Nao {
+            world,
+            bodies,
+            rel,
+            sim_bodies,
+            colliders,
+            joints,
+            multibody,
+            ground,
+            mass,
+            targets: [0.0; N_JOINTS],
+            gains,
+            motor: cfg.motor,
+        };
+        nao.set_pose(&clamped, cfg.armature);
         nao
     }
 
-    /// Puts every joint at `pose` (clamped), at rest, with the lowest sole 1 mm above ground.
-    fn set_pose(&mut self, pose: &JointVec) {
-        let mut clamped = [0.0f32; N_JOINTS];
-        for (k, j) in JOINTS.iter().enumerate() {
-            clamped[k] = pose[k].clamp(j.min_deg.to_radians(), j.max_deg.to_radians());
-        }
-        self.targets = clamped;
+    /// Puts every joint at `pose` (in range), at rest, with the lowest sole 1 mm above ground;
+    /// sets the DOFs' damping and armature.
+    fn set_pose(&mut self, pose: &JointVec, armature: f32) {
+        self.targets = *pose;
         {
             let PhysicsWorld { multibody_joints, bodies, .. } = &mut self.world;
             let mb = multibody_joints.get_mut(self.multibody).expect("the robot's multibody exists").0;
             mb.forward_kinematics(bodies, true);
-            // rapier's default 0.1 N·m·s/rad per angular DOF is replaced by the motors' damping.
+            // rapier's default 0.1 N·m·s/rad per angular DOF is replaced by the motors' damping
+            // (in the motor constraint, or here as the implicit motor's damping).
             mb.damping_mut().fill(0.0);
             let mut disp = vec![0.0f32; mb.ndofs()];
             for (k, j) in self.joints.iter().enumerate() {
                 if let JointRef::Multibody(_, dof) = j {
-                    disp[*dof] = clamped[k];
+                    disp[*dof] = pose[k];
+                    mb.armature_mut()[*dof] = armature;
+                    if self.motor == MotorKind::Implicit {
+                        mb.damping_mut()[*dof] = self.gains[k].1;
+                    }
                 }
             }
             mb.apply_displacements(&disp);
             mb.forward_kinematics(bodies, false);
+        }
+        if self.motor == MotorKind::Implicit {
+            self.apply_targets();
         }
         self.sync_bodies();
         let lowest = [L_FOOT, R_FOOT]
@@ -204,19 +284,6 @@ impl Nao {
     fn sync_bodies(&mut self) {
         let (mb, _) = self.world.multibody_joints.get(self.multibody).expect("multibody");
         mb.update_rigid_bodies(&mut self.world.bodies, false);
-        // Impulse-jointed bodies are placed by forward kinematics from their parents (parents
-        // come first in `JOINTS`), at rest.
-        for (k, j) in JOINTS.iter().enumerate() {
-            if matches!(self.joints[k], JointRef::Impulse(_)) {
-                let parent = *self.world.bodies[self.bodies[j.parent]].position();
-                let local =
-                    Pose::from_parts(v3(j.anchor), Rotation::from_axis_angle(axis_vec(j.axis), self.targets[k]));
-                let rb = &mut self.world.bodies[self.bodies[j.child]];
-                rb.set_position(parent * local, true);
-                rb.set_linvel(Vector::ZERO, true);
-                rb.set_angvel(Vector::ZERO, true);
-            }
-        }
         // Colliders follow their bodies at the next step; queries before it need them placed.
         for (_, ch) in &self.colliders {
             let parent = self.world.colliders[*ch].parent().expect("robot colliders have bodies");
@@ -228,6 +295,12 @@ impl Nao {
         }
     }
 
+    /// A table body's world pose (a welded body's is its simulated body's pose times its place
+    /// in it).
+    pub fn body_pose(&self, b: usize) -> Pose {
+        *self.world.bodies[self.bodies[b]].position() * self.rel[b]
+    }
+
     /// World positions of the four corners of a foot's sole.
     pub fn sole_points(&self, foot: usize) -> [Vector; 4] {
         let pose = self.world.bodies[self.bodies[foot]].position();
@@ -236,7 +309,7 @@ impl Nao {
             .map(|(x, y)| pose * Vector::new(SOLE_CENTRE_X + x, y, -FOOT_HEIGHT))
     }
 
-    /// Joint angles (rad) in [`JOINTS`] order.
+    /// Joint angles (rad) in [`JOINTS`] order; a frozen joint reads its welded angle.
     pub fn joint_angles(&self) -> JointVec {
         let mut out = [0.0; N_JOINTS];
         for (k, j) in self.joints.iter().enumerate() {
@@ -246,23 +319,14 @@ impl Nao {
                     // A revolute joint's free axis is its local x: coordinate 3 (after the linear ones).
                     mb.link(link).expect("link exists").joint().coords()[3]
                 }
-                JointRef::Impulse(_) => {
-                    let def = &JOINTS[k];
-                    let q1 = self.world.bodies[self.bodies[def.parent]].rotation();
-                    let q2 = self.world.bodies[self.bodies[def.child]].rotation();
-                    let rel = q1.inverse() * *q2;
-                    let a = axis_vec(def.axis);
-                    let s = rel.x * a.x + rel.y * a.y + rel.z * a.z;
-                    let angle = 2.0 * s.atan2(rel.w);
-                    (angle + std::f32::consts::PI).rem_euclid(std::f32::consts::TAU) - std::f32::consts::PI
-                }
+                JointRef::Frozen(angle) => *angle,
             };
         }
         out
     }
 
     /// Commands joint targets (rad): clamped to range and rate-limited to `max_speed` (rad/s)
-    /// over `dt` seconds, then handed to the motors.
+    /// over `dt` seconds, then handed to the motors (frozen joints ignore them).
     pub fn command(&mut self, goal: &JointVec, max_speed: f32, dt: f32) {
         let step = max_speed * dt;
         for (k, j) in JOINTS.iter().enumerate() {
@@ -270,17 +334,24 @@ impl Nao {
             let g = g.clamp(j.min_deg.to_radians(), j.max_deg.to_radians());
             self.targets[k] += (g - self.targets[k]).clamp(-step, step);
         }
-        let targets = self.targets;
+        self.apply_targets();
+    }
+
+    /// Hands the current targets to the motors: the motor constraint's target, or the implicit
+    /// spring's rest angle.
+    fn apply_targets(&mut self) {
         for (k, j) in self.joints.iter().enumerate() {
+            let JointRef::Multibody(h, _) = j else { continue };
             let (stiff, damp) = self.gains[k];
-            let data = match j {
-                JointRef::Multibody(h, _) => {
-                    let (mb, link) = self.world.multibody_joints.get_mut(*h).expect("joint exists");
-                    &mut mb.link_mut(link).expect("link exists").joint.data
+            let (mb, link) = self.world.multibody_joints.get_mut(*h).expect("joint exists");
+            let joint = &mut mb.link_mut(link).expect("link exists").joint;
+            match self.motor {
+                MotorKind::Constraint => {
+                    joint.data.set_motor_position(JointAxis::AngX, self.targets[k], stiff, damp);
                 }
-                JointRef::Impulse(h) => &mut self.world.impulse_joints.get_mut(*h, false).expect("joint exists").data,
-            };
-            data.set_motor_position(JointAxis::AngX, targets[k], stiff, damp);
+                // Spatial axis 3 is the revolute joint's free angular axis (its local x).
+                MotorKind::Implicit => joint.set_spring(3, stiff, self.targets[k]),
+            }
         }
     }
 
@@ -303,11 +374,19 @@ impl Nao {
 
     /// Centre of mass of the whole robot, world frame.
     pub fn com(&self) -> Vector {
-        let mut acc = Vector::ZERO;
-        for h in &self.bodies {
+        self.momentum_and_com().1
+    }
+
+    /// Total linear momentum (kg·m/s) and centre of mass (world, from the bodies' current poses,
+    /// so it is right before the first step too) of the robot.
+    pub fn momentum_and_com(&self) -> (Vector, Vector) {
+        let (mut p, mut acc) = (Vector::ZERO, Vector::ZERO);
+        for h in &self.sim_bodies {
             let rb = &self.world.bodies[*h];
-            acc += rb.center_of_mass() * rb.mass();
+            let mp = &rb.mass_properties().local_mprops;
+            acc += (rb.position() * mp.local_com) * mp.mass();
+            p += rb.linvel() * mp.mass();
         }
-        acc / self.mass
+        (p, acc / self.mass)
     }
 }

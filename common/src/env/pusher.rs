@@ -70,6 +70,9 @@ impl Pusher {
                 .density(0.0)
                 .mass(cfg.ball_mass)
                 .restitution(cfg.restitution)
+                // The documented restitution is the one that acts: rapier's default rule would
+                // average it with the robot's 0.
+                .restitution_combine_rule(CoefficientCombineRule::Max)
                 .friction(0.0)
                 .collision_groups(InteractionGroups::new(super::nao::G_BALL, robot_groups, InteractionTestMode::And))
                 .enabled(false),

@@ -34,7 +34,7 @@ pub enum WalkReport {
 pub struct WalkDiagArgs {
     pub report: WalkReport,
     /// Walking commands `vx,vy,omega` (m/s, m/s, rad/s); repeat the flag for several.
-    #[arg(long = "cmd", value_parser = parse_command)]
+    #[arg(long = "cmd", value_parser = parse_command, allow_hyphen_values = true)]
     pub commands: Vec<WalkCommand>,
     /// Control steps per command.
     #[arg(long, default_value_t = 1500)]

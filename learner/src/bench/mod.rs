@@ -1,6 +1,8 @@
 //! The benchmarks of `pushback bench …`: each prints its figures (single thread unless
 //! stated; release builds).
 
+pub mod env;
+
 use crate::ppo::{Ppo, Rollout};
 use crate::server::{ResumePolicy, spawn_grpc};
 use crate::session::{self, train};
@@ -9,7 +11,7 @@ use anyhow::{Context, bail};
 use prost::Message;
 use pushback_common::config::MAX_MESSAGE_BYTES;
 use pushback_common::config::{Config, Mode, PpoConfig};
-use pushback_common::env::{Env, make_env, spec_for};
+use pushback_common::env::{make_env, spec_for};
 use pushback_common::ids::{ActorId, PolicyVersion, Seed};
 use pushback_common::policy::{InferencePolicy, ObsNormalizer, PolicyParams, PolicySnapshot, PolicySpec};
 use pushback_common::proto::{self, trainer_client::TrainerClient};
@@ -18,11 +20,15 @@ use pushback_common::trajectory::{Batch, BatchShape};
 use rand::{Rng, SeedableRng};
 use std::time::{Duration, Instant};
 
-pub fn bench_ppo() -> anyhow::Result<()> {
-    let spec = PolicySpec { obs_dim: 39, act_dim: 10, hidden: 64 };
-    let n = 4096;
-    let epochs = 4;
-    let cfg = PpoConfig { num_minibatches: (n / 256) as u32, update_epochs: epochs, ..PpoConfig::default() };
+/// PPO updates of the `ras` preset's shape (64 units, obs 39, act 10, a 4096-step batch of
+/// 2 actors × 4 envs × 512 steps, minibatch 256, 10 epochs) on this process's rayon threads:
+/// the median samples·epoch/s and the fresh env steps/s one learner can train on (÷ epochs).
+pub fn bench_ppo() -> anyhow::Result<f64> {
+    let preset = Config::preset(Task::Ras);
+    let spec = PolicySpec { obs_dim: 39, act_dim: 10, hidden: preset.ppo.hidden as usize };
+    let n = (preset.ppo.n_steps * preset.actors * preset.envs_per_actor) as usize;
+    let epochs = preset.ppo.update_epochs;
+    let cfg = PpoConfig { update_epochs: epochs, ..preset.ppo.clone() };
     let mut ppo = Ppo::new(spec, cfg, 1)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
     let mut draw = |k: usize| -> Vec<f32> { (0..k).map(|_| rng.random_range(-1.0..1.0)).collect() };
@@ -38,16 +44,20 @@ pub fn bench_ppo() -> anyhow::Result<()> {
     let mut rates = Vec::new();
     for rep in 0..5 {
         let t = Instant::now();
-        ppo.update(&rollout, 3e-4, rep + 1)?;
-        rates.push((n * epochs as usize) as f64 / t.elapsed().as_secs_f64());
+        let stats = ppo.update(&rollout, 3e-4, rep + 1)?;
+        rates.push((n * stats.epochs as usize) as f64 / t.elapsed().as_secs_f64());
     }
     rates.sort_by(f64::total_cmp);
     println!(
-        "bench ppo: 64-unit net, obs 39, act 10, batch {n}, minibatch 256, {epochs} epochs, RAYON_NUM_THREADS={}",
-        std::env::var("RAYON_NUM_THREADS").unwrap_or_default()
+        "bench ppo: ras preset shape (64 units, batch {n}, minibatch {}, {epochs} epochs), RAYON_NUM_THREADS={}: samples·epoch/s median {:.0} (min {:.0}, max {:.0}, 5 updates) = {:.0} fresh env steps/s",
+        n / preset.ppo.num_minibatches as usize,
+        std::env::var("RAYON_NUM_THREADS").unwrap_or_default(),
+        rates[2],
+        rates[0],
+        rates[4],
+        rates[2] / f64::from(epochs)
     );
-    println!("  samples·epoch/s: median {:.0}, min {:.0}, max {:.0} (5 updates)", rates[2], rates[0], rates[4]);
-    Ok(())
+    Ok(rates[2] / f64::from(epochs))
 }
 
 pub fn bench_inference() -> anyhow::Result<()> {
@@ -232,143 +242,6 @@ pub async fn bench_e2e(task: Task, steps: u64) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Standing still with zero actions for `steps` control steps at physics step `dt`:
-/// (control steps/s, max torso tilt in degrees, fell).
-fn stand_probe(dt: f32, iterations: usize, arms: pushback_common::config::JointKind, steps: usize) -> (f64, f64, bool) {
-    let mut cfg = Config::preset(Task::Stand);
-    cfg.env.nao.physics_dt = dt;
-    cfg.env.nao.solver_iterations = iterations;
-    cfg.env.nao.arm_joints = arms;
-    let mut env = pushback_common::env::humanoid::Humanoid::stand(&cfg.env);
-    env.reset(Seed(1));
-    let mut max_tilt = 0.0f64;
-    let t = Instant::now();
-    let mut fell = false;
-    for _ in 0..steps {
-        let out = env.step(&[0.0; 4]);
-        max_tilt = max_tilt.max(f64::from(env.tilt().to_degrees()));
-        if out.end.is_some() {
-            fell = out.end != Some(pushback_common::env::EpisodeEnd::Truncated);
-            break;
-        }
-    }
-    (steps as f64 / t.elapsed().as_secs_f64(), max_tilt, fell)
-}
-
-pub fn bench_env(task: Task) -> anyhow::Result<()> {
-    if task == Task::Stand {
-        use pushback_common::config::JointKind;
-        println!("bench env: stand, zero action, 1000 control steps per setting:");
-        // rapier's solver iterations are substeps: each recomputes the multibody mass matrix.
-        for arms in [JointKind::Multibody, JointKind::Impulse] {
-            for iterations in [4usize, 3, 2, 1] {
-                for dt in [0.002f32, 0.005, 0.01, 0.02] {
-                    let (sps, tilt, fell) = stand_probe(dt, iterations, arms, 1000);
-                    println!(
-                        "  arms/head {arms:?}, {iterations} solver iterations, physics step {:>4.1} ms: {sps:.0} control steps/s, max tilt {tilt:.2}°{}",
-                        dt * 1000.0,
-                        if fell { ", FELL" } else { "" }
-                    );
-                }
-            }
-        }
-    }
-    if task == Task::Walk {
-        bench_walk();
-    }
-    let cfg = Config::preset(task);
-    let mut env = make_env(task, &cfg.env);
-    let act_dim = env.spec().act_dim();
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
-    let mut action = vec![0.0f32; act_dim];
-    let mut obs = vec![0.0f32; env.spec().obs_dim()];
-    let steps = if task == Task::Cartpole { 200_000 } else { 20_000 };
-    let mut episodes = 0u64;
-    env.reset(Seed(0));
-    let t = Instant::now();
-    for _ in 0..steps {
-        for x in &mut action {
-            *x = rng.random_range(-1.0..=1.0);
-        }
-        let out = env.step(&action);
-        env.observe(&mut obs);
-        if out.end.is_some() {
-            episodes += 1;
-            env.reset(Seed(episodes));
-        }
-    }
-    let secs = t.elapsed().as_secs_f64();
-    println!("bench env: task {task}, one env, one thread, random actions, {steps} control steps ({episodes} resets)");
-    println!("  {:.0} control steps/s ({:.2} µs/step)", steps as f64 / secs, secs * 1e6 / steps as f64);
-    let n = 32;
-    let before = resident_bytes();
-    let mut envs: Vec<Box<dyn Env>> = (0..n).map(|_| make_env(task, &cfg.env)).collect();
-    for e in envs.iter_mut() {
-        e.step(&action);
-    }
-    let after = resident_bytes();
-    match (before, after) {
-        (Some(b), Some(a)) => println!(
-            "  memory: {:.1} KiB resident per env ({n} envs built and stepped)",
-            a.saturating_sub(b) as f64 / 1024.0 / n as f64
-        ),
-        _ => println!("  memory: /proc/self/statm unavailable"),
-    }
-    drop(envs);
-    Ok(())
-}
-
-/// Zero actions for `steps` control steps (reset after a fall): (control steps/s, falls).
-fn zero_action_rate(task: Task, env_cfg: &pushback_common::config::EnvConfig, steps: u64) -> (f64, u64) {
-    let mut env = make_env(task, env_cfg);
-    let act = vec![0.0f32; env.spec().act_dim()];
-    let mut obs = vec![0.0f32; env.spec().obs_dim()];
-    env.reset(Seed(1));
-    let mut falls = 0;
-    let t = Instant::now();
-    for _ in 0..steps {
-        let out = env.step(&act);
-        env.observe(&mut obs);
-        if out.end.is_some() {
-            falls += 1;
-            env.reset(Seed(falls + 1));
-        }
-    }
-    (steps as f64 / t.elapsed().as_secs_f64(), falls)
-}
-
-/// The walking engine with the pusher against the standing robot, in one run, and the engine's
-/// own cost.
-fn bench_walk() {
-    use pushback_common::walk::{Imu, WalkEngine};
-    let steps = 20_000;
-    let stand = Config::preset(Task::Stand);
-    let (stand_sps, _) = zero_action_rate(Task::Stand, &stand.env, steps);
-    let mut walk = Config::preset(Task::Walk);
-    walk.env.walk.push.enabled = true;
-    walk.env.walk.push.direction = pushback_common::config::PushDirection::Uniform;
-    let (walk_sps, falls) = zero_action_rate(Task::Walk, &walk.env, steps);
-    println!("bench env: walk, zero action (the walking engine alone), pushes on (uniform α, default strength):");
-    println!("  stand, zero action: {stand_sps:.0} control steps/s");
-    println!(
-        "  walk + pusher:      {walk_sps:.0} control steps/s ({:.1}% of stand; {falls} falls and resets in {steps} steps)",
-        100.0 * walk_sps / stand_sps
-    );
-    let mut engine = WalkEngine::new(&walk.env.walk.engine, walk.env.nao.control_dt, walk.env.nao.leg_stiffness);
-    engine.set_command(walk.env.walk.command);
-    let n = 200_000;
-    let t = Instant::now();
-    let mut acc = 0.0f32;
-    for _ in 0..n {
-        acc += engine.step(&Imu::default())[12];
-    }
-    let us = t.elapsed().as_secs_f64() * 1e6 / n as f64;
-    println!(
-        "  the engine alone: {us:.2} µs per control step ({:.1}% of a walk step; checksum {acc:.1})",
-        100.0 * us * walk_sps / 1e6
-    );
-}
-
 /// `pushback eval`'s inner loop on one thread (multiply by the workers for a box's rate).
 pub fn bench_eval() {
     use pushback_common::eval::run_stream;
@@ -394,11 +267,4 @@ pub fn bench_eval() {
     let eps = run_stream(env.as_mut(), Seed(1), steps, &mut |o, a| policy.forward(o, a, &mut value));
     let sps = steps as f64 / t.elapsed().as_secs_f64();
     println!("  64-unit policy (ras, untrained weights, mean action): {sps:.0} steps/s ({} falls)", eps.terminated);
-}
-
-/// Resident set size of this process, bytes (Linux).
-fn resident_bytes() -> Option<u64> {
-    let statm = std::fs::read_to_string("/proc/self/statm").ok()?;
-    let pages: u64 = statm.split_whitespace().nth(1)?.parse().ok()?;
-    Some(pages * 4096)
 }
