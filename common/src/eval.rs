@@ -53,6 +53,16 @@ pub struct Episodes {
     pub steps: u64,
     /// Pushes delivered.
     pub hits: u64,
+    /// Impulse those pushes delivered, N·s.
+    #[serde(default)]
+    pub impulse: f64,
+    /// Forward distance walked, m.
+    #[serde(default)]
+    pub travelled: f64,
+    /// (steps, falls) of each stream, in stream order: the units the steps-per-fall interval
+    /// resamples.
+    #[serde(default)]
+    pub streams: Vec<(u64, u32)>,
 }
 
 impl Episodes {
@@ -64,6 +74,9 @@ impl Episodes {
         self.unfinished.extend_from_slice(&o.unfinished);
         self.steps += o.steps;
         self.hits += o.hits;
+        self.impulse += o.impulse;
+        self.travelled += o.travelled;
+        self.streams.extend_from_slice(&o.streams);
     }
 }
 
@@ -89,6 +102,8 @@ pub fn run_stream(env: &mut dyn Env, seed: Seed, budget: u64, act: &mut dyn FnMu
                 EpisodeEnd::NonFinite => out.non_finite += 1,
             }
             out.hits += env.hits().saturating_sub(hits_before) as u64;
+            out.impulse += f64::from(env.push_impulse_total());
+            out.travelled += f64::from(env.travelled());
             out.lengths.push(len);
             len = 0;
             episode += 1;
@@ -99,8 +114,62 @@ pub fn run_stream(env: &mut dyn Env, seed: Seed, budget: u64, act: &mut dyn FnMu
     if len > 0 {
         out.unfinished.push(len);
         out.hits += env.hits().saturating_sub(hits_before) as u64;
+        out.impulse += f64::from(env.push_impulse_total());
+        out.travelled += f64::from(env.travelled());
     }
+    out.streams.push((out.steps, out.terminated));
     out
+}
+
+/// Steps per fall (all steps ÷ falls) with a 95% bootstrap interval over independent streams:
+/// unlike the mean length of ended episodes it does not depend on how the budget is cut into
+/// streams, and long survivors count fully.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StepsPerFall {
+    pub steps: u64,
+    pub falls: u64,
+    /// Σ steps ÷ Σ falls (`None` without a fall).
+    pub value: Option<f64>,
+    /// The interval's ends; `high` is `None` (unbounded) when resamples without a fall reach
+    /// the 97.5th percentile.
+    pub low: f64,
+    pub high: Option<f64>,
+    /// Without a fall: a 95% lower bound, steps ÷ 3 (the rule of three: zero events in n
+    /// trials bound the rate below 3/n).
+    pub lower_bound: Option<f64>,
+}
+
+impl StepsPerFall {
+    /// The interval's lower end, or the lower bound when nothing fell.
+    pub fn floor(&self) -> f64 {
+        self.lower_bound.unwrap_or(self.low)
+    }
+}
+
+pub fn steps_per_fall(streams: &[(u64, u32)], resamples: usize, seed: u64) -> StepsPerFall {
+    let steps: u64 = streams.iter().map(|s| s.0).sum();
+    let falls: u64 = streams.iter().map(|s| u64::from(s.1)).sum();
+    if falls == 0 || streams.is_empty() {
+        let bound = steps as f64 / 3.0;
+        return StepsPerFall { steps, falls, value: None, low: bound, high: None, lower_bound: Some(bound) };
+    }
+    let n = streams.len();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut draws: Vec<f64> = (0..resamples.max(1))
+        .map(|_| {
+            let (mut s, mut f) = (0u64, 0u64);
+            for _ in 0..n {
+                let k = rng.random_range(0..n);
+                s += streams[k].0;
+                f += u64::from(streams[k].1);
+            }
+            if f == 0 { f64::INFINITY } else { s as f64 / f as f64 }
+        })
+        .collect();
+    draws.sort_by(f64::total_cmp);
+    let at = |q: f64| draws[((q * (draws.len() - 1) as f64).round() as usize).min(draws.len() - 1)];
+    let high = Some(at(0.975)).filter(|h| h.is_finite());
+    StepsPerFall { steps, falls, value: Some(steps as f64 / falls as f64), low: at(0.025), high, lower_bound: None }
 }
 
 /// A mean with its 95% percentile-bootstrap interval.
@@ -148,6 +217,21 @@ mod tests {
         }
         let rate = covered as f64 / trials as f64;
         assert!((0.93..=0.97).contains(&rate), "coverage {rate}");
+    }
+
+    #[test]
+    fn steps_per_fall_pools_streams_and_bounds_a_policy_that_never_falls() {
+        let streams = vec![(1000, 2), (1000, 3), (1000, 5)];
+        let s = steps_per_fall(&streams, 500, 1);
+        assert_eq!(s.value, Some(300.0));
+        assert!(s.low <= 300.0 && 300.0 <= s.high.unwrap(), "{s:?}");
+        let none = steps_per_fall(&[(5000, 0), (5000, 0)], 500, 1);
+        assert_eq!((none.value, none.lower_bound), (None, Some(10_000.0 / 3.0)));
+        assert_eq!(none.floor(), 10_000.0 / 3.0);
+        // One stream with all the falls: some resamples see none, so the interval is open above.
+        let rare = steps_per_fall(&[(1000, 1), (1000, 0), (1000, 0), (1000, 0)], 500, 1);
+        assert_eq!(rare.value, Some(4000.0));
+        assert_eq!(rare.high, None);
     }
 
     #[test]

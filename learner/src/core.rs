@@ -12,6 +12,10 @@ use std::collections::VecDeque;
 /// Episodes kept for the moving statistics (Baselines' `epinfobuf` holds 100).
 pub const EPISODE_WINDOW: usize = 100;
 
+/// Updates whose trained steps and falls make the steps-per-fall figure: long enough to see
+/// falls of a policy that rarely falls, short enough to follow learning.
+pub const FALL_WINDOW_UPDATES: usize = 10;
+
 /// What became of an ingested batch.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Ingest {
@@ -42,6 +46,17 @@ pub struct UpdateReport {
     pub lag_mean: f64,
     pub lag_max: f64,
     pub partial: bool,
+    /// Steps trained on and falls (terminated steps) among them over the last
+    /// [`FALL_WINDOW_UPDATES`] updates: steps ÷ falls, not capped by the training time limit.
+    pub window_steps: u64,
+    pub window_falls: u64,
+}
+
+impl UpdateReport {
+    /// Steps per fall over the window; with no fall, the window's steps (a lower bound).
+    pub fn steps_per_fall(&self) -> f64 {
+        self.window_steps as f64 / self.window_falls.max(1) as f64
+    }
 }
 
 /// Moving episode statistics over the last [`EPISODE_WINDOW`] episodes.
@@ -63,6 +78,8 @@ pub struct LearnerCore {
     pending: Vec<Batch>,
     window: VecDeque<EpisodeRecord>,
     total_episodes: u64,
+    /// (steps, falls) of the last [`FALL_WINDOW_UPDATES`] updates.
+    falls: VecDeque<(u64, u64)>,
 }
 
 impl LearnerCore {
@@ -81,6 +98,7 @@ impl LearnerCore {
             pending: Vec::new(),
             window: VecDeque::new(),
             total_episodes: 0,
+            falls: VecDeque::new(),
         }
     }
 
@@ -180,6 +198,11 @@ impl LearnerCore {
         let stats = self.ppo.update(&rollout, lr, Seed(self.cfg.seed).derive(self.iteration).0)?;
         self.ppo.update_obs_norm(&rollout.observations);
         let steps = rollout.len();
+        let falls = batches.iter().map(|b| b.terminated.iter().filter(|&&t| t).count() as u64).sum();
+        if self.falls.len() == FALL_WINDOW_UPDATES {
+            self.falls.pop_front();
+        }
+        self.falls.push_back((steps as u64, falls));
         self.timesteps += steps as u64;
         self.iteration += 1;
         self.version = self.version.next();
@@ -196,6 +219,8 @@ impl LearnerCore {
             lag_mean: lags.iter().sum::<f64>() / n,
             lag_max: lags.iter().copied().fold(0.0, f64::max),
             partial,
+            window_steps: self.falls.iter().map(|w| w.0).sum(),
+            window_falls: self.falls.iter().map(|w| w.1).sum(),
         })
     }
 

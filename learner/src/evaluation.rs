@@ -8,7 +8,7 @@ use anyhow::bail;
 use indicatif::{ProgressBar, ProgressStyle};
 use pushback_common::config::Config;
 use pushback_common::env::make_env;
-use pushback_common::eval::{Episodes, MeanCi, bootstrap_mean_ci, run_stream};
+use pushback_common::eval::{Episodes, MeanCi, StepsPerFall, bootstrap_mean_ci, run_stream, steps_per_fall};
 use pushback_common::ids::Seed;
 use pushback_common::policy::InferencePolicy;
 use pushback_common::task::{EvalTask, Task};
@@ -54,6 +54,8 @@ pub struct EvalOptions {
     pub resamples: usize,
     /// Show a progress bar on stderr.
     pub progress: bool,
+    /// Replaces the push speed of the policy's (or the baseline's) config, m/s.
+    pub push_speed: Option<f32>,
 }
 
 /// One task's result.
@@ -61,9 +63,18 @@ pub struct EvalOptions {
 pub struct TaskResult {
     pub task: EvalTask,
     pub label: String,
-    /// Mean timesteps per finished episode with its 95% CI (`None`: no episode ended).
+    /// Mean timesteps per finished episode with its 95% CI (`None`: no episode ended). Biased
+    /// low by the budget (long episodes are cut off); `steps_per_fall` is the estimator to use.
     pub mean_timesteps: Option<MeanCi>,
+    /// All steps ÷ falls with a 95% bootstrap interval over the streams, or a lower bound.
+    pub steps_per_fall: StepsPerFall,
     pub episodes: usize,
+    /// Mean impulse a push delivered, N·s (0 without pushes).
+    pub impulse_per_hit: f64,
+    /// Forward distance walked ÷ time, m/s, and the commanded speed: a policy that survives by
+    /// no longer walking shows here.
+    pub walking_speed: f64,
+    pub commanded_speed: f64,
     /// Every ended episode's length, the terminations by kind, the unfinished episodes (cut off
     /// by the budget, not counted as falls), steps and hits.
     #[serde(flatten)]
@@ -74,10 +85,31 @@ pub struct TaskResult {
 #[derive(Debug, Serialize, Deserialize)]
 pub struct EvalReport {
     pub policy: String,
+    /// Ball speed of every push, m/s.
+    pub push_speed: f64,
     pub seed: u64,
     pub steps_per_task: u64,
     pub streams: usize,
     pub results: Vec<TaskResult>,
+}
+
+/// `eval --push-speeds`: one report per ball speed.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct Robustness {
+    pub policy: String,
+    pub reports: Vec<EvalReport>,
+}
+
+/// "812.3 [640.2, 1033.0]", "812.3 [640.2, ∞)" or "≥ 33333 (no fall in 100000 steps)".
+pub fn steps_per_fall_cell(s: &StepsPerFall) -> String {
+    match (s.value, s.lower_bound) {
+        (Some(v), _) => match s.high {
+            Some(h) => format!("{v:.1} [{:.1}, {h:.1}]", s.low),
+            None => format!("{v:.1} [{:.1}, ∞)", s.low),
+        },
+        (None, Some(b)) => format!("≥ {b:.0} (no fall in {} steps)", s.steps),
+        (None, None) => "—".into(),
+    }
 }
 
 /// Runs every requested task; deterministic for a seed whatever the worker count.
@@ -95,7 +127,17 @@ pub fn evaluate(a: &EvalOptions) -> anyhow::Result<EvalReport> {
             (cfg, Some(RunPolicy::load(dir)?))
         }
     };
+    let mut cfg = cfg;
     let task_kind = cfg.task;
+    let humanoid = cfg
+        .env
+        .humanoid_mut(task_kind)
+        .filter(|h| h.walk)
+        .ok_or_else(|| anyhow::anyhow!("evaluation pushes a walking robot; task {task_kind} does not walk"))?;
+    if let Some(v) = a.push_speed {
+        humanoid.push.speed = v;
+    }
+    let humanoid = humanoid.clone();
     let workers =
         a.workers.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).max(1);
     let total = a.steps * a.tasks.len() as u64;
@@ -151,16 +193,28 @@ pub fn evaluate(a: &EvalOptions) -> anyhow::Result<EvalReport> {
             all.merge(&e);
         }
         let xs: Vec<f64> = all.lengths.iter().map(|&l| f64::from(l)).collect();
+        let seconds = all.steps as f64 * f64::from(cfg.env.nao.control_dt);
         results.push(TaskResult {
             task,
             label: task.label().into(),
             mean_timesteps: bootstrap_mean_ci(&xs, a.resamples, task_seed.derive(u64::MAX).0),
+            steps_per_fall: steps_per_fall(&all.streams, a.resamples, task_seed.derive(u64::MAX - 1).0),
             episodes: all.lengths.len(),
+            impulse_per_hit: if all.hits > 0 { all.impulse / all.hits as f64 } else { 0.0 },
+            walking_speed: if seconds > 0.0 { all.travelled / seconds } else { 0.0 },
+            commanded_speed: f64::from(humanoid.command.vx),
             detail: all,
         });
     }
     bar.finish_and_clear();
-    Ok(EvalReport { policy: a.policy.name(), seed: a.seed, steps_per_task: a.steps, streams: a.streams, results })
+    Ok(EvalReport {
+        policy: a.policy.name(),
+        push_speed: f64::from(humanoid.push.speed),
+        seed: a.seed,
+        steps_per_task: a.steps,
+        streams: a.streams,
+        results,
+    })
 }
 
 #[cfg(test)]
@@ -177,6 +231,7 @@ mod tests {
             streams: 4,
             resamples: 200,
             progress: false,
+            push_speed: None,
         }
     }
 

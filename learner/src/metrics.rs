@@ -101,6 +101,11 @@ pub struct UpdateRecord {
     pub policy_lag_max: f64,
     /// Not every live actor's batch made it into the update (timeout, quorum).
     pub partial: bool,
+    /// Trained steps ÷ falls over the last `core::FALL_WINDOW_UPDATES` updates (with no fall,
+    /// the window's steps: a lower bound; `falls_window` says which).
+    pub steps_per_fall: f64,
+    /// Falls in that window.
+    pub falls_window: u64,
     pub dropped_batches: DropCounts,
 }
 
@@ -138,6 +143,8 @@ pub const COLUMNS: &[Column] = columns![
     "time_elapsed" => time_elapsed,
     "losses/grad_norm" => grad_norm,
     "charts/update_seconds" => update_seconds,
+    "charts/steps_per_fall" => steps_per_fall,
+    "charts/falls_window" => falls_window,
 ];
 
 /// The column whose monitor/proto key is `key` (panics on a typo: keys are constants).
@@ -227,6 +234,8 @@ impl From<&UpdateRecord> for proto::UpdateMetrics {
             update_seconds: r.update_seconds,
             grad_norm: r.grad_norm,
             time_elapsed: r.time_elapsed,
+            steps_per_fall: r.steps_per_fall,
+            falls_window: r.falls_window,
         }
     }
 }
@@ -264,6 +273,8 @@ impl From<&proto::UpdateMetrics> for UpdateRecord {
             policy_lag_mean: m.policy_lag_mean,
             policy_lag_max: m.policy_lag_max,
             partial: m.partial,
+            steps_per_fall: m.steps_per_fall,
+            falls_window: m.falls_window,
             dropped_batches,
         }
     }

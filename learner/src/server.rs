@@ -5,18 +5,19 @@ use crate::auth::{RequireToken, Security};
 use crate::checkpoint;
 use crate::core::LearnerCore;
 use crate::ppo::Ppo;
+use crate::run_policy::{RunPolicy, run_config};
 use crate::runlog::{self, CsvLog};
 use crate::service::{MonitorSvc, TrainerSvc};
 use crate::shared::{Shared, SharedInit, TrainerMsg};
 use crate::trainer::Trainer;
 use anyhow::{Context, bail};
-use pushback_common::config::Config;
+use pushback_common::config::{Config, InitFrom};
 use pushback_common::env::spec_for;
 use pushback_common::ids::PolicyVersion;
 use pushback_common::policy::PolicySpec;
 use pushback_common::proto::{self, monitor_server::MonitorServer, trainer_server::TrainerServer};
 use std::net::SocketAddr;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::sync::oneshot;
@@ -42,6 +43,43 @@ pub struct LearnerOptions {
     pub resume: ResumePolicy,
     /// Token and TLS of the listener (none: open, plain; fine on loopback).
     pub security: Security,
+    /// A fresh run starts from this run's newest policy (weights and observation statistics;
+    /// see [`warm_start`]). Ignored when the run resumes its own checkpoint.
+    pub init_from: Option<PathBuf>,
+}
+
+/// A fresh trainer for `cfg` whose policy weights and observation statistics come from the
+/// newest checkpoint of the run in `src`. Timesteps, policy version, learning-rate schedule,
+/// Adam's moments and the reward statistics start afresh: the moments and step count belong to
+/// the old task's gradients and its annealed schedule, so carrying them over would scale the
+/// first fine-tuning steps by another task's statistics. Observation, action and hidden sizes
+/// must match; anything else is refused with a sentence.
+pub fn warm_start(src: &Path, pspec: PolicySpec, cfg: &Config) -> anyhow::Result<(Ppo, InitFrom)> {
+    let src_cfg = run_config(src, cfg.task).with_context(|| format!("--init-from {}", src.display()))?;
+    let policy = RunPolicy::load(src).with_context(|| format!("--init-from {}", src.display()))?;
+    let have = policy.snapshot.params.spec;
+    if have != pspec {
+        bail!(
+            "--init-from {}: its policy has obs {} / act {} / hidden {}, this run needs obs {} / act {} / hidden {}; \
+             warm starts need the same sizes",
+            src.display(),
+            have.obs_dim,
+            have.act_dim,
+            have.hidden,
+            pspec.obs_dim,
+            pspec.act_dim,
+            pspec.hidden
+        );
+    }
+    let ppo = Ppo::warm_start(&policy.snapshot.params, policy.snapshot.obs_norm.clone(), cfg.ppo.clone())
+        .context("building the warm-started policy")?;
+    let from = InitFrom {
+        run: src.display().to_string(),
+        task: src_cfg.task,
+        policy_version: policy.manifest.policy_version,
+        timesteps: policy.manifest.timesteps,
+    };
+    Ok((ppo, from))
 }
 
 pub struct Learner {
@@ -55,7 +93,7 @@ pub struct Learner {
 
 impl Learner {
     pub async fn start(opts: LearnerOptions) -> anyhow::Result<Learner> {
-        let LearnerOptions { cfg, run_dir, listen, min_actors, resume, security } = opts;
+        let LearnerOptions { mut cfg, run_dir, listen, min_actors, resume, security, init_from } = opts;
         cfg.validate().context("invalid config")?;
         let ckpt_dir = run_dir.join("checkpoints");
         std::fs::create_dir_all(&ckpt_dir).with_context(|| format!("creating run directory {}", run_dir.display()))?;
@@ -87,7 +125,15 @@ impl Learner {
             (Err(_), ResumePolicy::Require) => {
                 bail!("--resume {}: no complete checkpoint in {}", run_dir.display(), ckpt_dir.display())
             }
-            (Err(_), _) => LearnerCore::new(cfg.clone(), pspec).context("initialising the policy")?,
+            (Err(_), _) => match &init_from {
+                Some(src) => {
+                    let (ppo, from) = warm_start(src, pspec, &cfg)?;
+                    tracing::info!(from = %src.display(), version = from.policy_version, "warm start");
+                    cfg.init_from = Some(from);
+                    LearnerCore::resumed(cfg.clone(), ppo, PolicyVersion(0), 0, 0)
+                }
+                None => LearnerCore::new(cfg.clone(), pspec).context("initialising the policy")?,
+            },
         };
         std::fs::write(run_dir.join("config.toml"), cfg.to_toml()).context("writing config.toml")?;
         tracing::info!(config = %cfg.to_toml(), "resolved config");

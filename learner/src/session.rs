@@ -39,14 +39,20 @@ pub struct LocalOutcome {
     pub update_seconds: f64,
 }
 
+/// Where a session runs and how it starts.
+#[derive(Clone, Debug)]
+pub struct SessionOptions {
+    pub run_dir: PathBuf,
+    pub resume: ResumePolicy,
+    pub show_progress: bool,
+    /// Warm start a fresh run from this run's newest policy (`--init-from`).
+    pub init_from: Option<PathBuf>,
+}
+
 /// Runs the learner here and `cfg.actors` actor processes until the step budget is reached or
 /// Ctrl-C / SIGTERM arrives.
-pub async fn train(
-    cfg: Config,
-    run_dir: PathBuf,
-    resume: ResumePolicy,
-    show_progress: bool,
-) -> anyhow::Result<LocalOutcome> {
+pub async fn train(cfg: Config, opts: SessionOptions) -> anyhow::Result<LocalOutcome> {
+    let SessionOptions { run_dir, resume, show_progress, init_from } = opts;
     let actor_bin = actor_binary()?;
     let started = std::time::Instant::now();
     let learner = Learner::start(LearnerOptions {
@@ -57,6 +63,7 @@ pub async fn train(
         resume,
         // Loopback only, children of this process: no token, no TLS.
         security: Default::default(),
+        init_from,
     })
     .await?;
     let url = learner.url();

@@ -151,6 +151,8 @@ impl Trainer {
             policy_lag_mean: r.lag_mean,
             policy_lag_max: r.lag_max,
             partial: r.partial,
+            steps_per_fall: r.steps_per_fall(),
+            falls_window: r.window_falls,
             dropped_batches: self.shared.drops(),
         };
         record.log();

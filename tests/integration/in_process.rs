@@ -27,6 +27,7 @@ async fn start(cfg: Config, name: &str) -> (Learner, std::path::PathBuf) {
         min_actors: 1,
         resume: ResumePolicy::Refuse,
         security: Default::default(),
+        init_from: None,
     })
     .await
     .expect("the learner starts on port 0");

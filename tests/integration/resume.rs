@@ -111,3 +111,53 @@ fn one_actor_sync_runs_repeat_their_losses() {
     assert_eq!(losses[0][0].len(), 8);
     assert_eq!(losses[0], losses[1], "same seed, sync, one actor: identical losses");
 }
+
+fn tensors(run: &std::path::Path, manifest: &serde_json::Value) -> TensorBag {
+    let f = run.join("checkpoints").join(manifest["tensors_file"].as_str().expect("file name"));
+    TensorBag::from_bytes(&std::fs::read(f).expect("read tensors")).expect("safetensors")
+}
+
+/// `--init-from`: a fresh run starts from another run's weights and observation statistics
+/// with its own counters and a fresh optimiser, and records where it started; a run whose
+/// network has other sizes is refused with a sentence and exit code 2.
+#[test]
+fn init_from_warm_starts_and_refuses_other_shapes() {
+    let dir = temp_dir("warm");
+    let (src, dst) = (dir.join("src"), dir.join("dst"));
+    let (src_s, dst_s) = (src.to_str().expect("utf-8"), dst.to_str().expect("utf-8"));
+    let common = ["--actors", "1", "--envs-per-actor", "2", "--steps", "2048"];
+    let mut p = local(&[&common[..], &["--run", src_s]].concat());
+    assert_eq!(p.wait_exit(Duration::from_secs(120)), Some(0), "the source run finishes");
+    let src_m = newest_manifest(&src);
+    let src_bag = tensors(&src, &src_m);
+
+    // The warm-started run's first checkpoint after one update differs from the source only by
+    // that update; before any update its broadcast weights are the source's. Check through the
+    // manifest counters and the recorded origin, and that the observation statistics carried over.
+    let mut p = local(&[&common[..], &["--run", dst_s, "--init-from", src_s]].concat());
+    assert_eq!(p.wait_exit(Duration::from_secs(120)), Some(0), "the warm-started run finishes");
+    let dst_m = newest_manifest(&dst);
+    assert_eq!(dst_m["timesteps"], src_m["timesteps"], "same budget, counters from zero");
+    assert_eq!(dst_m["policy_version"], src_m["policy_version"]);
+    let cfg = std::fs::read_to_string(dst.join("config.toml")).expect("config.toml");
+    assert!(cfg.contains("[init_from]") && cfg.contains(src_s), "{cfg}");
+    assert!(cfg.contains(&format!("policy_version = {}", src_m["policy_version"])), "{cfg}");
+    let dst_bag = tensors(&dst, &dst_m);
+    let count = |b: &TensorBag| b.f64("obs_rms.count", &[1]).expect("obs_rms.count")[0];
+    assert!(count(&dst_bag) > count(&src_bag), "the statistics continue from the source's");
+    assert_eq!(adam_steps(&dst, &dst_m), adam_steps(&src, &src_m), "a fresh Adam took as many steps");
+
+    let cfg32 = write_config(&dir, "[ppo]\nhidden = 32\n");
+    let out = Command::new(bin("pushback"))
+        .args(["local", "--no-progress", "--run"])
+        .arg(dir.join("bad"))
+        .args(["--init-from", src_s, "--config"])
+        .arg(&cfg32)
+        .args(common)
+        .output()
+        .expect("running pushback local");
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("hidden 64") && err.contains("hidden 32") && err.contains("same sizes"), "{err}");
+    assert!(!dir.join("bad").join("checkpoints").read_dir().is_ok_and(|mut d| d.next().is_some()));
+}

@@ -122,6 +122,27 @@ pub struct RewardConfig {
     pub gyro: [RewardTerm; 3],
     /// Torso proper acceleration x, y, z, m/s²: x₀ (0, 0, 9.81), c 0.1 (e⁻¹ at 3.2 m/s²).
     pub acc: [RewardTerm; 3],
+    /// Walking tasks: the whole reward is paid in proportion to walking at the commanded speed.
+    pub speed_gate: SpeedGate,
+}
+
+/// The reward's factor exp(−c (v̄ − v_cmd)²), v̄ the torso's forward speed averaged over a gait
+/// cycle: a policy that stops walking (or dodges the push by stepping back) earns less than one
+/// that walks at the commanded speed, however stable standing is.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SpeedGate {
+    /// c, in (s/m)²: 0 turns the gate off; 100 pays e⁻¹ at 0.1 m/s off the command and
+    /// e⁻⁶·²⁵ ≈ 0.002 standing still at 0.25 m/s.
+    pub c: f32,
+    /// Time constant of the speed's moving average, s (0.4: one gait cycle of two steps).
+    pub window_s: f32,
+}
+
+impl SpeedGate {
+    pub const OFF: SpeedGate = SpeedGate { c: 0.0, window_s: 0.4 };
+    /// The walking tasks' gate.
+    pub const WALK: SpeedGate = SpeedGate { c: 100.0, window_s: 0.4 };
 }
 
 impl Default for RewardConfig {
@@ -133,6 +154,7 @@ impl Default for RewardConfig {
             com_height: t(0.26, 2500.0),
             gyro: [t(0.0, 1.0), t(0.0, 1.0), t(0.0, 1.0)],
             acc: [t(0.0, 0.1), t(0.0, 0.1), t(9.81, 0.1)],
+            speed_gate: SpeedGate::OFF,
         }
     }
 }
@@ -194,7 +216,10 @@ impl HumanoidConfig {
                 walk: true,
                 pose: InitialPose::WalkReady,
                 action: hip,
-                reward: if task == Task::Ranp { RewardConfig::default() } else { physics },
+                reward: RewardConfig {
+                    speed_gate: SpeedGate::WALK,
+                    ..if task == Task::Ranp { RewardConfig::default() } else { physics }
+                },
                 push: pushed(if task == Task::Rau { PushDirection::Uniform } else { PushDirection::Back }),
                 ..base
             },

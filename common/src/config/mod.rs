@@ -66,6 +66,20 @@ pub struct Config {
     pub ppo: PpoConfig,
     pub learner: LearnerConfig,
     pub env: EnvConfig,
+    /// Where this run's policy started (`--init-from`): written by the learner when it warm
+    /// starts, for the record; a resumed run continues its own checkpoints.
+    pub init_from: Option<InitFrom>,
+}
+
+/// The checkpoint a warm-started run took its weights and observation statistics from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InitFrom {
+    /// The source run directory, as given.
+    pub run: String,
+    pub task: Task,
+    pub policy_version: u64,
+    pub timesteps: u64,
 }
 
 impl Default for Config {
@@ -96,6 +110,7 @@ impl Config {
             ppo: PpoConfig::default(),
             learner: LearnerConfig::default(),
             env: EnvConfig::default(),
+            init_from: None,
         };
         match task {
             Task::Cartpole => {
@@ -179,6 +194,9 @@ impl Config {
         }
         if !positive(p.obs_clip) {
             return err("ppo.obs_clip", "must be positive");
+        }
+        if !positive(p.reward_clip) {
+            return err("ppo.reward_clip", "must be positive");
         }
         if self.envs_per_actor == 0 {
             return err("envs_per_actor", "must be at least 1");

@@ -43,6 +43,12 @@ pub struct PpoConfig {
     pub log_std_init: f64,
     /// Normalised observations are clipped to ±this (Baselines `VecNormalize` `clipob` = 10).
     pub obs_clip: f64,
+    /// Scale rewards by the running standard deviation of the discounted return, per env
+    /// stream, and clip them to ±`reward_clip` (Baselines/SB3 `VecNormalize(norm_reward=True)`,
+    /// which their MuJoCo PPO uses). Episode statistics stay in raw rewards.
+    pub norm_reward: bool,
+    /// Normalised rewards are clipped to ±this (`VecNormalize` `clip_reward` = 10).
+    pub reward_clip: f64,
 }
 
 impl Default for PpoConfig {
@@ -66,6 +72,8 @@ impl Default for PpoConfig {
             hidden: 64,
             log_std_init: 0.0,
             obs_clip: 10.0,
+            norm_reward: false,
+            reward_clip: 10.0,
         }
     }
 }

@@ -54,6 +54,11 @@ pub struct Humanoid {
     pub hits: Vec<Hit>,
     /// The joint goal of the last step: nominal + residual, before clamping and rate limits.
     goal: JointVec,
+    /// Forward distance walked this episode (torso displacement along the heading, step by
+    /// step), m.
+    travelled: f32,
+    /// The torso's forward speed, averaged over the speed gate's window, m/s.
+    speed_avg: f32,
 }
 
 impl Humanoid {
@@ -101,6 +106,8 @@ impl Humanoid {
             pusher: None,
             hits: Vec::new(),
             goal: pose,
+            travelled: 0.0,
+            speed_avg: 0.0,
         };
         s.reset(Seed(0));
         s
@@ -176,6 +183,15 @@ impl Humanoid {
         &self.task
     }
 
+    /// The forward speed the task commands (0 for a stance), whatever `set_command` did since:
+    /// the speed gate pays for walking the task's walk.
+    fn commanded_speed(&self) -> f32 {
+        match &self.pattern {
+            Pattern::Walk { .. } => self.task.command.vx,
+            Pattern::Stance => 0.0,
+        }
+    }
+
     fn fallen(&self) -> bool {
         let z = self.robot.world.bodies[self.robot.bodies[robot::TORSO]].translation().z;
         z < self.cfg.fall_height || self.tilt() > self.cfg.fall_tilt_deg.to_radians()
@@ -211,6 +227,9 @@ impl Env for Humanoid {
         self.feet = [FootAccum::default(); 2];
         self.prev_vel = Vector::ZERO;
         self.steps = 0;
+        self.travelled = 0.0;
+        // A fresh episode starts at the commanded speed: the gate judges what the robot does.
+        self.speed_avg = self.commanded_speed();
         self.refresh_obs();
     }
 
@@ -228,6 +247,7 @@ impl Env for Humanoid {
         let max_speed = self.cfg.max_joint_speed_deg.to_radians();
         self.feet = [FootAccum::default(); 2];
         let heading = self.heading();
+        let torso_before = self.robot.world.bodies[self.robot.bodies[robot::TORSO]].translation();
         let com = self.robot.com();
         if let Some(p) = self.pusher.as_mut() {
             p.before_control_step(&mut self.robot.world, com, heading);
@@ -248,6 +268,22 @@ impl Env for Humanoid {
             self.hits.push(hit);
         }
         self.steps += 1;
+        let torso_after = self.robot.world.bodies[self.robot.bodies[robot::TORSO]].translation();
+        let forward = (torso_after - torso_before).dot(heading);
+        if forward.is_finite() {
+            self.travelled += forward;
+            // The gate judges the walk once the engine has ramped into its posture, taken its
+            // first weight shift and accelerated to the command; until then the average stays
+            // at the command.
+            let engine = &self.task.engine;
+            let ramp = self.commanded_speed().abs() / engine.max_acceleration.max(1e-3);
+            let started =
+                self.steps as f32 * self.cfg.control_dt > engine.pose_ramp + engine.start_stop_duration + ramp;
+            if started {
+                let window = self.task.reward.speed_gate.window_s.max(self.cfg.control_dt);
+                self.speed_avg += (forward / self.cfg.control_dt - self.speed_avg) * (self.cfg.control_dt / window);
+            }
+        }
         self.refresh_obs();
         let end = if self.obs.iter().any(|v| !v.is_finite()) {
             Some(EpisodeEnd::NonFinite)
@@ -260,7 +296,12 @@ impl Env for Humanoid {
         };
         let reward = match end {
             Some(EpisodeEnd::Terminated) => 0.0,
-            _ => reward::alive(&self.task.reward, &self.obs),
+            _ => {
+                let gate = &self.task.reward.speed_gate;
+                let factor =
+                    if gate.c > 0.0 { reward::speed_factor(gate, self.speed_avg, self.commanded_speed()) } else { 1.0 };
+                reward::alive(&self.task.reward, &self.obs, factor)
+            }
         };
         StepOutcome { reward, end }
     }
@@ -298,6 +339,10 @@ impl Env for Humanoid {
 
     fn hits(&self) -> usize {
         self.hits.len()
+    }
+
+    fn travelled(&self) -> f32 {
+        self.travelled
     }
 
     fn push_impulse_total(&self) -> f32 {

@@ -381,10 +381,15 @@ fn paper_task_presets() {
             total += out.reward;
         }
         let per_step = total / 90.0;
+        // The walking tasks' speed gate pays in proportion to walking at the command, and the
+        // first second is the start from the walk-ready pose.
+        let gate = if walks { 0.5..=1.0 } else { 1.0..=1.0 };
         match reward {
-            RewardKind::Survival => assert_eq!(per_step, 1.0),
+            RewardKind::Survival => assert!(gate.contains(&per_step), "{task}: {per_step} per step"),
             // Seven terms in (0, 1]: a walking robot earns most but not all of them.
-            RewardKind::Physics => assert!(per_step > 4.0 && per_step < 7.0, "{task}: {per_step} per step"),
+            RewardKind::Physics => {
+                assert!(per_step > 4.0 * gate.start() && per_step < 7.0, "{task}: {per_step} per step")
+            }
         }
     }
 }
@@ -421,4 +426,31 @@ fn reduced_models_keep_the_mass_and_freeze_what_they_weld() {
         let sim_mass: f32 = handles.iter().map(|h| e.robot.world.bodies[*h].mass()).sum();
         assert!((sim_mass - total).abs() < 1e-4, "{arms:?}/{head:?}: {sim_mass} kg of {total}");
     }
+}
+
+/// On a walking task, a robot that stops walking earns almost nothing however stable it is:
+/// the speed gate (RAS, unpushed, the engine told to stop after 3 s).
+#[test]
+fn standing_still_does_not_pay_on_a_walking_task() {
+    let mut cfg = EnvConfig::default();
+    cfg.ras.push.enabled = false;
+    let run = |stop: bool| {
+        let mut e = Humanoid::new(Task::Ras, &cfg);
+        e.reset(Seed(3));
+        let mut late = 0.0;
+        for t in 0..400 {
+            if stop && t == 150 {
+                e.set_command(crate::config::WalkCommand::default());
+            }
+            let out = e.step(&[0.0; 10]);
+            assert_eq!(out.end, None);
+            if t >= 300 {
+                late += out.reward;
+            }
+        }
+        late / 100.0
+    };
+    let (walking, standing) = (run(false), run(true));
+    assert!(walking > 5.0, "walking earns {walking} per step");
+    assert!(standing < 0.1 * walking, "standing still earns {standing} per step against {walking}");
 }

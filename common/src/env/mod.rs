@@ -54,6 +54,10 @@ pub trait Env: Send {
     fn push_impulse_total(&self) -> f32 {
         0.0
     }
+    /// Forward distance walked this episode, m (0 for envs that do not walk).
+    fn travelled(&self) -> f32 {
+        0.0
+    }
 }
 
 /// A drawable snapshot: line segments and a ball in world coordinates (m).
@@ -91,14 +95,14 @@ mod tests {
     #[test]
     fn preset_spec_hashes_are_pinned() {
         let want: [(Task, u64); 8] = [
-            (Task::Cartpole, 0x77d8f5d204838384),
-            (Task::Stand, 0x6c4eeff306011ae8),
-            (Task::Walk, 0x48c8fc4fa03be54d),
-            (Task::Jpl, 0xa22b469af3501606),
-            (Task::Wsc, 0xe4f1958c21671801),
-            (Task::Ranp, 0x003125022a0dd0b7),
-            (Task::Ras, 0x18b515febf82928e),
-            (Task::Rau, 0x33d98bc100cb91d0),
+            (Task::Cartpole, 0x7507ac21f83e4f5d),
+            (Task::Stand, 0xd3ef246b6ce09559),
+            (Task::Walk, 0xeef20fc9a2387ac8),
+            (Task::Jpl, 0x2e445933b7ecb523),
+            (Task::Wsc, 0xd2f8560cbe30acb4),
+            (Task::Ranp, 0x146fdf74de62570e),
+            (Task::Ras, 0x726ace404da17e7b),
+            (Task::Rau, 0x90afed3b32831211),
         ];
         let got: Vec<(Task, u64)> =
             want.iter().map(|&(t, _)| (t, spec_for(t, &Config::preset(t).env).hash())).collect();

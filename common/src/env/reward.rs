@@ -1,7 +1,7 @@
 //! Rewards: the paper's eq. 2 (survival) and the RAS/RAU physics reward.
 
 use super::sensors;
-use crate::config::{RewardConfig, RewardKind, RewardTerm};
+use crate::config::{RewardConfig, RewardKind, RewardTerm, SpeedGate};
 
 /// exp(−c (x − x₀)²): 1 at the target, strictly decreasing in |x − x₀| for c > 0.
 pub fn term(x: f32, t: &RewardTerm) -> f32 {
@@ -9,8 +9,18 @@ pub fn term(x: f32, t: &RewardTerm) -> f32 {
     (-t.c * d * d).exp()
 }
 
-/// The reward of a step that left the robot standing, from its observation.
-pub fn alive(cfg: &RewardConfig, obs: &[f32]) -> f32 {
+/// The speed gate's factor for an averaged forward speed `v` (m/s) against the command.
+pub fn speed_factor(gate: &SpeedGate, v: f32, commanded: f32) -> f32 {
+    term(v, &RewardTerm { target: commanded, c: gate.c })
+}
+
+/// The reward of a step that left the robot standing, from its observation, times the speed
+/// gate's `speed_factor` (1 where the task has no gate).
+pub fn alive(cfg: &RewardConfig, obs: &[f32], speed_factor: f32) -> f32 {
+    speed_factor * alive_ungated(cfg, obs)
+}
+
+fn alive_ungated(cfg: &RewardConfig, obs: &[f32]) -> f32 {
     match cfg.kind {
         RewardKind::Survival => cfg.factor,
         RewardKind::Physics => {
@@ -49,11 +59,23 @@ mod tests {
         let mut obs = vec![0.0f32; sensors::OBS_DIM];
         obs[sensors::COM_HEIGHT] = cfg.com_height.target;
         obs[sensors::ACC + 2] = cfg.acc[2].target;
-        assert!((alive(&cfg, &obs) - 7.0).abs() < 1e-6);
+        assert!((alive(&cfg, &obs, 1.0) - 7.0).abs() < 1e-6);
         obs[sensors::GYRO] = 1.0;
-        assert!(alive(&cfg, &obs) < 7.0);
+        assert!(alive(&cfg, &obs, 1.0) < 7.0);
         cfg.kind = RewardKind::Survival;
         cfg.factor = 2.5;
-        assert_eq!(alive(&cfg, &obs), 2.5);
+        assert_eq!(alive(&cfg, &obs, 1.0), 2.5);
+    }
+
+    /// Standing still does not pay on a walking task: at 0.25 m/s commanded, walking at the
+    /// command keeps the whole reward, 80 % of it keeps most, standing still almost none.
+    #[test]
+    fn the_speed_gate_pays_walking_not_standing() {
+        let g = SpeedGate::WALK;
+        assert_eq!(speed_factor(&g, 0.25, 0.25), 1.0);
+        assert!(speed_factor(&g, 0.2, 0.25) > 0.75);
+        assert!(speed_factor(&g, 0.0, 0.25) < 0.01);
+        assert!(speed_factor(&g, -0.1, 0.25) < speed_factor(&g, 0.0, 0.25));
+        assert_eq!(speed_factor(&SpeedGate::OFF, 0.0, 0.25), 1.0);
     }
 }

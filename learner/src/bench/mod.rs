@@ -5,7 +5,7 @@ pub mod env;
 
 use crate::ppo::{Ppo, Rollout};
 use crate::server::{ResumePolicy, spawn_grpc};
-use crate::session::{self, train};
+use crate::session::{self, SessionOptions, train};
 use crate::shared::{Shared, SharedInit, TrainerMsg};
 use anyhow::{Context, bail};
 use prost::Message;
@@ -225,7 +225,9 @@ pub async fn bench_e2e(task: Task, steps: u64) -> anyhow::Result<()> {
             cfg.mode = mode;
             cfg.learner.checkpoint_every = 1_000_000;
             let dir = base.join(format!("{mode:?}-{actors}"));
-            let out = train(cfg, dir, ResumePolicy::Refuse, false).await?;
+            let opts =
+                SessionOptions { run_dir: dir, resume: ResumePolicy::Refuse, show_progress: false, init_from: None };
+            let out = train(cfg, opts).await?;
             if out.interrupted {
                 bail!("interrupted");
             }

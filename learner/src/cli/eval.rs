@@ -1,8 +1,9 @@
 //! `pushback eval --policy baseline|RUN_DIR --task sagittal,right,left,uniform --steps N`:
-//! mean timesteps per episode with 95% bootstrap CIs, in parallel over local cores.
+//! steps per fall and mean timesteps per episode with 95% bootstrap CIs, walking speed and
+//! push impulse, in parallel over local cores; `--push-speeds` repeats it per ball speed.
 
 use super::PresetArgs;
-use crate::evaluation::{EvalOptions, PolicyChoice, evaluate};
+use crate::evaluation::{EvalOptions, EvalReport, PolicyChoice, Robustness, evaluate, steps_per_fall_cell};
 use anyhow::{Context, bail};
 use clap::Args;
 use pushback_common::task::{EvalTask, Task};
@@ -37,6 +38,10 @@ pub struct EvalArgs {
     /// Bootstrap resamples.
     #[arg(long, default_value_t = 2000)]
     pub resamples: usize,
+    /// Comma-separated ball speeds (m/s): evaluate at each (a robustness curve); `--out` then
+    /// holds every speed's report.
+    #[arg(long, value_delimiter = ',')]
+    pub push_speeds: Vec<f32>,
     /// TOML layered over the walk preset (for `baseline`) to change the robot, engine or pushes.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -55,7 +60,10 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         }
         PolicyChoice::Run(PathBuf::from(&a.policy))
     };
-    let opts = EvalOptions {
+    if let Some(v) = a.push_speeds.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
+        bail!("--push-speeds: {v} is not a positive speed");
+    }
+    let mut opts = EvalOptions {
         policy,
         tasks: a.task.clone(),
         steps: a.steps,
@@ -64,19 +72,52 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         streams: a.streams,
         resamples: a.resamples,
         progress: true,
+        push_speed: None,
     };
-    let report = evaluate(&opts)?;
-    println!("{:<10} {:>28} {:>9} {:>11} {:>8}", "task", "mean timesteps [95% CI]", "episodes", "unfinished", "hits");
+    if a.push_speeds.is_empty() {
+        let report = evaluate(&opts)?;
+        print_report(&report);
+        return write_json(a.out.as_deref(), &report);
+    }
+    let mut reports = Vec::new();
+    for &v in &a.push_speeds {
+        opts.push_speed = Some(v);
+        let report = evaluate(&opts)?;
+        println!("ball at {v} m/s:");
+        print_report(&report);
+        reports.push(report);
+    }
+    write_json(a.out.as_deref(), &Robustness { policy: opts.policy.name(), reports })
+}
+
+fn print_report(report: &EvalReport) {
+    println!(
+        "{:<5} {:>34} {:>6} {:>26} {:>9} {:>17} {:>8}",
+        "task", "steps per fall [95% CI]", "falls", "mean ended ep. [95% CI]", "episodes", "speed (of cmd)", "N·s/hit"
+    );
     for r in &report.results {
-        let cell = match r.mean_timesteps {
+        let mean = match r.mean_timesteps {
             Some(m) => format!("{:.1} [{:.1}, {:.1}]", m.mean, m.low, m.high),
             None => "no episode ended".into(),
         };
-        let d = &r.detail;
-        println!("{:<10} {:>28} {:>9} {:>11} {:>8}", r.label, cell, r.episodes, d.unfinished.len(), d.hits);
+        let speed =
+            format!("{:.3} m/s ({:.0}%)", r.walking_speed, 100.0 * r.walking_speed / r.commanded_speed.max(1e-9));
+        println!(
+            "{:<5} {:>34} {:>6} {:>26} {:>9} {:>17} {:>8.2}",
+            r.label,
+            steps_per_fall_cell(&r.steps_per_fall),
+            r.steps_per_fall.falls,
+            mean,
+            r.episodes,
+            speed,
+            r.impulse_per_hit
+        );
     }
-    if let Some(out) = &a.out {
-        let json = serde_json::to_string_pretty(&report)?;
+}
+
+fn write_json<T: serde::Serialize>(out: Option<&std::path::Path>, value: &T) -> anyhow::Result<()> {
+    if let Some(out) = out {
+        let json = serde_json::to_string_pretty(value)?;
         std::fs::write(out, json + "\n").with_context(|| format!("writing {}", out.display()))?;
         println!("wrote {}", out.display());
     }

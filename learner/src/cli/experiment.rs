@@ -5,7 +5,7 @@
 
 use super::ConfigArgs;
 use crate::server::ResumePolicy;
-use crate::session::train;
+use crate::session::{SessionOptions, train};
 use anyhow::{Context, bail};
 use clap::Args;
 use std::path::PathBuf;
@@ -44,7 +44,14 @@ pub async fn run(a: ExperimentArgs) -> anyhow::Result<()> {
         cfg.seed = base.seed.wrapping_add(u64::from(k));
         // A session interrupted earlier resumes from its newest checkpoint.
         let resume = if dir.join("config.toml").exists() { ResumePolicy::Require } else { ResumePolicy::Refuse };
-        let out = train(cfg, dir.clone(), resume, !a.no_progress).await?;
+        // Session k of a transfer experiment warms up from session k of the source experiment
+        // (or from the source run itself when it has no sessions).
+        let init_from = a.config.init_from.as_ref().map(|src| {
+            let session = src.join(format!("session-{k}"));
+            if session.is_dir() { session } else { src.clone() }
+        });
+        let opts = SessionOptions { run_dir: dir.clone(), resume, show_progress: !a.no_progress, init_from };
+        let out = train(cfg, opts).await?;
         if out.interrupted {
             println!("session {k} interrupted at {} steps; run the command again to continue", out.status.timesteps);
             return Ok(());

@@ -71,6 +71,7 @@ pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
         min_actors: a.min_actors,
         resume: ResumePolicy::Auto,
         security,
+        init_from: a.config.init_from.clone(),
     })
     .await?;
     // One line on stdout that scripts (and the integration tests) read for the address.

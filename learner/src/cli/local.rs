@@ -3,7 +3,7 @@
 
 use super::ConfigArgs;
 use crate::server::ResumePolicy;
-use crate::session::train;
+use crate::session::{SessionOptions, train};
 use anyhow::bail;
 use clap::Args;
 use std::path::PathBuf;
@@ -55,7 +55,13 @@ pub async fn run(a: LocalArgs) -> anyhow::Result<()> {
     if cfg.actors == 0 {
         bail!("--actors must be at least 1");
     }
-    let out = train(cfg, run_dir.clone(), resume, !a.no_progress).await?;
+    let opts = SessionOptions {
+        run_dir: run_dir.clone(),
+        resume,
+        show_progress: !a.no_progress,
+        init_from: a.config.init_from.clone(),
+    };
+    let out = train(cfg, opts).await?;
     let m = out.status.last_update.clone().unwrap_or_default();
     println!(
         "{} at {} steps, policy version {}, mean episode length {:.1} (last {} episodes), run directory {}",

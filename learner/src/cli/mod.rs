@@ -66,6 +66,11 @@ pub struct ConfigArgs {
     /// sync (exact PPO) or async (actors never wait).
     #[arg(long, env = "PUSHBACK_MODE")]
     pub mode: Option<Mode>,
+    /// Warm start: a fresh run takes the policy weights and observation statistics of this run
+    /// directory's newest checkpoint (same observation, action and hidden sizes); timesteps,
+    /// schedule and optimiser start afresh. `experiment` looks for DIR/session-<k> per session.
+    #[arg(long, env = "PUSHBACK_INIT_FROM")]
+    pub init_from: Option<PathBuf>,
 }
 
 impl ConfigArgs {

@@ -5,6 +5,7 @@
 pub mod adam;
 pub mod gae;
 pub mod loss;
+pub mod reward_norm;
 
 use adam::Adam;
 use candle_core::{DType, Device, Tensor, Var};
@@ -18,6 +19,7 @@ use pushback_common::trajectory::Batch;
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
+use reward_norm::RewardNormalizer;
 
 pub type CandleResult<T> = candle_core::Result<T>;
 
@@ -64,6 +66,8 @@ pub struct Ppo {
     net: ActorCritic,
     adam: Adam,
     pub obs_norm: ObsNormalizer,
+    /// `norm_reward`: the running return statistics rewards are scaled by.
+    pub reward_norm: Option<RewardNormalizer>,
     dev: Device,
 }
 
@@ -86,7 +90,8 @@ impl Ppo {
         }
         let net = ActorCritic::new(params.spec, VarBuilder::from_tensors(map, DType::F32, &dev))?;
         let adam = Adam::new(&vars, cfg.adam_eps)?;
-        Ok(Ppo { cfg, spec: params.spec, vars, net, adam, obs_norm, dev })
+        let reward_norm = cfg.norm_reward.then(|| RewardNormalizer::new(cfg.gamma, cfg.reward_clip));
+        Ok(Ppo { cfg, spec: params.spec, vars, net, adam, obs_norm, reward_norm, dev })
     }
 
     /// Current weights and normalisation, as broadcast to actors.
@@ -108,6 +113,9 @@ impl Ppo {
         let mut bag = snap.params.tensors;
         snap.obs_norm.write_to(&mut bag);
         self.adam.write_to(&self.vars, &mut bag)?;
+        if let Some(n) = &self.reward_norm {
+            n.write_to(&mut bag);
+        }
         Ok(bag)
     }
 
@@ -117,7 +125,16 @@ impl Ppo {
         let obs_norm = ObsNormalizer::read_from(bag, params.spec.obs_dim)?;
         let mut ppo = Self::from_params(&params, obs_norm, cfg).map_err(|e| TensorError::Format(e.to_string()))?;
         ppo.adam.read_from(&ppo.vars, bag)?;
+        if let Some(n) = ppo.reward_norm.as_mut() {
+            n.read_from(bag)?;
+        }
         Ok(ppo)
+    }
+
+    /// A fresh trainer (new Adam, fresh reward statistics) starting from another run's policy
+    /// weights and observation statistics: the warm start of transfer learning.
+    pub fn warm_start(params: &PolicyParams, obs_norm: ObsNormalizer, cfg: PpoConfig) -> CandleResult<Self> {
+        Self::from_params(params, obs_norm, cfg)
     }
 
     pub fn adam_steps(&self) -> u64 {
@@ -138,9 +155,9 @@ impl Ppo {
         self.net.value(&self.normalized(raw)?)?.to_vec1()
     }
 
-    /// GAE over each batch, bootstrapping from the final and truncated observations with the
-    /// current value network; then one flat rollout.
-    pub fn prepare(&self, batches: &[Batch]) -> CandleResult<Rollout> {
+    /// GAE over each batch (on normalised rewards with `norm_reward`), bootstrapping from the
+    /// final and truncated observations with the current value network; then one flat rollout.
+    pub fn prepare(&mut self, batches: &[Batch]) -> CandleResult<Rollout> {
         let mut r = Rollout {
             observations: Vec::new(),
             actions: Vec::new(),
@@ -166,9 +183,10 @@ impl Ppo {
                     final_v[i % e]
                 };
             }
+            let scaled = self.reward_norm.as_mut().map(|n| n.scale(b));
             let adv = gae(
                 &GaeInput {
-                    rewards: &b.rewards,
+                    rewards: scaled.as_deref().unwrap_or(&b.rewards),
                     values: &b.values,
                     next_values: &next,
                     terminated: &b.terminated,

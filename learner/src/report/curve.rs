@@ -8,26 +8,35 @@ use pushback_common::task::Task;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
-/// One experiment's curve: per timestep of the first session, the mean episode length across
+/// One experiment's curve: per timestep of the longest session, the metric's mean across
 /// sessions with its CI.
 #[derive(Debug, Serialize)]
 pub struct Curve {
     pub name: String,
     pub task: String,
     pub sessions: usize,
+    /// The metrics schema key plotted (`steps_per_fall`, or `episode_length_mean` for runs
+    /// logged before steps per fall existed).
+    pub metric: String,
     pub points: Vec<(f64, MeanCi)>,
 }
 
-/// (timesteps, mean episode length) rows of a progress.csv.
-fn read_progress(p: &Path) -> anyhow::Result<Vec<(f64, f64)>> {
+/// The metric a learning curve plots, preferred first.
+const METRICS: [&str; 2] = ["steps_per_fall", "episode_length_mean"];
+
+/// (timesteps, metric) rows of a progress.csv, and the metric's key.
+fn read_progress(p: &Path, metric: Option<&str>) -> anyhow::Result<(Vec<(f64, f64)>, &'static str)> {
     let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
     let col = |name: &str| header.iter().position(|h| *h == name);
-    let (ts_name, len_name) = (column("timesteps").csv, column("episode_length_mean").csv);
-    let (Some(ts), Some(len)) = (col(ts_name), col(len_name)) else {
-        bail!("{}: no {ts_name}/{len_name} columns", p.display());
+    let ts_name = column("timesteps").csv;
+    let found =
+        METRICS.iter().copied().filter(|m| metric.is_none_or(|want| want == *m)).find(|m| col(column(m).csv).is_some());
+    let (Some(ts), Some(key)) = (col(ts_name), found) else {
+        bail!("{}: no {ts_name} column or none of {METRICS:?}", p.display());
     };
+    let len = col(column(key).csv).expect("found above");
     let mut out = Vec::new();
     for (i, line) in lines.enumerate() {
         let f: Vec<&str> = line.split(',').collect();
@@ -38,7 +47,7 @@ fn read_progress(p: &Path) -> anyhow::Result<Vec<(f64, f64)>> {
             _ => bail!("{}: row {} is malformed", p.display(), i + 2),
         }
     }
-    Ok(out)
+    Ok((out, key))
 }
 
 /// Linear interpolation of a curve at `t` (clamped to its ends).
@@ -71,8 +80,12 @@ pub fn build_curve(dir: &Path, resamples: usize) -> anyhow::Result<Curve> {
     if runs.is_empty() {
         bail!("{}: no session with a progress.csv", dir.display());
     }
-    let curves: Vec<Vec<(f64, f64)>> =
-        runs.iter().map(|r| read_progress(&r.join("progress.csv"))).collect::<Result<_, _>>()?;
+    // Every session plots the metric the first one has, so old and new logs never mix.
+    let (first, metric) = read_progress(&runs[0].join("progress.csv"), None)?;
+    let mut curves = vec![first];
+    for r in &runs[1..] {
+        curves.push(read_progress(&r.join("progress.csv"), Some(metric))?.0);
+    }
     let grid: Vec<f64> = curves.iter().max_by_key(|c| c.len()).expect("non-empty").iter().map(|p| p.0).collect();
     let mut points = Vec::new();
     for (i, &t) in grid.iter().enumerate() {
@@ -87,5 +100,5 @@ pub fn build_curve(dir: &Path, resamples: usize) -> anyhow::Result<Curve> {
         .map(|c| c.task.name().to_string())
         .unwrap_or_else(|| "unknown".into());
     let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "experiment".into());
-    Ok(Curve { name, task, sessions: runs.len(), points })
+    Ok(Curve { name, task, sessions: runs.len(), metric: metric.into(), points })
 }

@@ -55,7 +55,10 @@ pub fn svg(c: &Curve, band: Option<MeanCi>) -> String {
         "<text x=\"320\" y=\"392\" font-size=\"12\" text-anchor=\"middle\">timesteps — {} ({}, {} sessions; band: 95% bootstrap CI; orange: baseline)</text>\n",
         c.name, c.task, c.sessions
     );
-    s += "<text x=\"14\" y=\"185\" font-size=\"12\" transform=\"rotate(-90 14 185)\" text-anchor=\"middle\">mean episode length</text>\n</svg>\n";
+    let ylabel = if c.metric == "steps_per_fall" { "steps per fall (last 10 updates)" } else { "mean episode length" };
+    s += &format!(
+        "<text x=\"14\" y=\"185\" font-size=\"12\" transform=\"rotate(-90 14 185)\" text-anchor=\"middle\">{ylabel}</text>\n</svg>\n"
+    );
     s
 }
 
@@ -129,4 +132,84 @@ pub fn write_png(path: &Path, c: &Curve, band: Option<MeanCi>) -> anyhow::Result
         number(8, fy(yv) as i64 - 2, yv.round() as u64);
     }
     write_rgb_png(path, wd, ht, &px)
+}
+
+/// Steps per fall against ball speed, one panel per evaluation task (log scale), a line per
+/// policy; hollow markers are lower bounds (no fall).
+pub fn robustness_svg(curves: &[(String, crate::evaluation::Robustness)]) -> String {
+    use pushback_common::task::EvalTask;
+    const COLORS: [&str; 6] = ["#d08000", "#1f4fa0", "#2a9d3a", "#b02a6a", "#6a4fb0", "#444444"];
+    let (pw, ph) = (300.0, 180.0);
+    let mut s = String::from(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"720\" height=\"500\" viewBox=\"0 0 720 500\">\n<rect width=\"720\" height=\"500\" fill=\"white\"/>\n",
+    );
+    let speeds: Vec<f64> = curves.iter().flat_map(|c| c.1.reports.iter().map(|r| r.push_speed)).collect();
+    let (xmin, xmax) = speeds.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    let (xmin, xmax) = if xmax > xmin { (xmin, xmax) } else { (xmin - 1.0, xmin + 1.0) };
+    for (i, task) in EvalTask::ALL.iter().enumerate() {
+        let (ox, oy) = (60.0 + (i % 2) as f64 * 350.0, 30.0 + (i / 2) as f64 * 230.0);
+        let pts: Vec<Vec<(f64, f64, bool)>> = curves
+            .iter()
+            .map(|(_, c)| {
+                c.reports
+                    .iter()
+                    .filter_map(|r| {
+                        let x = r.results.iter().find(|t| t.task == *task)?;
+                        let spf = &x.steps_per_fall;
+                        Some((r.push_speed, spf.value.unwrap_or_else(|| spf.floor()).max(1.0), spf.value.is_none()))
+                    })
+                    .collect()
+            })
+            .collect();
+        let ymax = pts.iter().flatten().map(|p| p.1).fold(10.0f64, f64::max).log10().ceil();
+        let px = |x: f64| ox + pw * (x - xmin) / (xmax - xmin);
+        let py = |y: f64| oy + ph * (1.0 - y.log10() / ymax);
+        s += &format!("<rect x=\"{ox}\" y=\"{oy}\" width=\"{pw}\" height=\"{ph}\" fill=\"none\" stroke=\"black\"/>\n");
+        s += &format!(
+            "<text x=\"{:.0}\" y=\"{:.0}\" font-size=\"13\" text-anchor=\"middle\">{}</text>\n",
+            ox + pw / 2.0,
+            oy - 8.0,
+            task.label()
+        );
+        for e in 0..=(ymax as i32) {
+            s += &format!(
+                "<text x=\"{:.0}\" y=\"{:.1}\" font-size=\"10\" text-anchor=\"end\">1e{e}</text>\n",
+                ox - 4.0,
+                py(10f64.powi(e)) + 3.0
+            );
+        }
+        for k in 0..=4 {
+            let v = xmin + (xmax - xmin) * k as f64 / 4.0;
+            s += &format!(
+                "<text x=\"{:.1}\" y=\"{:.0}\" font-size=\"10\" text-anchor=\"middle\">{v:.0}</text>\n",
+                px(v),
+                oy + ph + 13.0
+            );
+        }
+        for (j, line) in pts.iter().enumerate() {
+            let color = COLORS[j % COLORS.len()];
+            let path: Vec<String> = line.iter().map(|p| format!("{:.1},{:.1}", px(p.0), py(p.1))).collect();
+            s += &format!(
+                "<polyline points=\"{}\" fill=\"none\" stroke=\"{color}\" stroke-width=\"2\"/>\n",
+                path.join(" ")
+            );
+            for p in line {
+                let fill = if p.2 { "white" } else { color };
+                s += &format!(
+                    "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"3.5\" fill=\"{fill}\" stroke=\"{color}\"/>\n",
+                    px(p.0),
+                    py(p.1)
+                );
+            }
+        }
+    }
+    for (j, (name, _)) in curves.iter().enumerate() {
+        s += &format!(
+            "<text x=\"{}\" y=\"492\" font-size=\"12\" fill=\"{}\">{name}</text>\n",
+            60 + j * 110,
+            COLORS[j % COLORS.len()]
+        );
+    }
+    s += "<text x=\"360\" y=\"476\" font-size=\"12\" text-anchor=\"middle\">ball speed, m/s — steps per fall (log; hollow: lower bound, no fall)</text>\n</svg>\n";
+    s
 }
