@@ -6,6 +6,7 @@ pub mod bench;
 pub mod checkpoint;
 pub mod cli;
 pub mod core;
+pub mod distill;
 pub mod evaluation;
 pub mod metrics;
 pub mod ppo;

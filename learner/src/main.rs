@@ -37,6 +37,8 @@ enum Command {
     Report(cli::report::ReportArgs),
     /// Diagnostics of the walking engine on the simulated robot.
     Diagnose(cli::diagnose::DiagnoseArgs),
+    /// Imitation learning: two or more experts distilled into one policy (the paper's π_IL).
+    Distill(cli::distill::DistillArgs),
 }
 
 fn main() -> ExitCode {
@@ -59,6 +61,7 @@ fn main() -> ExitCode {
             | Command::Experiment(_)
             | Command::Report(_)
             | Command::Diagnose(_)
+            | Command::Distill(_)
     );
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -87,6 +90,7 @@ fn main() -> ExitCode {
             Command::Experiment(a) => cli::experiment::run(a).await,
             Command::Report(a) => cli::report::run(a),
             Command::Diagnose(a) => cli::diagnose::run(a),
+            Command::Distill(a) => cli::distill::run(a),
         }
     });
     match result {

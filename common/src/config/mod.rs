@@ -66,9 +66,56 @@ pub struct Config {
     pub ppo: PpoConfig,
     pub learner: LearnerConfig,
     pub env: EnvConfig,
+    /// `pushback distill`'s behavioural cloning.
+    pub distill: DistillConfig,
     /// Where this run's policy started (`--init-from`): written by the learner when it warm
     /// starts, for the record; a resumed run continues its own checkpoints.
     pub init_from: Option<InitFrom>,
+}
+
+/// The cloning loss of `pushback distill`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DistillLoss {
+    /// ‖μ − a⁺‖² + weight · max(0, ‖μ − a⁺‖² − ‖μ − a⁻‖² + margin): toward the strong expert's
+    /// action, and at least `margin` farther from the weak expert's (the paper's triplet-style
+    /// imitation).
+    Triplet,
+    /// ‖μ − a⁺‖²: plain behavioural cloning, the comparison.
+    Mse,
+}
+
+impl std::str::FromStr for DistillLoss {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "triplet" => Ok(DistillLoss::Triplet),
+            "mse" => Ok(DistillLoss::Mse),
+            _ => Err(format!("unknown loss `{s}`; use triplet or mse")),
+        }
+    }
+}
+
+/// Distillation of experts into one student (`pushback distill`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DistillConfig {
+    pub loss: DistillLoss,
+    /// Triplet margin, in squared action units (the action vector is in [−1, 1]^act_dim).
+    pub margin: f64,
+    /// Weight of the triplet (push-away) term.
+    pub weight: f64,
+    /// Adam step size.
+    pub learning_rate: f64,
+    /// States per minibatch.
+    pub minibatch: usize,
+}
+
+impl Default for DistillConfig {
+    fn default() -> Self {
+        DistillConfig { loss: DistillLoss::Triplet, margin: 0.1, weight: 1.0, learning_rate: 1e-3, minibatch: 256 }
+    }
 }
 
 /// The checkpoint a warm-started run took its weights and observation statistics from.
@@ -110,6 +157,7 @@ impl Config {
             ppo: PpoConfig::default(),
             learner: LearnerConfig::default(),
             env: EnvConfig::default(),
+            distill: DistillConfig::default(),
             init_from: None,
         };
         match task {

@@ -273,21 +273,7 @@ impl Ppo {
                     },
                     coefs,
                 )?;
-                let grads = parts.total.backward()?;
-                let mut gs: Vec<Option<Tensor>> =
-                    self.vars.iter().map(|(_, v)| grads.get(v.as_tensor()).cloned()).collect();
-                let mut sq = 0.0f64;
-                for g in gs.iter().flatten() {
-                    sq += f64::from(g.sqr()?.sum_all()?.to_scalar::<f32>()?);
-                }
-                let norm = sq.sqrt();
-                let scale = (self.cfg.max_grad_norm / (norm + 1e-6)).min(1.0);
-                if scale < 1.0 {
-                    for g in gs.iter_mut().flatten() {
-                        *g = g.affine(scale, 0.0)?;
-                    }
-                }
-                self.adam.step(&self.vars, &gs, lr)?;
+                let norm = self.descend(&parts.total, lr)?;
                 sums.policy_loss += parts.policy_loss;
                 sums.value_loss += parts.value_loss;
                 sums.entropy += parts.entropy;
@@ -312,6 +298,44 @@ impl Ppo {
         stats.clip_fraction = sums.clip_fraction / k;
         stats.grad_norm = sums.grad_norm / k;
         Ok(stats)
+    }
+}
+
+impl Ppo {
+    /// One Adam step down `loss`'s gradient, clipped to the global norm `max_grad_norm` (candle
+    /// has no clipping). Returns the norm before clipping.
+    fn descend(&mut self, loss: &Tensor, lr: f64) -> CandleResult<f64> {
+        let grads = loss.backward()?;
+        let mut gs: Vec<Option<Tensor>> = self.vars.iter().map(|(_, v)| grads.get(v.as_tensor()).cloned()).collect();
+        let mut sq = 0.0f64;
+        for g in gs.iter().flatten() {
+            sq += f64::from(g.sqr()?.sum_all()?.to_scalar::<f32>()?);
+        }
+        let norm = sq.sqrt();
+        let scale = (self.cfg.max_grad_norm / (norm + 1e-6)).min(1.0);
+        if scale < 1.0 {
+            for g in gs.iter_mut().flatten() {
+                *g = g.affine(scale, 0.0)?;
+            }
+        }
+        self.adam.step(&self.vars, &gs, lr)?;
+        Ok(norm)
+    }
+
+    /// Supervised learning of the action means (distillation): one step on
+    /// `loss(means of the raw observations)`, normalised with this policy's statistics.
+    /// Returns the loss before the step.
+    pub fn fit_means(
+        &mut self,
+        raw_obs: &[f32],
+        loss: impl Fn(&Tensor) -> CandleResult<Tensor>,
+        lr: f64,
+    ) -> CandleResult<f64> {
+        let means = self.net.mean(&self.normalized(raw_obs)?)?;
+        let l = loss(&means)?;
+        let value = f64::from(l.to_scalar::<f32>()?);
+        self.descend(&l, lr)?;
+        Ok(value)
     }
 }
 
