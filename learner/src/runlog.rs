@@ -42,3 +42,74 @@ pub fn episode_row(timesteps: u64, actor: u64, e: &EpisodeRecord, task: &str) ->
         task.to_string(),
     ]
 }
+
+/// Drops the rows of a CSV log that describe a history the resumed model does not have: those
+/// whose `column` fails `keep` (and a torn last line a kill left), so a resumed run's logs stay
+/// strictly increasing. Rewritten atomically; a missing file is left alone. Returns the rows
+/// dropped.
+pub fn truncate_log(path: &Path, column: &str, keep: impl Fn(f64) -> bool) -> std::io::Result<usize> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(0),
+        Err(e) => return Err(e),
+    };
+    let mut lines = text.lines();
+    let Some(header) = lines.next() else { return Ok(0) };
+    let Some(col) = header.split(',').position(|h| h == column) else { return Ok(0) };
+    let width = header.split(',').count();
+    let (mut kept, mut dropped) = (vec![header], 0);
+    for line in lines {
+        let cells: Vec<&str> = line.split(',').collect();
+        let ok = cells.len() == width && cells[col].parse::<f64>().is_ok_and(&keep);
+        if ok { kept.push(line) } else { dropped += 1 }
+    }
+    if dropped > 0 {
+        let tmp = path.with_extension("csv.tmp");
+        std::fs::write(&tmp, kept.join("\n") + "\n")?;
+        std::fs::rename(&tmp, path)?;
+    }
+    Ok(dropped)
+}
+
+/// `YYYYMMDD-HHMMSS` of a Unix time, UTC (run directory names).
+pub fn utc_stamp(unix_secs: u64) -> String {
+    let days = (unix_secs / 86_400) as i64;
+    let rem = unix_secs % 86_400;
+    // Days to a civil date (Howard Hinnant's algorithm, proleptic Gregorian calendar).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!("{year:04}{month:02}{day:02}-{:02}{:02}{:02}", rem / 3600, rem / 60 % 60, rem % 60)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn truncation_keeps_the_checkpointed_history_and_drops_torn_lines() {
+        let dir = std::env::temp_dir().join(format!("pushback-runlog-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("progress.csv");
+        std::fs::write(&p, "iteration,timesteps\n1,10\n2,20\n3,30\n4,4").unwrap();
+        assert_eq!(truncate_log(&p, "iteration", |i| i <= 2.0).unwrap(), 2);
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "iteration,timesteps\n1,10\n2,20\n");
+        assert_eq!(truncate_log(&p, "iteration", |i| i <= 2.0).unwrap(), 0);
+        assert_eq!(truncate_log(&dir.join("missing.csv"), "iteration", |_| true).unwrap(), 0);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn utc_stamps_match_known_dates() {
+        assert_eq!(utc_stamp(0), "19700101-000000");
+        // 2026-12-15 17:49:12 UTC and the leap day 2024-02-29 23:59:59.
+        assert_eq!(utc_stamp(1_797_356_952), "20261215-174912");
+        assert_eq!(utc_stamp(1_709_251_199), "20240229-235959");
+    }
+}

@@ -114,6 +114,17 @@ impl Learner {
                 }
                 let ppo = Ppo::from_state(&bag, cfg.ppo.clone()).context("loading checkpoint tensors")?;
                 tracing::info!(version = m.policy_version, timesteps = m.timesteps, "resuming from checkpoint");
+                // Rows logged after this checkpoint describe updates and episodes the resumed
+                // model never had: drop them so the logs stay strictly increasing.
+                let iteration = m.iteration as f64;
+                let progress = runlog::truncate_log(&run_dir.join("progress.csv"), "iteration", |i| i <= iteration)
+                    .context("truncating progress.csv to the checkpoint")?;
+                let ts = m.timesteps as f64;
+                let episodes = runlog::truncate_log(&run_dir.join("episodes.csv"), "timesteps", |t| t < ts)
+                    .context("truncating episodes.csv to the checkpoint")?;
+                if progress + episodes > 0 {
+                    tracing::info!(progress, episodes, "dropped log rows written after the checkpoint");
+                }
                 LearnerCore::resumed(cfg.clone(), ppo, PolicyVersion(m.policy_version), m.timesteps, m.iteration)
             }
             (Ok((m, _)), ResumePolicy::Refuse) => bail!(

@@ -142,6 +142,19 @@ fn sigkill_while_checkpointing_always_restarts_from_a_complete_checkpoint() {
         &Launch { listen: Some(&listen), args: &args, stderr: Some(&log), log: Some("info"), ..Launch::default() },
     );
     assert_eq!(resumed_from(&std::fs::read_to_string(&log).unwrap()), last);
+    // Twenty kills, many between an update's log row and its checkpoint: the logs still tell one
+    // history, iterations and timesteps strictly increasing, episodes never back in time.
+    let (header, rows) = read_csv(&run.join("progress.csv"));
+    let full: Vec<&Vec<String>> = rows.iter().filter(|r| r.len() == header.len()).collect();
+    for name in ["iteration", "timesteps"] {
+        let k = header.iter().position(|h| h == name).expect("a progress column");
+        let v: Vec<u64> = full.iter().map(|r| r[k].parse().expect("an integer")).collect();
+        assert!(v.windows(2).all(|w| w[0] < w[1]), "progress.csv {name} not strictly increasing: {v:?}");
+    }
+    let (header, rows) = read_csv(&run.join("episodes.csv"));
+    let k = header.iter().position(|h| h == "timesteps").expect("a timesteps column");
+    let v: Vec<u64> = rows.iter().filter(|r| r.len() == header.len()).filter_map(|r| r[k].parse().ok()).collect();
+    assert!(v.windows(2).all(|w| w[0] <= w[1]), "episodes.csv went back in time");
 }
 
 /// A valid cart-pole batch for `actor` with `envs` envs of `n_steps` steps.

@@ -16,7 +16,7 @@ pub struct LocalArgs {
     /// Envs per actor process (default: the config's `envs_per_actor`).
     #[arg(long)]
     pub envs_per_actor: Option<u32>,
-    /// Run directory (default: runs/<task>-<unix time>).
+    /// Run directory (default: runs/<task>-<UTC date>-<time>, e.g. runs/ras-20261215-174912).
     #[arg(long, conflicts_with = "resume")]
     pub run: Option<PathBuf>,
     /// Continue the run in this directory: same timestep counter, policy version, optimiser
@@ -38,7 +38,7 @@ pub async fn run(a: LocalArgs) -> anyhow::Result<()> {
             let task = a.config.preset.task.map(|t| t.name()).unwrap_or("cartpole");
             let secs =
                 std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
-            (PathBuf::from(format!("runs/{task}-{secs}")), ResumePolicy::Refuse)
+            (PathBuf::from(format!("runs/{task}-{}", crate::runlog::utc_stamp(secs))), ResumePolicy::Refuse)
         }
     };
     let saved = run_dir.join("config.toml");
