@@ -45,7 +45,10 @@ pub struct PpoConfig {
     pub obs_clip: f64,
     /// Scale rewards by the running standard deviation of the discounted return, per env
     /// stream, and clip them to ±`reward_clip` (Baselines/SB3 `VecNormalize(norm_reward=True)`,
-    /// which their MuJoCo PPO uses). Episode statistics stay in raw rewards.
+    /// which their MuJoCo PPO uses). Episode statistics stay in raw rewards. On by default:
+    /// with per-step rewards of 1–7 the returns reach the hundreds while the value loss is
+    /// clipped at `clip_coef`, and on RAS the A/B of EXPERIMENTS.md trained to ~13× the
+    /// training steps per fall with it.
     pub norm_reward: bool,
     /// Normalised rewards are clipped to ±this (`VecNormalize` `clip_reward` = 10).
     pub reward_clip: f64,
@@ -72,7 +75,7 @@ impl Default for PpoConfig {
             hidden: 64,
             log_std_init: 0.0,
             obs_clip: 10.0,
-            norm_reward: false,
+            norm_reward: true,
             reward_clip: 10.0,
         }
     }
