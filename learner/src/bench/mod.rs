@@ -60,7 +60,51 @@ pub fn bench_ppo() -> anyhow::Result<f64> {
     Ok(rates[2] / f64::from(epochs))
 }
 
-pub fn bench_inference() -> anyhow::Result<()> {
+/// 10,000 timed single calls (after 1,000 warm-up calls) of `p` on `obs`: (p50, p99, p99.9,
+/// max) in µs.
+fn time_calls(p: &mut InferencePolicy, obs: &[f32]) -> [f64; 4] {
+    let s = p.spec();
+    let rows = obs.len() / s.obs_dim;
+    let (mut m, mut v) = (vec![0.0; rows * s.act_dim], vec![0.0; rows]);
+    for _ in 0..1000 {
+        p.forward(obs, &mut m, &mut v);
+    }
+    let mut ns: Vec<u64> = (0..10_000)
+        .map(|_| {
+            let t = Instant::now();
+            p.forward(std::hint::black_box(obs), &mut m, &mut v);
+            t.elapsed().as_nanos() as u64
+        })
+        .collect();
+    ns.sort_unstable();
+    let q = |f: f64| ns[((ns.len() - 1) as f64 * f) as usize] as f64 / 1000.0;
+    [q(0.5), q(0.99), q(0.999), *ns.last().expect("10,000 samples") as f64 / 1000.0]
+}
+
+/// Inference latency of the actors' f32 forward pass: random 8- and 64-unit nets at batch 1
+/// and 8, or (`policy`) a trained run's newest checkpoint on states it meets, one at a time
+/// (the paper's measurement: 10,000 single-state inferences, all under 0.45 ms).
+pub fn bench_inference(policy: Option<&std::path::Path>) -> anyhow::Result<()> {
+    if let Some(dir) = policy {
+        let run = crate::run_policy::RunPolicy::load(dir)?;
+        let cfg = crate::run_policy::run_config(dir, Task::Walk)?;
+        let mut env = make_env(cfg.task, &cfg.env);
+        env.reset(Seed(1));
+        let mut obs = vec![0.0f32; env.spec().obs_dim()];
+        env.observe(&mut obs);
+        let mut p = InferencePolicy::new(run.snapshot);
+        let [p50, p99, p999, max] = time_calls(&mut p, &obs);
+        let s = p.spec();
+        println!(
+            "bench inference: {} (v{}, hidden {}, obs {}, act {}), 10,000 single-state calls: p50 {p50:.2} µs, p99 {p99:.2} µs, p99.9 {p999:.2} µs, max {max:.2} µs (the paper: all under 450 µs)",
+            dir.display(),
+            run.manifest.policy_version,
+            s.hidden,
+            s.obs_dim,
+            s.act_dim
+        );
+        return Ok(());
+    }
     println!("bench inference: hand-written f32 forward (what actors run), 10,000 timed calls each, obs 39, act 10");
     for hidden in [8usize, 64] {
         for batch in [1usize, 8] {
@@ -69,25 +113,8 @@ pub fn bench_inference() -> anyhow::Result<()> {
                 PolicySnapshot { params: PolicyParams::init(spec, 0.0, 1), obs_norm: ObsNormalizer::new(39, 10.0) };
             let mut p = InferencePolicy::new(snap);
             let obs: Vec<f32> = (0..batch * 39).map(|i| (i as f32 * 0.1).sin()).collect();
-            let (mut m, mut v) = (vec![0.0; batch * 10], vec![0.0; batch]);
-            for _ in 0..1000 {
-                p.forward(&obs, &mut m, &mut v);
-            }
-            let mut ns: Vec<u64> = (0..10_000)
-                .map(|_| {
-                    let t = Instant::now();
-                    p.forward(std::hint::black_box(&obs), &mut m, &mut v);
-                    t.elapsed().as_nanos() as u64
-                })
-                .collect();
-            ns.sort_unstable();
-            let q = |f: f64| ns[((ns.len() - 1) as f64 * f) as usize] as f64 / 1000.0;
-            println!(
-                "  hidden {hidden:>2}, batch {batch}: p50 {:.2} µs, p99 {:.2} µs, max {:.2} µs",
-                q(0.5),
-                q(0.99),
-                *ns.last().expect("10,000 samples") as f64 / 1000.0
-            );
+            let [p50, p99, _, max] = time_calls(&mut p, &obs);
+            println!("  hidden {hidden:>2}, batch {batch}: p50 {p50:.2} µs, p99 {p99:.2} µs, max {max:.2} µs");
         }
     }
     Ok(())

@@ -39,6 +39,9 @@ pub struct BenchArgs {
     /// each in a child process, since candle fixes its thread count at start).
     #[arg(long, hide = true)]
     pub this_process: bool,
+    /// `inference`: time this run directory's newest policy instead of random nets.
+    #[arg(long)]
+    pub policy: Option<std::path::PathBuf>,
     /// Env steps for `e2e` runs.
     #[arg(long, default_value_t = 100_000)]
     pub steps: u64,
@@ -48,7 +51,7 @@ pub async fn run(a: BenchArgs) -> anyhow::Result<()> {
     match a.what {
         Bench::Ppo if a.this_process => bench::bench_ppo().map(|_| ()),
         Bench::Ppo => ppo_with_threads(),
-        Bench::Inference => bench::bench_inference(),
+        Bench::Inference => bench::bench_inference(a.policy.as_deref()),
         Bench::Ingest => bench::bench_ingest(a.seconds, a.actors).await,
         Bench::E2e => bench::bench_e2e(a.task, a.steps).await,
         Bench::Env => bench::env::bench_env(a.task, a.sweep),
