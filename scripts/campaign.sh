@@ -13,11 +13,11 @@ mkdir -p "$out"
 cfg=(); [ -n "$extra" ] && cfg=(--config "$extra")
 log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$out/campaign.log"; }
 
-walk_budget=1500000      # RAS, RAU, RANP: the curves flatten by ~1M (EXPERIMENTS.md)
-stand_budget=1000000     # JPL, WSC
-finetune=900000          # π_TL: RAU 1.5M then RAS 0.9M, the paper's 5 : 3
+walk_budget=1000000      # RAS, RAU, RANP: RAS reaches the training window's bound by ~1M (EXPERIMENTS.md A/B)
+stand_budget=600000      # JPL, WSC
+finetune=600000          # π_TL: RAU 1M then RAS 0.6M, the paper's 5 : 3
 eval_steps=100000        # per task per session
-robust_steps=40000       # per task per ball speed
+robust_steps=25000       # per task per ball speed
 speeds=40,46,53,60,66
 
 exp() { # task repeats steps seed dir [more args]
@@ -33,17 +33,11 @@ evaluate() { # run_dir
 }
 
 [ -f "$out/baseline.json" ] || { log "eval baseline"; "$bin" eval --policy baseline --steps 200000 --seed 1 --out "$out/baseline.json" >> "$out/campaign.log" 2>&1; }
+# First what Table 1 and the acceptance need (π_S, π_U, π_TL, π_IL), then the curve-only tasks.
 exp ras 4 $walk_budget 11 "$out/ras"
 exp rau 4 $walk_budget 21 "$out/rau"
-exp ranp 2 $walk_budget 11 "$out/ranp"
-exp jpl 2 $stand_budget 31 "$out/jpl"
-exp wsc 2 $stand_budget 41 "$out/wsc"
 exp ras 2 $finetune 51 "$out/tl" --init-from "$out/rau"
-for s in "$out"/ras/session-* "$out"/rau/session-* "$out"/ranp/session-* "$out"/tl/session-*; do evaluate "$s"; done
-# Forgetting: fine-tunes of RAU session 0 at 5 : 1 and 5 : 5 beside the 5 : 3 above.
-exp ras 1 300000 61 "$out/tl-5to1" --init-from "$out/rau/session-0"
-exp ras 1 1500000 61 "$out/tl-5to5" --init-from "$out/rau/session-0"
-for s in "$out"/tl-5to1/session-* "$out"/tl-5to5/session-*; do evaluate "$s"; done
+for s in "$out"/ras/session-* "$out"/rau/session-* "$out"/tl/session-*; do evaluate "$s"; done
 # π_IL from the best π_S and π_U sessions (the report's rule), triplet and MSE.
 best() { # the best session of an experiment, by the report's rule (whole outputs read, no early-closing pipes)
     "$bin" report --policy x="$1" --out "$out/.best" > /dev/null
@@ -63,6 +57,14 @@ for p in baseline "ras/$bs" "rau/$bu" tl/session-0 il-triplet; do
     pol=$p; [ "$p" = baseline ] || pol="$out/$p"
     "$bin" eval --policy "$pol" --steps $robust_steps --push-speeds $speeds --seed 2 --out "$f" >> "$out/campaign.log" 2>&1
 done
+exp ranp 2 $walk_budget 11 "$out/ranp"
+for s in "$out"/ranp/session-*; do evaluate "$s"; done
+exp jpl 2 $stand_budget 31 "$out/jpl"
+exp wsc 2 $stand_budget 41 "$out/wsc"
+# Forgetting: fine-tunes of RAU session 0 at 5 : 1 and 5 : 5 beside the 5 : 3 above.
+exp ras 1 200000 61 "$out/tl-5to1" --init-from "$out/rau/session-0"
+exp ras 1 1000000 61 "$out/tl-5to5" --init-from "$out/rau/session-0"
+for s in "$out"/tl-5to1/session-* "$out"/tl-5to5/session-*; do evaluate "$s"; done
 log "report"
 "$bin" report "$out/ras" "$out/rau" "$out/ranp" "$out/jpl" "$out/wsc" "$out/tl" --baseline "$out/baseline.json" \
     --policy π_S="$out/ras" --policy π_U="$out/rau" --policy π_TL="$out/tl" --policy π_IL="$out/il-triplet" \
