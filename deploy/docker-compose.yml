@@ -18,6 +18,8 @@ services:
       - --run=/runs/${PUSHBACK_RUN_NAME:-main}
       - --config=/run/secrets/pushback_config
       - --token-file=/run/secrets/pushback_token
+      # Prometheus /metrics on the project network (no host port; deploy/README.md).
+      - --metrics-listen=0.0.0.0:9464
     environment:
       PUSHBACK_TASK: ${PUSHBACK_TASK:-ras}
       PUSHBACK_STEPS: ${PUSHBACK_STEPS:-8000000}

@@ -16,8 +16,8 @@ log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$out/campaign.log"; }
 walk_budget=1000000      # RAS, RAU, RANP: RAS reaches the training window's bound by ~1M (EXPERIMENTS.md A/B)
 stand_budget=600000      # JPL, WSC
 finetune=600000          # π_TL: RAU 1M then RAS 0.6M, the paper's 5 : 3
-eval_steps=100000        # per task per session
-robust_steps=25000       # per task per ball speed
+eval_steps=60000         # per task per session (a policy that never falls: bound 20,000)
+robust_steps=40000       # per ball speed, on T_U (every direction)
 speeds=40,46,53,60,66
 
 exp() { # task repeats steps seed dir [more args]
@@ -55,7 +55,7 @@ for p in baseline "ras/$bs" "rau/$bu" tl/session-0 il-triplet; do
     [ -f "$f" ] && continue
     log "robustness $p"
     pol=$p; [ "$p" = baseline ] || pol="$out/$p"
-    "$bin" eval --policy "$pol" --steps $robust_steps --push-speeds $speeds --seed 2 --out "$f" >> "$out/campaign.log" 2>&1
+    "$bin" eval --policy "$pol" --task uniform --steps $robust_steps --push-speeds $speeds --seed 2 --out "$f" >> "$out/campaign.log" 2>&1
 done
 exp ranp 2 $walk_budget 11 "$out/ranp"
 for s in "$out"/ranp/session-*; do evaluate "$s"; done

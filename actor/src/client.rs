@@ -284,9 +284,12 @@ impl Actor {
             let (version, net) = policy.as_mut().expect("the wait above ends only with weights");
             let version = *version;
             let kept = self.kept.as_mut().expect("rollouts exist after registration");
+            let t0 = std::time::Instant::now();
             let batch = tokio::task::block_in_place(|| kept.rollouts.collect(net, rc.n_steps as usize, actor, version));
+            let mut msg = proto::TrajectoryBatch::from(batch);
+            msg.env_steps_per_second = msg.rewards.len() as f64 / t0.elapsed().as_secs_f64().max(1e-9);
             tokio::select! {
-                sent = btx.send(batch.into()) => {
+                sent = btx.send(msg) => {
                     if sent.is_err() {
                         return Err(upload_failure((&mut upload).await));
                     }

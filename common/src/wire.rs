@@ -174,6 +174,8 @@ impl From<Batch> for proto::TrajectoryBatch {
                 })
                 .collect(),
             non_finite_steps: b.non_finite_steps,
+            // Telemetry the actor sets after conversion; not part of the domain batch.
+            env_steps_per_second: 0.0,
         }
     }
 }
@@ -209,6 +211,7 @@ mod tests {
                 ending: proto::EpisodeEnd::Truncated.into(),
             }],
             non_finite_steps: 0,
+            env_steps_per_second: 0.0,
         }
     }
 

@@ -4,8 +4,6 @@
 //! with the peer and the reason, never with what was presented.
 
 use pushback_common::net::{Token, presented_token};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
 use tonic::service::Interceptor;
 use tonic::{Request, Status};
 
@@ -37,7 +35,7 @@ pub struct RequireToken {
     pub token: Option<Token>,
     pub service: &'static str,
     /// Requests refused so far (shared by all services of a learner).
-    pub refused: Arc<AtomicU64>,
+    pub refused: prometheus_client::metrics::counter::Counter,
 }
 
 impl Interceptor for RequireToken {
@@ -51,7 +49,7 @@ impl Interceptor for RequireToken {
             None if req.metadata().contains_key(pushback_common::net::TOKEN_HEADER) => "malformed authorization header",
             None => "no token",
         };
-        self.refused.fetch_add(1, Ordering::Relaxed);
+        self.refused.inc();
         let peer = req.remote_addr().map_or_else(|| "unknown".to_string(), |a| a.to_string());
         tracing::warn!(%peer, service = self.service, reason, "refused an unauthenticated request");
         Err(Status::unauthenticated(format!(

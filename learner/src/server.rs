@@ -46,6 +46,8 @@ pub struct LearnerOptions {
     /// A fresh run starts from this run's newest policy (weights and observation statistics;
     /// see [`warm_start`]). Ignored when the run resumes its own checkpoint.
     pub init_from: Option<PathBuf>,
+    /// Serve Prometheus `/metrics` here (HTTP/1.1, its own port); `None`: off.
+    pub metrics_listen: Option<SocketAddr>,
 }
 
 /// A fresh trainer for `cfg` whose policy weights and observation statistics come from the
@@ -86,6 +88,9 @@ pub struct Learner {
     pub addr: SocketAddr,
     tls: bool,
     pub shared: Arc<Shared>,
+    /// Where `/metrics` is served, if it is.
+    pub metrics_addr: Option<SocketAddr>,
+    metrics: Option<tokio::task::JoinHandle<()>>,
     server: Option<tokio::task::JoinHandle<Result<(), tonic::transport::Error>>>,
     trainer: Option<std::thread::JoinHandle<anyhow::Result<()>>>,
     shutdown: Option<oneshot::Sender<()>>,
@@ -93,7 +98,7 @@ pub struct Learner {
 
 impl Learner {
     pub async fn start(opts: LearnerOptions) -> anyhow::Result<Learner> {
-        let LearnerOptions { mut cfg, run_dir, listen, min_actors, resume, security, init_from } = opts;
+        let LearnerOptions { mut cfg, run_dir, listen, min_actors, resume, security, init_from, metrics_listen } = opts;
         cfg.validate().context("invalid config")?;
         let ckpt_dir = run_dir.join("checkpoints");
         std::fs::create_dir_all(&ckpt_dir).with_context(|| format!("creating run directory {}", run_dir.display()))?;
@@ -146,6 +151,12 @@ impl Learner {
                 None => LearnerCore::new(cfg.clone(), pspec).context("initialising the policy")?,
             },
         };
+        // Events past the checkpoint (all of them on a fresh start) go, as the CSV rows did.
+        let (tb, tb_dropped) = crate::tensorboard::EventLog::open(&run_dir.join("tb"), core.timesteps)
+            .context("opening the TensorBoard event file")?;
+        if tb_dropped > 0 {
+            tracing::info!(events = tb_dropped, "dropped TensorBoard events written after the checkpoint");
+        }
         std::fs::write(run_dir.join("config.toml"), cfg.to_toml()).context("writing config.toml")?;
         tracing::info!(config = %cfg.to_toml(), "resolved config");
 
@@ -167,13 +178,34 @@ impl Learner {
             checkpoint_dir: ckpt_dir,
             progress: CsvLog::open(&run_dir.join("progress.csv"), &crate::metrics::csv_header())?,
             episodes: CsvLog::open(&run_dir.join("episodes.csv"), runlog::EPISODE_COLUMNS)?,
+            tb,
         };
         let trainer = std::thread::Builder::new().name("trainer".into()).spawn(move || trainer.run())?;
 
         let tls = security.tls.is_some();
         let (server, shutdown_tx) = spawn_grpc(shared.clone(), listener, &security).await?;
         tracing::info!(%addr, tls, token = security.token.is_some(), "learner listening");
-        Ok(Learner { addr, tls, shared, server: Some(server), trainer: Some(trainer), shutdown: Some(shutdown_tx) })
+        let (metrics_addr, metrics) = match metrics_listen {
+            Some(at) => {
+                let l = tokio::net::TcpListener::bind(at)
+                    .await
+                    .with_context(|| format!("binding --metrics-listen {at}"))?;
+                let at = l.local_addr()?;
+                tracing::info!(addr = %at, "Prometheus metrics at http://{at}/metrics");
+                (Some(at), Some(tokio::spawn(crate::prometheus::serve(l, shared.clone()))))
+            }
+            None => (None, None),
+        };
+        Ok(Learner {
+            addr,
+            tls,
+            shared,
+            metrics_addr,
+            metrics,
+            server: Some(server),
+            trainer: Some(trainer),
+            shutdown: Some(shutdown_tx),
+        })
     }
 
     pub fn url(&self) -> String {
@@ -212,6 +244,9 @@ impl Learner {
         }
         if let Some(tx) = self.shutdown.take() {
             let _ = tx.send(());
+        }
+        if let Some(m) = self.metrics.take() {
+            m.abort();
         }
         if let Some(mut server) = self.server.take() {
             // Open streams (weights, monitor) would hold a graceful shutdown forever.

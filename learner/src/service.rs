@@ -170,11 +170,15 @@ impl Trainer for TrainerSvc {
                     return Err(status);
                 }
             };
+            let (actor_id, rate) = (msg.actor_id, msg.env_steps_per_second);
             let batch = Batch::try_from(msg).map_err(|e| {
                 self.0.count_drop(DropReason::Invalid);
                 Status::invalid_argument(format!("invalid batch: {e}"))
             })?;
             self.check(&batch)?;
+            if rate.is_finite() && rate > 0.0 {
+                self.0.prom.actor_rate(actor_id, rate);
+            }
             let steps = batch.steps() as u64;
             // Backpressure: the stream stalls while the queue is full; past `queue_wait_s` the
             // batch is dropped (counted) and the stream goes on, so memory stays bounded by the
@@ -241,6 +245,7 @@ impl Trainer for TrainerSvc {
             };
             if gone {
                 tracing::info!(actor_id = id.0, "actor left");
+                shared.prom.actor_left(id.0);
                 let _ = shared.to_trainer.send(TrainerMsg::ActorLeft(id)).await;
             }
         });
@@ -254,7 +259,7 @@ impl Monitor for MonitorSvc {
         let mut snap = self.0.status.lock().expect("status lock").clone();
         snap.connected_actors = self.0.live_actors().len() as u32;
         snap.uptime_seconds = self.0.started.elapsed().as_secs_f64();
-        snap.unauthenticated_requests = self.0.unauthenticated.load(std::sync::atomic::Ordering::Relaxed);
+        snap.unauthenticated_requests = self.0.unauthenticated.get();
         snap.dropped_batches = self.0.drop_counts();
         Ok(Response::new(snap))
     }

@@ -47,12 +47,14 @@ pub struct SessionOptions {
     pub show_progress: bool,
     /// Warm start a fresh run from this run's newest policy (`--init-from`).
     pub init_from: Option<PathBuf>,
+    /// Serve Prometheus `/metrics` here (`--metrics-listen`).
+    pub metrics_listen: Option<std::net::SocketAddr>,
 }
 
 /// Runs the learner here and `cfg.actors` actor processes until the step budget is reached or
 /// Ctrl-C / SIGTERM arrives.
 pub async fn train(cfg: Config, opts: SessionOptions) -> anyhow::Result<LocalOutcome> {
-    let SessionOptions { run_dir, resume, show_progress, init_from } = opts;
+    let SessionOptions { run_dir, resume, show_progress, init_from, metrics_listen } = opts;
     let actor_bin = actor_binary()?;
     let started = std::time::Instant::now();
     let learner = Learner::start(LearnerOptions {
@@ -64,6 +66,7 @@ pub async fn train(cfg: Config, opts: SessionOptions) -> anyhow::Result<LocalOut
         // Loopback only, children of this process: no token, no TLS.
         security: Default::default(),
         init_from,
+        metrics_listen,
     })
     .await?;
     let url = learner.url();

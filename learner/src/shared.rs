@@ -83,8 +83,10 @@ pub struct Shared {
     pub to_trainer: mpsc::Sender<TrainerMsg>,
     pub done: watch::Sender<bool>,
     pub started: Instant,
-    /// Requests refused by the token check.
-    pub unauthenticated: Arc<AtomicU64>,
+    /// Requests refused by the token check (also exported to Prometheus).
+    pub unauthenticated: prometheus_client::metrics::counter::Counter,
+    /// What `/metrics` exports.
+    pub prom: crate::prometheus::PromMetrics,
     /// How long an upload waits for room in the full trainer queue before dropping its batch.
     pub queue_wait: std::time::Duration,
 }
@@ -108,6 +110,7 @@ impl Shared {
         let (weights, _) = watch::channel(Arc::new(proto::WeightsUpdate::default()));
         let (metrics, _) = broadcast::channel(64);
         let (done, _) = watch::channel(false);
+        let prom = crate::prometheus::PromMetrics::new(timesteps);
         let status = proto::StatusSnapshot {
             task: cfg.task.name().into(),
             timesteps,
@@ -128,7 +131,8 @@ impl Shared {
             to_trainer,
             done,
             started: Instant::now(),
-            unauthenticated: Arc::new(AtomicU64::new(0)),
+            unauthenticated: prom.unauthenticated.clone(),
+            prom,
             queue_wait: std::time::Duration::from_secs_f64(cfg.learner.queue_wait_s),
             cfg,
         };
@@ -137,6 +141,7 @@ impl Shared {
 
     pub fn count_drop(&self, reason: DropReason) {
         *self.drops.lock().expect("drop counter lock").entry(reason).or_default() += 1;
+        self.prom.dropped.get_or_create(&crate::prometheus::ReasonLabel { reason: reason.as_str() }).inc();
     }
 
     pub fn drops(&self) -> DropCounts {

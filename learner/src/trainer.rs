@@ -26,6 +26,8 @@ pub struct Trainer {
     pub checkpoint_dir: PathBuf,
     pub progress: CsvLog,
     pub episodes: CsvLog,
+    /// TensorBoard's copy of progress.csv (`tb/`).
+    pub tb: crate::tensorboard::EventLog,
 }
 
 impl Trainer {
@@ -156,7 +158,11 @@ impl Trainer {
             dropped_batches: self.shared.drops(),
         };
         record.log();
+        self.shared.prom.update(&record);
         self.progress.row(&record.csv_row()).context("writing progress.csv")?;
+        let scalars =
+            crate::metrics::COLUMNS.iter().filter(|c| c.key != "timesteps").map(|c| (c.csv, (c.get)(&record)));
+        self.tb.scalars(record.timesteps, scalars).context("writing the TensorBoard event file")?;
         let m = proto::UpdateMetrics::from(&record);
         {
             let mut st = self.shared.status.lock().expect("status lock");
@@ -169,6 +175,7 @@ impl Trainer {
     }
 
     fn checkpoint(&mut self) -> anyhow::Result<PathBuf> {
+        let t0 = Instant::now();
         let state = self.core.ppo.state().context("reading trainer state")?;
         let manifest = Manifest {
             format: checkpoint::FORMAT,
@@ -183,6 +190,7 @@ impl Trainer {
         };
         let p = checkpoint::save(&self.checkpoint_dir, &state, manifest, self.core.cfg.learner.keep_checkpoints)
             .context("writing checkpoint")?;
+        self.shared.prom.checkpoint_seconds.observe(t0.elapsed().as_secs_f64());
         tracing::info!(path = %p.display(), version = self.core.version.0, "checkpoint written");
         Ok(p)
     }

@@ -155,6 +155,11 @@ fn sigkill_while_checkpointing_always_restarts_from_a_complete_checkpoint() {
     let k = header.iter().position(|h| h == "timesteps").expect("a timesteps column");
     let v: Vec<u64> = rows.iter().filter(|r| r.len() == header.len()).filter_map(|r| r[k].parse().ok()).collect();
     assert!(v.windows(2).all(|w| w[0] <= w[1]), "episodes.csv went back in time");
+    // TensorBoard's file too: every CRC checks and its steps never go back.
+    let tb = pushback_learner::tensorboard::event_file(&run.join("tb")).unwrap().expect("an event file");
+    let events = pushback_learner::tensorboard::read_events(&tb).expect("every record's CRCs check after 20 kills");
+    let steps: Vec<i64> = events[1..].iter().map(|e| e.step).collect();
+    assert!(steps.windows(2).all(|w| w[0] < w[1]), "TensorBoard steps not strictly increasing: {steps:?}");
 }
 
 /// A valid cart-pole batch for `actor` with `envs` envs of `n_steps` steps.

@@ -8,8 +8,8 @@ use pushback_common::config::Config;
 use pushback_common::ids::{ActorId, PolicyVersion};
 use pushback_common::proto::{self, monitor_client::MonitorClient, trainer_client::TrainerClient};
 use pushback_common::trajectory::{Batch, BatchShape};
-use pushback_learner::metrics;
 use pushback_learner::server::{Learner, LearnerOptions, ResumePolicy};
+use pushback_learner::{metrics, tensorboard};
 use pushback_tests::{read_csv, temp_dir};
 use std::time::Duration;
 use tokio::sync::watch;
@@ -28,10 +28,30 @@ async fn start(cfg: Config, name: &str) -> (Learner, std::path::PathBuf) {
         resume: ResumePolicy::Refuse,
         security: Default::default(),
         init_from: None,
+        // Every in-process learner serves Prometheus on a free port; the scrape test reads it.
+        metrics_listen: Some("127.0.0.1:0".parse().expect("a literal address")),
     })
     .await
     .expect("the learner starts on port 0");
     (learner, run)
+}
+
+/// `n` real actor clients, each on its own thread and runtime as in its own process: a rollout
+/// future holds the envs and is not `Send`, and it steps them in `block_in_place`.
+fn spawn_actors(
+    n: usize,
+    url: &str,
+    stop: &watch::Receiver<bool>,
+) -> Vec<std::thread::JoinHandle<anyhow::Result<Exit>>> {
+    (0..n)
+        .map(|_| {
+            let (url, stop) = (url.to_string(), stop.clone());
+            std::thread::spawn(move || {
+                let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();
+                rt.block_on(Actor::new(ActorOptions::new(url)).run(stop))
+            })
+        })
+        .collect()
 }
 
 /// Two in-process actors train the cart-pole to its budget: each ends with `TrainingDone`, the
@@ -44,18 +64,7 @@ fn in_process_actors_train_to_the_budget() {
         let (learner, run) = start(cfg, "inproc-train").await;
         let url = learner.url();
         let (_stop_tx, stop) = watch::channel(false);
-        // Each actor on its own thread and runtime, as in its own process: its rollout future
-        // holds the envs and is not `Send`, and it steps them in `block_in_place`.
-        let actors: Vec<_> = (0..2)
-            .map(|_| {
-                let (url, stop) = (url.clone(), stop.clone());
-                std::thread::spawn(move || {
-                    let rt =
-                        tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();
-                    rt.block_on(Actor::new(ActorOptions::new(url)).run(stop))
-                })
-            })
-            .collect();
+        let actors = spawn_actors(2, &url, &stop);
         tokio::time::timeout(Duration::from_secs(120), learner.wait_done()).await.expect("training finishes");
         for a in actors {
             let exit = tokio::task::spawn_blocking(move || a.join().expect("the actor thread does not panic"));
@@ -70,6 +79,22 @@ fn in_process_actors_train_to_the_budget() {
         assert_eq!(rows.len() as u64, status.policy_version, "one row per update");
         let grad = &rows[0][header.iter().position(|h| h == "losses/grad_norm").unwrap()];
         assert!(grad.parse::<f64>().unwrap() > 0.0, "grad_norm is emitted: {grad}");
+        // TensorBoard's copy: every CRC checks, one event per row, the step is the row's
+        // timesteps and every other column is a scalar of the same value.
+        let file = tensorboard::event_file(&run.join("tb")).unwrap().expect("an event file in tb/");
+        let events = tensorboard::read_events(&file).expect("every record's CRCs check");
+        assert_eq!(events[0].what, Some(tensorboard::EventKind::FileVersion(tensorboard::FILE_VERSION.into())));
+        assert_eq!(events.len(), rows.len() + 1, "one event per progress row");
+        let ts = header.iter().position(|h| h == "timesteps").unwrap();
+        for (e, row) in events[1..].iter().zip(&rows) {
+            assert_eq!(e.step.to_string(), row[ts]);
+            let scalars = tensorboard::scalars(e);
+            assert_eq!(scalars.len(), header.len() - 1, "every column but the step");
+            for (tag, v) in scalars {
+                let cell: f64 = row[header.iter().position(|h| h == tag).expect("a csv column")].parse().unwrap();
+                assert!((f64::from(v) - cell).abs() <= 1e-6 * cell.abs().max(1.0), "{tag}: {v} vs {cell}");
+            }
+        }
     });
 }
 
@@ -120,5 +145,118 @@ fn in_process_service_refuses_bad_batches_with_reasons() {
         assert!(drops.contains(&("invalid".into(), 2)), "{drops:?}");
         assert!(drops.contains(&("future_version".into(), 1)), "{drops:?}");
         learner.stop().await.unwrap();
+    });
+}
+
+/// `GET path` over plain HTTP/1.1; the status code and the body.
+fn http_get(addr: std::net::SocketAddr, method: &str, path: &str) -> (u16, String) {
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect(addr).expect("the metrics port accepts");
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    write!(s, "{method} {path} HTTP/1.1\r\nHost: test\r\nConnection: close\r\n\r\n").unwrap();
+    let mut text = String::new();
+    s.read_to_string(&mut text).expect("a whole response");
+    let (head, body) = text.split_once("\r\n\r\n").expect("headers end");
+    let code = head.split(' ').nth(1).and_then(|c| c.parse().ok()).expect("a status line");
+    (code, body.to_string())
+}
+
+/// A scrape parsed by an independent parser (`prometheus-parse`).
+fn scrape(addr: std::net::SocketAddr) -> prometheus_parse::Scrape {
+    let (code, body) = http_get(addr, "GET", "/metrics");
+    assert_eq!(code, 200, "{body}");
+    prometheus_parse::Scrape::parse(body.lines().map(|l| Ok(l.to_string()))).expect("the exposition parses")
+}
+
+fn value(s: &prometheus_parse::Scrape, name: &str) -> f64 {
+    use prometheus_parse::Value::*;
+    let sample = s.samples.iter().find(|x| x.metric == name).unwrap_or_else(|| panic!("no sample {name}"));
+    match sample.value {
+        Counter(v) | Gauge(v) | Untyped(v) => v,
+        ref other => panic!("{name}: not a scalar: {other:?}"),
+    }
+}
+
+/// Prometheus during a real training run: scraped twice by an independent parser, the counters
+/// rose, every drop reason is a label, the actors report their own env steps/s under their
+/// registered ids, and the update histogram counted every update. Wrong paths and methods get
+/// 404 and 405.
+#[test]
+fn prometheus_scrapes_during_training_rise_and_carry_the_documented_labels() {
+    rt().block_on(async {
+        let (learner, _run) = start(cartpole(60 * 2 * 2 * 256), "inproc-prom").await;
+        let addr = learner.metrics_addr.expect("metrics are served");
+        let url = learner.url();
+        let (stop_tx, stop) = watch::channel(false);
+        let actors = spawn_actors(2, &url, &stop);
+        let version = |l: &Learner| l.shared.status.lock().unwrap().policy_version;
+        let wait_for = |v: u64| {
+            let l = &learner;
+            async move {
+                tokio::time::timeout(Duration::from_secs(120), async {
+                    while version(l) < v {
+                        tokio::time::sleep(Duration::from_millis(20)).await;
+                    }
+                })
+                .await
+                .expect("training advances")
+            }
+        };
+        wait_for(3).await;
+        let first = tokio::task::spawn_blocking(move || scrape(addr)).await.unwrap();
+        wait_for(8).await;
+        let second = tokio::task::spawn_blocking(move || scrape(addr)).await.unwrap();
+        let live: Vec<String> = learner.shared.live_actors().iter().map(|a| a.id.0.to_string()).collect();
+        for name in ["pushback_timesteps_total", "pushback_updates_total", "pushback_policy_version"] {
+            assert!(value(&second, name) > value(&first, name), "{name} rose");
+        }
+        assert!(value(&first, "pushback_updates_total") >= 3.0);
+        assert!(value(&second, "pushback_steps_per_second") > 0.0);
+        assert_eq!(value(&second, "pushback_connected_actors"), 2.0);
+        assert!(second.samples.iter().any(|s| s.metric == "pushback_queue_depth"));
+        assert!(second.samples.iter().any(|s| s.metric == "pushback_steps_per_fall"));
+        assert!(second.samples.iter().any(|s| s.metric == "pushback_episode_length_mean"));
+        assert_eq!(value(&second, "pushback_unauthenticated_requests_total"), 0.0);
+        let mut reasons: Vec<String> = second
+            .samples
+            .iter()
+            .filter(|s| s.metric == "pushback_batches_dropped_total")
+            .map(|s| s.labels.get("reason").expect("a reason label").to_string())
+            .collect();
+        reasons.sort();
+        let mut want: Vec<String> = metrics::DropReason::ALL.iter().map(|r| r.as_str().to_string()).collect();
+        want.sort();
+        assert_eq!(reasons, want);
+        let mut rated: Vec<(String, f64)> = second
+            .samples
+            .iter()
+            .filter(|s| s.metric == "pushback_actor_env_steps_per_second")
+            .map(|s| match s.value {
+                prometheus_parse::Value::Gauge(v) | prometheus_parse::Value::Untyped(v) => {
+                    (s.labels.get("actor_id").expect("an actor_id label").to_string(), v)
+                }
+                ref other => panic!("not a gauge: {other:?}"),
+            })
+            .collect();
+        rated.sort_by(|a, b| a.0.cmp(&b.0));
+        assert_eq!(rated.iter().map(|r| r.0.clone()).collect::<Vec<_>>(), live, "one series per live actor");
+        assert!(rated.iter().all(|r| r.1 > 0.0), "{rated:?}");
+        let hist = second
+            .samples
+            .iter()
+            .find(|s| s.metric == "pushback_update_duration_seconds")
+            .expect("the update-duration histogram");
+        let prometheus_parse::Value::Histogram(buckets) = &hist.value else { panic!("not a histogram: {hist:?}") };
+        let total = buckets.iter().map(|b| b.count).fold(0.0, f64::max);
+        assert!(total >= value(&first, "pushback_updates_total"), "{buckets:?}");
+        let (code, _) = tokio::task::spawn_blocking(move || http_get(addr, "GET", "/nope")).await.unwrap();
+        assert_eq!(code, 404);
+        let (code, _) = tokio::task::spawn_blocking(move || http_get(addr, "POST", "/metrics")).await.unwrap();
+        assert_eq!(code, 405);
+        stop_tx.send(true).unwrap();
+        for a in actors {
+            let _ = tokio::task::spawn_blocking(move || a.join()).await;
+        }
+        learner.stop().await.expect("a clean stop");
     });
 }

@@ -252,8 +252,13 @@ pub async fn bench_e2e(task: Task, steps: u64) -> anyhow::Result<()> {
             cfg.mode = mode;
             cfg.learner.checkpoint_every = 1_000_000;
             let dir = base.join(format!("{mode:?}-{actors}"));
-            let opts =
-                SessionOptions { run_dir: dir, resume: ResumePolicy::Refuse, show_progress: false, init_from: None };
+            let opts = SessionOptions {
+                run_dir: dir,
+                resume: ResumePolicy::Refuse,
+                show_progress: false,
+                init_from: None,
+                metrics_listen: None,
+            };
             let out = train(cfg, opts).await?;
             if out.interrupted {
                 bail!("interrupted");

@@ -50,7 +50,13 @@ pub async fn run(a: ExperimentArgs) -> anyhow::Result<()> {
             let session = src.join(format!("session-{k}"));
             if session.is_dir() { session } else { src.clone() }
         });
-        let opts = SessionOptions { run_dir: dir.clone(), resume, show_progress: !a.no_progress, init_from };
+        let opts = SessionOptions {
+            run_dir: dir.clone(),
+            resume,
+            show_progress: !a.no_progress,
+            init_from,
+            metrics_listen: None,
+        };
         let out = train(cfg, opts).await?;
         if out.interrupted {
             println!("session {k} interrupted at {} steps; run the command again to continue", out.status.timesteps);

@@ -38,6 +38,10 @@ pub struct LearnerArgs {
     /// PEM private key of --tls-cert.
     #[arg(long, env = "PUSHBACK_TLS_KEY", requires = "tls_cert")]
     pub tls_key: Option<PathBuf>,
+    /// Serve Prometheus metrics at http://ADDR/metrics (off unless given; the flag alone binds
+    /// 127.0.0.1:9464).
+    #[arg(long, env = "PUSHBACK_METRICS_LISTEN", num_args = 0..=1, default_missing_value = super::METRICS_DEFAULT)]
+    pub metrics_listen: Option<SocketAddr>,
     #[command(flatten)]
     pub config: ConfigArgs,
 }
@@ -72,6 +76,7 @@ pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
         resume: ResumePolicy::Auto,
         security,
         init_from: a.config.init_from.clone(),
+        metrics_listen: a.metrics_listen,
     })
     .await?;
     // One line on stdout that scripts (and the integration tests) read for the address.

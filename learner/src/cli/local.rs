@@ -26,6 +26,9 @@ pub struct LocalArgs {
     /// No progress bar (a line per update on stderr instead is available via RUST_LOG=info).
     #[arg(long)]
     pub no_progress: bool,
+    /// Serve Prometheus metrics at http://ADDR/metrics (the flag alone binds 127.0.0.1:9464).
+    #[arg(long, num_args = 0..=1, default_missing_value = super::METRICS_DEFAULT)]
+    pub metrics_listen: Option<std::net::SocketAddr>,
     #[command(flatten)]
     pub config: ConfigArgs,
 }
@@ -60,6 +63,7 @@ pub async fn run(a: LocalArgs) -> anyhow::Result<()> {
         resume,
         show_progress: !a.no_progress,
         init_from: a.config.init_from.clone(),
+        metrics_listen: a.metrics_listen,
     };
     let out = train(cfg, opts).await?;
     let m = out.status.last_update.clone().unwrap_or_default();

@@ -18,6 +18,10 @@ use pushback_common::config::{Config, Mode};
 use pushback_common::task::Task;
 use std::path::{Path, PathBuf};
 
+/// Where `--metrics-listen` given without an address binds: loopback, the port OpenTelemetry's
+/// Prometheus exporter uses.
+pub const METRICS_DEFAULT: &str = "127.0.0.1:9464";
+
 /// The preset and the file layered over it: what every command that builds an env takes.
 #[derive(Args, Debug, Clone, Default)]
 pub struct PresetArgs {

@@ -1,0 +1,190 @@
+//! `/metrics` for Prometheus (`--metrics-listen`): the learner's training and service figures
+//! in the OpenMetrics text format, encoded by the `prometheus-client` crate and served over
+//! HTTP/1.1 on a port of its own (never the gRPC port, which speaks HTTP/2 only).
+//!
+//! Names and labels are listed in docs/observability.md; the values come from the same places
+//! as the monitor's (`UpdateRecord`, the drop counters, the token guard), so the two views agree.
+
+use crate::metrics::{DropReason, UpdateRecord};
+use crate::shared::Shared;
+use http_body_util::Full;
+use hyper::body::Bytes;
+use hyper::{Method, Request, Response, StatusCode};
+use prometheus_client::encoding::EncodeLabelSet;
+use prometheus_client::metrics::counter::Counter;
+use prometheus_client::metrics::family::Family;
+use prometheus_client::metrics::gauge::Gauge;
+use prometheus_client::metrics::histogram::{Histogram, exponential_buckets};
+use prometheus_client::registry::Registry;
+use std::sync::atomic::AtomicU64;
+use std::sync::{Arc, Mutex};
+
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct ReasonLabel {
+    pub reason: &'static str,
+}
+
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct ActorLabel {
+    pub actor_id: String,
+}
+
+type FloatGauge = Gauge<f64, AtomicU64>;
+
+/// Every exported metric. Clones share the values (the crate's metrics are handles).
+pub struct PromMetrics {
+    registry: Registry,
+    pub timesteps: Counter,
+    pub updates: Counter,
+    pub policy_version: Gauge,
+    pub steps_per_second: FloatGauge,
+    pub episode_length_mean: FloatGauge,
+    pub steps_per_fall: FloatGauge,
+    pub connected_actors: Gauge,
+    pub queue_depth: Gauge,
+    pub dropped: Family<ReasonLabel, Counter>,
+    pub update_seconds: Histogram,
+    pub checkpoint_seconds: Histogram,
+    pub unauthenticated: Counter,
+    pub actor_steps_per_second: Family<ActorLabel, FloatGauge>,
+    /// Timesteps already counted (the counter only rises; an update reports the total).
+    counted: Mutex<u64>,
+}
+
+impl PromMetrics {
+    /// The metrics of a learner that starts at `timesteps` (non-zero after a resume).
+    pub fn new(timesteps: u64) -> PromMetrics {
+        let mut registry = Registry::with_prefix("pushback");
+        let m = PromMetrics {
+            timesteps: Counter::default(),
+            updates: Counter::default(),
+            policy_version: Gauge::default(),
+            steps_per_second: FloatGauge::default(),
+            episode_length_mean: FloatGauge::default(),
+            steps_per_fall: FloatGauge::default(),
+            connected_actors: Gauge::default(),
+            queue_depth: Gauge::default(),
+            dropped: Family::default(),
+            // 10 ms .. 41 s: a cart-pole update to a large humanoid batch.
+            update_seconds: Histogram::new(exponential_buckets(0.01, 2.0, 13)),
+            // 1 ms .. 16 s: a small checkpoint to a 25 MB one on a slow disk.
+            checkpoint_seconds: Histogram::new(exponential_buckets(0.001, 2.0, 15)),
+            unauthenticated: Counter::default(),
+            actor_steps_per_second: Family::default(),
+            counted: Mutex::new(timesteps),
+            registry: Registry::default(),
+        };
+        m.timesteps.inc_by(timesteps);
+        for r in DropReason::ALL {
+            // Every reason shows from the start, at zero, so rate() has a series to work on.
+            let _ = m.dropped.get_or_create(&ReasonLabel { reason: r.as_str() });
+        }
+        registry.register("timesteps", "Env steps trained on", m.timesteps.clone());
+        registry.register("updates", "PPO updates since this learner started", m.updates.clone());
+        registry.register("policy_version", "Version of the newest published weights", m.policy_version.clone());
+        registry.register(
+            "steps_per_second",
+            "Env steps of the last update / wall time since the previous one",
+            m.steps_per_second.clone(),
+        );
+        registry.register(
+            "episode_length_mean",
+            "Mean length of the episodes that ended in the last update's batches",
+            m.episode_length_mean.clone(),
+        );
+        registry.register(
+            "steps_per_fall",
+            "Trained steps / falls over the last 10 updates (a lower bound when none fell)",
+            m.steps_per_fall.clone(),
+        );
+        registry.register("connected_actors", "Actors with an open weight subscription", m.connected_actors.clone());
+        registry.register("queue_depth", "Batches waiting in the trainer queue", m.queue_depth.clone());
+        registry.register("batches_dropped", "Batches dropped instead of trained on, by reason", m.dropped.clone());
+        registry.register("update_duration_seconds", "Wall time of one PPO update", m.update_seconds.clone());
+        registry.register(
+            "checkpoint_duration_seconds",
+            "Wall time of writing one checkpoint",
+            m.checkpoint_seconds.clone(),
+        );
+        registry.register("unauthenticated_requests", "Requests refused by the token check", m.unauthenticated.clone());
+        registry.register(
+            "actor_env_steps_per_second",
+            "Env steps per second of an actor's last rollout, as the actor measured it",
+            m.actor_steps_per_second.clone(),
+        );
+        PromMetrics { registry, ..m }
+    }
+
+    /// Takes in one update's record.
+    pub fn update(&self, r: &UpdateRecord) {
+        let mut counted = self.counted.lock().expect("timesteps lock");
+        self.timesteps.inc_by(r.timesteps.saturating_sub(*counted));
+        *counted = (*counted).max(r.timesteps);
+        self.updates.inc();
+        self.policy_version.set(r.policy_version as i64);
+        self.steps_per_second.set(r.steps_per_second);
+        self.episode_length_mean.set(r.episode_length_mean);
+        self.steps_per_fall.set(r.steps_per_fall);
+        self.update_seconds.observe(r.update_seconds);
+    }
+
+    pub fn actor_rate(&self, actor_id: u64, steps_per_second: f64) {
+        self.actor_steps_per_second.get_or_create(&ActorLabel { actor_id: actor_id.to_string() }).set(steps_per_second);
+    }
+
+    pub fn actor_left(&self, actor_id: u64) {
+        self.actor_steps_per_second.remove(&ActorLabel { actor_id: actor_id.to_string() });
+    }
+
+    /// The exposition, with the sampled gauges (live actors, queue depth) read now.
+    pub fn encode(&self, shared: &Shared) -> String {
+        self.connected_actors.set(shared.live_actors().len() as i64);
+        let q = &shared.to_trainer;
+        self.queue_depth.set((q.max_capacity() - q.capacity()) as i64);
+        let mut out = String::new();
+        prometheus_client::encoding::text::encode(&mut out, &self.registry).expect("writing to a String cannot fail");
+        out
+    }
+}
+
+const CONTENT_TYPE: &str = "application/openmetrics-text; version=1.0.0; charset=utf-8";
+
+async fn handle(
+    req: Request<hyper::body::Incoming>,
+    shared: Arc<Shared>,
+) -> Result<Response<Full<Bytes>>, hyper::http::Error> {
+    match (req.method(), req.uri().path()) {
+        (&Method::GET, "/metrics") => Response::builder()
+            .header(hyper::header::CONTENT_TYPE, CONTENT_TYPE)
+            .body(Full::new(Bytes::from(shared.prom.encode(&shared)))),
+        (_, "/metrics") => Response::builder()
+            .status(StatusCode::METHOD_NOT_ALLOWED)
+            .body(Full::new(Bytes::from_static(b"only GET /metrics\n"))),
+        _ => Response::builder()
+            .status(StatusCode::NOT_FOUND)
+            .body(Full::new(Bytes::from_static(b"pushback learner: the metrics are at /metrics\n"))),
+    }
+}
+
+/// Serves `/metrics` on `listener` until the task is aborted. One task per connection, so a
+/// slow scraper delays nobody.
+pub async fn serve(listener: tokio::net::TcpListener, shared: Arc<Shared>) {
+    loop {
+        let (stream, peer) = match listener.accept().await {
+            Ok(c) => c,
+            Err(e) => {
+                tracing::warn!("metrics listener: {e}");
+                tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+                continue;
+            }
+        };
+        let shared = shared.clone();
+        tokio::spawn(async move {
+            let svc = hyper::service::service_fn(move |req| handle(req, shared.clone()));
+            let io = hyper_util::rt::TokioIo::new(stream);
+            if let Err(e) = hyper::server::conn::http1::Builder::new().serve_connection(io, svc).await {
+                tracing::debug!(%peer, "metrics connection: {e}");
+            }
+        });
+    }
+}
