@@ -37,7 +37,7 @@ evaluate() { # run_dir
 exp ras 4 $walk_budget 11 "$out/ras"
 exp rau 4 $walk_budget 21 "$out/rau"
 exp ras 2 $finetune 51 "$out/tl" --init-from "$out/rau"
-for s in "$out"/ras/session-* "$out"/rau/session-* "$out"/tl/session-*; do evaluate "$s"; done
+for s in "$out"/tl/session-* "$out"/ras/session-* "$out"/rau/session-*; do evaluate "$s"; done
 # π_IL from the best π_S and π_U sessions (the report's rule), triplet and MSE.
 best() { # the best session of an experiment, by the report's rule (whole outputs read, no early-closing pipes)
     "$bin" report --policy x="$1" --out "$out/.best" > /dev/null
