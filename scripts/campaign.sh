@@ -36,21 +36,24 @@ evaluate() { # run_dir
 # First what Table 1 and the acceptance need (π_S, π_U, π_TL, π_IL), then the curve-only tasks.
 exp ras 4 $walk_budget 11 "$out/ras"
 exp rau 4 $walk_budget 21 "$out/rau"
-exp ras 2 $finetune 51 "$out/tl" --init-from "$out/rau"
+exp ras 4 $finetune 51 "$out/tl" --init-from "$out/rau"   # session k warm-starts from π_U session k
 for s in "$out"/tl/session-* "$out"/ras/session-* "$out"/rau/session-*; do evaluate "$s"; done
-# π_IL from the best π_S and π_U sessions (the report's rule), triplet and MSE.
+# π_IL from the best π_S and π_U sessions (the report's rule), triplet and MSE, two seeds each.
 best() { # the best session of an experiment, by the report's rule (whole outputs read, no early-closing pipes)
     "$bin" report --policy x="$1" --out "$out/.best" > /dev/null
     local all; all=$(sed -n 's/.*"best_session": "\([^"]*\)".*/\1/p' "$out/.best/table1.json")
     echo "${all%%$'\n'*}"
 }
-bs=$(best "$out/ras"); bu=$(best "$out/rau")
+bs=$(best "$out/ras"); bu=$(best "$out/rau"); bt=$(best "$out/tl")
 for loss in triplet mse; do
-    d="$out/il-$loss"
-    [ -d "$d/checkpoints" ] || { log "distill $loss from ras/$bs, rau/$bu"; "$bin" distill --expert "$out/ras/$bs=sagittal" --expert "$out/rau/$bu=left" --out "$d" --loss $loss --states 50000 --epochs 10 --dagger 1 --seed 1 --no-progress >> "$out/campaign.log" 2>&1; }
-    evaluate "$d"
+    for k in 0 1; do
+        d="$out/il-$loss/session-$k"
+        [ -d "$d/checkpoints" ] || { log "distill $loss seed $((k + 1)) from ras/$bs, rau/$bu"; "$bin" distill --expert "$out/ras/$bs=sagittal" --expert "$out/rau/$bu=left" --out "$d" --loss $loss --states 50000 --epochs 10 --dagger 1 --seed $((k + 1)) --no-progress >> "$out/campaign.log" 2>&1; }
+        evaluate "$d"
+    done
 done
-for p in baseline "ras/$bs" "rau/$bu" tl/session-0 il-triplet; do
+bi=$(best "$out/il-triplet")
+for p in baseline "ras/$bs" "rau/$bu" "tl/$bt" "il-triplet/$bi"; do
     f="$out/robust-$(echo "$p" | tr / -).json"
     [ -f "$f" ] && continue
     log "robustness $p"
@@ -70,6 +73,8 @@ log "report"
     --policy π_S="$out/ras" --policy π_U="$out/rau" --policy π_TL="$out/tl" --policy π_IL="$out/il-triplet" \
     --policy π_IL-mse="$out/il-mse" --policy RANP="$out/ranp" --policy "π_TL 5:1=$out/tl-5to1" --policy "π_TL 5:5=$out/tl-5to5" \
     --robustness baseline="$out/robust-baseline.json" --robustness π_S="$out/robust-ras-$bs.json" \
-    --robustness π_U="$out/robust-rau-$bu.json" --robustness π_TL="$out/robust-tl-session-0.json" \
-    --robustness π_IL="$out/robust-il-triplet.json" --out "$out/report" >> "$out/campaign.log" 2>&1
+    --robustness π_U="$out/robust-rau-$bu.json" --robustness π_TL="$out/robust-tl-$bt.json" \
+    --robustness π_IL="$out/robust-il-triplet-$bi.json" --out "$out/report" >> "$out/campaign.log" 2>&1
+log "inference timing of π_S ras/$bs"
+"$bin" bench inference --policy "$out/ras/$bs" | tee "$out/inference.txt" >> "$out/campaign.log"
 log "done"

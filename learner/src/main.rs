@@ -17,6 +17,9 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Start here: train push recovery on the local cores, compare it with the walking engine
+    /// on pushes from behind, render both.
+    Demo(cli::demo::DemoArgs),
     /// Single box: a learner plus N local `pushback-actor` processes on 127.0.0.1.
     Local(cli::local::LocalArgs),
     /// The learner alone (cluster mode); actors connect to it.
@@ -52,7 +55,8 @@ fn main() -> ExitCode {
     let failure_code = if matches!(args.command, Command::Health(_)) { 1 } else { 2 };
     let quiet_default = matches!(
         args.command,
-        Command::Local(_)
+        Command::Demo(_)
+            | Command::Local(_)
             | Command::Monitor(_)
             | Command::Health(_)
             | Command::Bench(_)
@@ -80,6 +84,7 @@ fn main() -> ExitCode {
     };
     let result = rt.block_on(async move {
         match args.command {
+            Command::Demo(a) => cli::demo::run(a).await,
             Command::Local(a) => cli::local::run(a).await,
             Command::Learner(a) => cli::learner::run(a).await,
             Command::Monitor(a) => cli::monitor::run(a).await,

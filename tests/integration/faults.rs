@@ -288,3 +288,20 @@ fn sync_updates_go_on_past_a_hung_actor_by_timeout_or_quorum_and_say_so() {
         });
     }
 }
+
+/// The 60-second version of the documented soak (docs/soak.md): a learner process in async
+/// mode checkpointing after every update, 16 synthetic actors; its RSS, descriptors and
+/// threads must stay flat and training must move.
+#[test]
+#[ignore = "heavy: scripts/test.sh runs it serially"]
+fn a_minute_of_soak_leaves_memory_files_and_threads_flat() {
+    let out = std::process::Command::new(bin("pushback"))
+        .args(["bench", "soak", "--seconds", "60", "--sample-seconds", "10", "--actors", "16"])
+        .output()
+        .expect("running pushback bench soak");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "soak failed:\n{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("flat: within"), "no verdict:\n{stdout}");
+    let rows = stdout.lines().filter(|l| l.trim_start().chars().next().is_some_and(|c| c.is_ascii_digit())).count();
+    assert!(rows >= 6, "a sample every 10 s for 60 s:\n{stdout}");
+}

@@ -97,3 +97,46 @@ fn a_killed_actor_leaves_training_running_and_a_restart_rejoins() {
     let m = rt.block_on(wait_until(&url, Duration::from_secs(120), |m| m.connected_actors == 2));
     assert!(m.policy_version > current);
 }
+
+/// The README's first command, on a tiny budget: it trains, evaluates both sides on T_S, prints
+/// them side by side and renders both episodes; rerun on the same directory it resumes.
+#[test]
+fn the_demo_trains_compares_with_the_engine_and_renders() {
+    let dir = temp_dir("demo");
+    let args = |extra: &[&str]| {
+        let mut v: Vec<String> =
+            ["demo", "--steps", "16384", "--eval-steps", "1600", "--render-steps", "40", "--no-progress", "--out"]
+                .iter()
+                .map(|s| s.to_string())
+                .collect();
+        v.push(dir.display().to_string());
+        v.extend(extra.iter().map(|s| s.to_string()));
+        v
+    };
+    let out = std::process::Command::new(bin("pushback")).args(args(&[])).output().expect("running pushback demo");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "demo failed: {stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    for want in ["walking engine alone", "walking engine + policy", "steps per fall", "episode-policy.gif"] {
+        assert!(stdout.contains(want), "demo output lacks {want:?}:\n{stdout}");
+    }
+    for f in [
+        "baseline.json",
+        "eval.json",
+        "episode-policy.gif",
+        "episode-policy.png",
+        "episode-baseline.gif",
+        "ras/progress.csv",
+    ] {
+        assert!(dir.join(f).is_file(), "demo did not write {f}");
+    }
+    let eval: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("eval.json")).unwrap()).unwrap();
+    assert_eq!(eval["results"][0]["task"], "sagittal");
+    assert_eq!(eval["steps_per_task"], 1600);
+    // Again on the same directory: the finished run is resumed, not retrained from scratch.
+    let again = std::process::Command::new(bin("pushback")).args(args(&[])).output().expect("rerunning the demo");
+    assert!(again.status.success(), "rerun failed: {}", String::from_utf8_lossy(&again.stderr));
+    let (_, rows) = read_csv(&dir.join("ras/progress.csv"));
+    let steps: Vec<u64> = rows.iter().map(|r| r[1].parse().unwrap()).collect();
+    assert!(steps.windows(2).all(|w| w[0] < w[1]), "timesteps rise across the rerun: {steps:?}");
+    assert!(*steps.last().unwrap() < 2 * 16384, "the rerun did not train a second budget: {steps:?}");
+}

@@ -334,7 +334,24 @@ impl Env for Humanoid {
             .as_ref()
             .filter(|p| p.active())
             .map(|p| (r.world.bodies[p.ball].translation(), self.task.push.ball_radius));
-        Some(super::Scene { segments, ball, focus: at(robot::TORSO), step: self.steps })
+        let solids = r
+            .colliders
+            .iter()
+            .filter_map(|&(body, ch)| {
+                let c = &r.world.colliders[ch];
+                let sh = c.shape();
+                let shape = if let Some(b) = sh.as_cuboid() {
+                    super::SolidShape::Cuboid { half: b.half_extents }
+                } else if let Some(k) = sh.as_capsule() {
+                    super::SolidShape::Capsule { a: k.segment.a, b: k.segment.b, radius: k.radius }
+                } else {
+                    super::SolidShape::Ball { radius: sh.as_ball()?.radius }
+                };
+                Some(super::SceneSolid { shape, pose: *c.position(), body })
+            })
+            .collect();
+        let last_push = self.hits.last().map(|h| h.impulse);
+        Some(super::Scene { segments, solids, ball, focus: at(robot::TORSO), step: self.steps, last_push })
     }
 
     fn hits(&self) -> usize {

@@ -60,15 +60,46 @@ pub trait Env: Send {
     }
 }
 
-/// A drawable snapshot: line segments and a ball in world coordinates (m).
+/// A drawable snapshot in world coordinates (m, z up): the robot as line segments (joint to
+/// joint) and as the solids the physics collides, the ball, and the newest push.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Scene {
     pub segments: Vec<[rapier3d::prelude::Vector; 2]>,
+    pub solids: Vec<SceneSolid>,
     /// Centre and radius.
     pub ball: Option<(rapier3d::prelude::Vector, f32)>,
     /// The point views follow (the torso).
     pub focus: rapier3d::prelude::Vector,
     pub step: u32,
+    /// Impulse of the newest hit so far this episode, N·s (world frame).
+    pub last_push: Option<rapier3d::prelude::Vector>,
+}
+
+/// One collision shape of the robot and where it is.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SceneSolid {
+    pub shape: SolidShape,
+    /// Shape frame → world.
+    pub pose: rapier3d::prelude::Pose,
+    /// Which robot body (`robot::BODIES` index) it belongs to.
+    pub body: usize,
+}
+
+/// The collider shapes the robot is built from.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SolidShape {
+    Cuboid {
+        half: rapier3d::prelude::Vector,
+    },
+    /// The segment a–b swept by a sphere of `radius`.
+    Capsule {
+        a: rapier3d::prelude::Vector,
+        b: rapier3d::prelude::Vector,
+        radius: f32,
+    },
+    Ball {
+        radius: f32,
+    },
 }
 
 /// Builds the environment for `task` from the env section of the config.

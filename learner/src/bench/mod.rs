@@ -1,7 +1,9 @@
 //! The benchmarks of `pushback bench …`: each prints its figures (single thread unless
 //! stated; release builds).
 
+pub mod cluster;
 pub mod env;
+pub mod soak;
 
 use crate::ppo::{Ppo, Rollout};
 use crate::server::{ResumePolicy, spawn_grpc};
@@ -153,14 +155,7 @@ pub async fn bench_ingest(seconds: f64, actors: usize) -> anyhow::Result<()> {
     let mut bytes_per_step = 0.0;
     for _ in 0..actors {
         let mut client = TrainerClient::connect(url.clone()).await?.max_encoding_message_size(MAX_MESSAGE_BYTES);
-        let reg = client
-            .register(proto::RegisterRequest {
-                spec: Some((&spec).into()),
-                build_version: "bench".into(),
-                num_envs: envs,
-            })
-            .await?
-            .into_inner();
+        let reg = register_bench_actor(&mut client, &spec, envs).await?;
         let batch =
             synthetic_batch(reg.actor_id, spec.hash(), envs as usize, t_steps as usize, spec.obs_dim(), spec.act_dim());
         bytes_per_step = batch.encoded_len() as f64 / f64::from(envs * t_steps);
@@ -204,6 +199,16 @@ pub async fn bench_ingest(seconds: f64, actors: usize) -> anyhow::Result<()> {
         bytes_per_step
     );
     Ok(())
+}
+
+/// Registers a synthetic actor of `spec` with `envs` envs.
+pub(crate) async fn register_bench_actor(
+    client: &mut TrainerClient<tonic::transport::Channel>,
+    spec: &pushback_common::spec::EnvSpec,
+    envs: u32,
+) -> anyhow::Result<proto::RegisterResponse> {
+    let req = proto::RegisterRequest { spec: Some(spec.into()), build_version: "bench".into(), num_envs: envs };
+    Ok(client.register(req).await?.into_inner())
 }
 
 fn synthetic_batch(actor: u64, hash: u64, e: usize, t: usize, o: usize, a: usize) -> proto::TrajectoryBatch {

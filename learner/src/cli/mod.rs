@@ -1,6 +1,7 @@
 //! The `pushback` subcommands.
 
 pub mod bench;
+pub mod demo;
 pub mod diagnose;
 pub mod distill;
 pub mod eval;

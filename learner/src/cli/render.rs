@@ -1,7 +1,7 @@
 //! `pushback render --task T [--policy RUN_DIR] --steps N --out FILE.gif`.
 
 use super::PresetArgs;
-use crate::render::{render_episode, write_filmstrip, write_gif};
+use crate::render::{Style, filmstrip_picks, render_episode, write_filmstrip, write_gif};
 use crate::run_policy::RunPolicy;
 use clap::Args;
 use pushback_common::ids::Seed;
@@ -22,27 +22,48 @@ pub struct RenderArgs {
     /// Episode seed (mixed with the config's seed).
     #[arg(long, default_value_t = 1)]
     pub episode_seed: u64,
+    /// `shaded` (3D, 640 × 360) or `lines` (stick figure, 400 × 200).
+    #[arg(long, value_enum, default_value_t = Style::Shaded)]
+    pub style: Style,
     /// The env: task preset and config file.
     #[command(flatten)]
     pub config: PresetArgs,
 }
 
 pub fn run(a: RenderArgs) -> anyhow::Result<()> {
-    let cfg = a.config.resolve(None)?;
     let policy = a.policy.as_deref().map(RunPolicy::load).transpose()?;
-    let ep = render_episode(&cfg, policy.as_ref(), Seed(cfg.seed).derive(a.episode_seed), a.steps)?;
+    // A policy brings its task's config unless --task/--config say otherwise.
+    let cfg = match (&a.policy, a.config.task, &a.config.config) {
+        (Some(dir), None, None) => crate::run_policy::run_config(dir, pushback_common::task::Task::Stand)?,
+        _ => a.config.resolve(None)?,
+    };
+    let title = match &a.policy {
+        Some(d) => format!("{} · policy {}", cfg.task, short_path(d)),
+        None if cfg.task == pushback_common::task::Task::Stand => "stand · no policy".to_string(),
+        None => format!("{} · walking engine alone", cfg.task),
+    };
+    let ep = render_episode(&cfg, policy.as_ref(), Seed(cfg.seed).derive(a.episode_seed), a.steps, a.style, &title)?;
     write_gif(&a.out, &ep.frames)?;
     let strip = a.out.with_extension("png");
-    write_filmstrip(&strip, &ep.frames)?;
+    write_filmstrip(&strip, &ep.frames, &filmstrip_picks(ep.frames.len(), &ep.hit_steps))?;
     println!(
-        "wrote {} ({} frames, {} hits, mean push {:.3} N·s) and {}",
+        "wrote {} ({} frames, {} hits, mean push {:.3} N·s{}, {:.1} ms to draw a frame) and {}",
         a.out.display(),
         ep.frames.len(),
         ep.hits,
         ep.mean_impulse,
+        if ep.fell { ", fell" } else { "" },
+        ep.draw_ms,
         strip.display()
     );
     Ok(())
+}
+
+/// The last two components of a run directory (`ras/session-0`), for a caption.
+fn short_path(d: &std::path::Path) -> String {
+    let parts: Vec<String> =
+        d.components().rev().take(2).map(|c| c.as_os_str().to_string_lossy().into_owned()).collect();
+    parts.into_iter().rev().collect::<Vec<_>>().join("/")
 }
 
 #[cfg(test)]
@@ -58,7 +79,8 @@ mod tests {
         std::fs::write(&cfg, toml).unwrap();
         let out = dir.join("x.gif");
         let config = PresetArgs { task: Some(pushback_common::task::Task::Stand), config: Some(cfg) };
-        run(RenderArgs { steps: 150, out: out.clone(), policy: None, episode_seed: 1, config }).unwrap();
+        run(RenderArgs { steps: 150, out: out.clone(), policy: None, episode_seed: 1, style: Style::Lines, config })
+            .unwrap();
         let mut opts = gif::DecodeOptions::new();
         opts.set_color_output(gif::ColorOutput::Indexed);
         let mut dec = opts.read_info(std::fs::File::open(&out).unwrap()).unwrap();
@@ -82,7 +104,8 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let out = dir.join("w.gif");
         let config = PresetArgs { task: Some(pushback_common::task::Task::Walk), config: None };
-        run(RenderArgs { steps: 60, out: out.clone(), policy: None, episode_seed: 1, config }).unwrap();
+        run(RenderArgs { steps: 60, out: out.clone(), policy: None, episode_seed: 1, style: Style::Shaded, config })
+            .unwrap();
         let gif = std::fs::read(&out).unwrap();
         assert_eq!(&gif[..3], b"GIF");
         let _ = std::fs::remove_dir_all(&dir);

@@ -87,8 +87,8 @@ pub fn write_report(a: &ReportOptions) -> anyhow::Result<()> {
                 }
             });
         let stem = a.out.join(format!("curve-{}", curve.name));
-        std::fs::write(stem.with_extension("svg"), plot::svg(&curve, band))?;
-        plot::write_png(&stem.with_extension("png"), &curve, band)?;
+        let svg = plot::learning_curve(&curve, band, &stem.with_extension("png"))?;
+        std::fs::write(stem.with_extension("svg"), svg)?;
         std::fs::write(stem.with_extension("json"), serde_json::to_string_pretty(&curve)? + "\n")?;
     }
     if !a.robustness.is_empty() {
@@ -139,7 +139,8 @@ fn write_robustness(a: &ReportOptions) -> anyhow::Result<()> {
     std::fs::write(a.out.join("robustness.md"), md)?;
     let json: Vec<_> = curves.iter().map(|(n, r)| serde_json::json!({"name": n, "robustness": r})).collect();
     std::fs::write(a.out.join("robustness.json"), serde_json::to_string_pretty(&json)? + "\n")?;
-    std::fs::write(a.out.join("robustness.svg"), plot::robustness_svg(&curves))?;
+    let svg = plot::robustness(&curves, &a.out.join("robustness.png"))?;
+    std::fs::write(a.out.join("robustness.svg"), svg)?;
     Ok(())
 }
 
@@ -200,11 +201,21 @@ mod tests {
         assert_eq!(csv.lines().count(), 5);
         assert!(csv.lines().nth(1).unwrap().starts_with("T_S,300.000,290.000,310.000,0.220,500.000"), "{csv}");
         let svg = std::fs::read_to_string(out.join("curve-ras-exp.svg")).unwrap();
-        assert!(svg.starts_with("<svg") && svg.contains("<polyline") && svg.trim_end().ends_with("</svg>"));
+        assert!(svg.contains("<svg") && svg.contains("<polyline") && svg.trim_end().ends_with("</svg>"));
+        // A figure a reader can take in: title, labelled axes, legend.
+        for want in [
+            "ras-exp (RAS)",
+            "environment steps",
+            "mean episode length",
+            "mean of 3 sessions",
+            "band across 3 sessions",
+        ] {
+            assert!(svg.contains(want), "the curve's SVG lacks {want:?}");
+        }
         let dec =
             png::Decoder::new(std::io::BufReader::new(std::fs::File::open(out.join("curve-ras-exp.png")).unwrap()));
         let reader = dec.read_info().unwrap();
-        assert_eq!((reader.info().width, reader.info().height), (640, 400));
+        assert_eq!((reader.info().width, reader.info().height), (800, 500));
         let curve: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(out.join("curve-ras-exp.json")).unwrap()).unwrap();
         assert_eq!(curve["sessions"], 3);
