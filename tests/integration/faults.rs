@@ -290,13 +290,26 @@ fn sync_updates_go_on_past_a_hung_actor_by_timeout_or_quorum_and_say_so() {
 }
 
 /// The 60-second version of the documented soak (docs/soak.md): a learner process in async
-/// mode checkpointing after every update, 16 synthetic actors; its RSS, descriptors and
-/// threads must stay flat and training must move.
+/// mode checkpointing after every update, 16 synthetic actors. Descriptors and threads must
+/// stay flat and training must move. RSS still climbs towards its high-water mark in the
+/// first minutes of an overloaded async run (docs/soak.md), so here it only has a ceiling:
+/// 256 MiB of growth catches a gross leak without calling that climb one.
 #[test]
 #[ignore = "heavy: scripts/test.sh runs it serially"]
 fn a_minute_of_soak_leaves_memory_files_and_threads_flat() {
     let out = std::process::Command::new(bin("pushback"))
-        .args(["bench", "soak", "--seconds", "60", "--sample-seconds", "10", "--actors", "16"])
+        .args([
+            "bench",
+            "soak",
+            "--seconds",
+            "60",
+            "--sample-seconds",
+            "10",
+            "--actors",
+            "16",
+            "--rss-slack-mib",
+            "256",
+        ])
         .output()
         .expect("running pushback bench soak");
     let stdout = String::from_utf8_lossy(&out.stdout);

@@ -39,12 +39,18 @@ fn read_proc(pid: u32) -> anyhow::Result<(f64, usize, u64)> {
 }
 
 /// What may change between the first sample after warm-up and the last without calling it a
-/// leak: allocator noise in RSS, a connection or file being reopened, a worker thread.
-const RSS_SLACK_MIB: f64 = 8.0;
+/// leak: a connection or file being reopened, a worker thread. The RSS slack is the caller's
+/// (`--rss-slack-mib`, default 8).
 const FD_SLACK: usize = 4;
 const THREAD_SLACK: u64 = 2;
 
-pub async fn bench_soak(seconds: f64, actors: usize, sample_every: f64, env_rate: f64) -> anyhow::Result<Vec<Sample>> {
+pub async fn bench_soak(
+    seconds: f64,
+    actors: usize,
+    sample_every: f64,
+    env_rate: f64,
+    rss_slack_mib: f64,
+) -> anyhow::Result<Vec<Sample>> {
     let dir = std::env::temp_dir().join(format!("pushback-soak-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir)?;
@@ -87,7 +93,7 @@ pub async fn bench_soak(seconds: f64, actors: usize, sample_every: f64, env_rate
     let _ = child.wait();
     let _ = std::fs::remove_dir_all(&dir);
     let samples = result?;
-    verdict(&samples)?;
+    verdict(&samples, rss_slack_mib)?;
     Ok(samples)
 }
 
@@ -140,7 +146,7 @@ async fn soak(
 
 /// Flat: from the first sample after warm-up (a fifth of the run, at least the second sample)
 /// to the last, RSS, descriptors and threads grew by no more than the slack, and training moved.
-fn verdict(samples: &[Sample]) -> anyhow::Result<()> {
+fn verdict(samples: &[Sample], rss_slack_mib: f64) -> anyhow::Result<()> {
     let warm =
         samples.iter().position(|s| s.seconds >= samples.last().map_or(0.0, |l| l.seconds) / 5.0).unwrap_or(0).max(1);
     let (Some(a), Some(b)) = (samples.get(warm), samples.last()) else {
@@ -161,7 +167,7 @@ fn verdict(samples: &[Sample]) -> anyhow::Result<()> {
         b.policy_version - a.policy_version
     );
     let mut grew = Vec::new();
-    if b.rss_mib > a.rss_mib + RSS_SLACK_MIB {
+    if b.rss_mib > a.rss_mib + rss_slack_mib {
         grew.push(format!("RSS grew {:.1} MiB", b.rss_mib - a.rss_mib));
     }
     if b.fds > a.fds + FD_SLACK {
@@ -176,6 +182,6 @@ fn verdict(samples: &[Sample]) -> anyhow::Result<()> {
     if !grew.is_empty() {
         bail!("bench soak: not flat: {}", grew.join(", "));
     }
-    println!("  flat: within {RSS_SLACK_MIB} MiB, {FD_SLACK} descriptors and {THREAD_SLACK} threads");
+    println!("  flat: within {rss_slack_mib} MiB, {FD_SLACK} descriptors and {THREAD_SLACK} threads");
     Ok(())
 }

@@ -41,6 +41,9 @@ pub struct BenchArgs {
     /// `soak`: seconds between samples.
     #[arg(long, default_value_t = 60.0)]
     pub sample_seconds: f64,
+    /// `soak`: RSS growth after warm-up, MiB, still called flat.
+    #[arg(long, default_value_t = 8.0)]
+    pub rss_slack_mib: f64,
     /// Synthetic actors: one count for `ingest` (default 4) and `soak` (default 16), a
     /// comma-separated list for `cluster` (default 8,32,128).
     #[arg(long, value_delimiter = ',')]
@@ -75,7 +78,7 @@ pub async fn run(a: BenchArgs) -> anyhow::Result<()> {
             if !(secs > 0.0 && a.sample_seconds > 0.0) || n == 0 {
                 anyhow::bail!("bench soak needs positive --seconds and --sample-seconds and at least one actor");
             }
-            bench::soak::bench_soak(secs, n, a.sample_seconds, a.env_rate).await.map(|_| ())
+            bench::soak::bench_soak(secs, n, a.sample_seconds, a.env_rate, a.rss_slack_mib).await.map(|_| ())
         }
         Bench::Cluster => {
             let counts = if a.actors.is_empty() { vec![8, 32, 128] } else { a.actors.clone() };

@@ -58,7 +58,7 @@ pub async fn run(a: DemoArgs) -> anyhow::Result<()> {
     let started = std::time::Instant::now();
     println!(
         "pushback demo, 1/3: training RAS (pushes from behind, the paper's π_S) for {} steps on {} local actor processes; \
-         about 8 minutes on 2 idle cores. Ctrl-C stops it; the same command with --out {} continues.",
+         about 4 minutes on 2 idle cores. Ctrl-C stops it; the same command with --out {} continues.",
         a.steps,
         cfg.actors,
         out.display()

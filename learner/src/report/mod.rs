@@ -113,6 +113,10 @@ fn write_robustness(a: &ReportOptions) -> anyhow::Result<()> {
     }
     let mut md = String::from("Steps per fall against ball speed (95% bootstrap intervals; \"≥\": lower bound).\n");
     for task in EvalTask::ALL {
+        // Robustness runs often cover one task; print only the tasks that were measured.
+        if !curves.iter().any(|(_, c)| c.reports.iter().any(|r| r.results.iter().any(|x| x.task == task))) {
+            continue;
+        }
         md += &format!(
             "\n{}\n\n| speed (m/s) | {} |\n|{}\n",
             task.label(),

@@ -201,16 +201,29 @@ where
     let (xmin, xmax) = speeds.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
     let (xmin, xmax) = if xmax > xmin { (xmin, xmax) } else { (xmin - 1.0, xmin + 1.0) };
     let pad = (xmax - xmin) * 0.04;
-    for (panel, task) in root.split_evenly((2, 2)).iter().zip(EvalTask::ALL) {
+    // A panel per task that was measured (robustness runs are often one task).
+    let tasks: Vec<EvalTask> = EvalTask::ALL
+        .into_iter()
+        .filter(|t| curves.iter().any(|(_, r)| !robustness_points(r, *t).is_empty()))
+        .collect();
+    let grid = match tasks.len() {
+        0 | 1 => (1, 1),
+        2 => (1, 2),
+        _ => (2, 2),
+    };
+    for (panel, &task) in root.split_evenly(grid).iter().zip(&tasks) {
         let pts: Vec<_> = curves.iter().map(|(_, r)| robustness_points(r, task)).collect();
         let ymax = pts.iter().flatten().map(|p| p.1).fold(10.0f64, f64::max);
         let ymax = 10f64.powf(ymax.log10().ceil()).max(ymax * 1.5);
+        // The decade below the lowest point, so the lines use the panel's height.
+        let ymin = pts.iter().flatten().map(|p| p.1).fold(ymax, f64::min);
+        let ymin = 10f64.powf(ymin.max(1.0).log10().floor()).min(ymax / 10.0);
         let mut chart = ChartBuilder::on(panel)
             .caption(task.label(), ("sans-serif", 17))
             .margin(12)
             .x_label_area_size(42)
             .y_label_area_size(62)
-            .build_cartesian_2d((xmin - pad)..(xmax + pad), (10f64..ymax).log_scale())?;
+            .build_cartesian_2d((xmin - pad)..(xmax + pad), (ymin..ymax).log_scale())?;
         chart
             .configure_mesh()
             .x_desc("ball speed (m/s)")
