@@ -199,7 +199,9 @@ impl Trainer {
         self.checkpoint()?;
         self.shared.status.lock().expect("status lock").training_done = true;
         self.publish_weights()?;
-        let _ = self.shared.done.send(true);
+        // `send` drops the value when nobody is subscribed yet (a resumed run that was already
+        // finished gets here before `wait_done` subscribes), so store it unconditionally.
+        self.shared.done.send_replace(true);
         tracing::info!(timesteps = self.core.timesteps, "training done");
         Ok(())
     }

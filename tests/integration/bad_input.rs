@@ -109,7 +109,13 @@ fn malformed_rpcs_get_precise_statuses_and_training_goes_on() {
 
         // Training went on, and none of the bad batches was trained on: the step counter moved
         // only in whole updates of the real actor (n_steps × 4 envs).
-        let after = wait_until(&url, Duration::from_secs(120), |m| m.policy_version >= before.policy_version + 2).await;
+        // The oversize refusal is counted where the transport gives up on the stream, which can
+        // land after the next update's metrics; wait for it too rather than race it.
+        let after = wait_until(&url, Duration::from_secs(120), |m| {
+            m.policy_version >= before.policy_version + 2
+                && m.dropped_batches.iter().any(|d| d.reason == "too_large" && d.count >= 1)
+        })
+        .await;
         let per_update = u64::from(Config::default().ppo.n_steps) * 4;
         assert_eq!(after.timesteps % per_update, 0, "timesteps {} include foreign steps", after.timesteps);
         let drops: std::collections::HashMap<_, _> =
