@@ -33,6 +33,7 @@ pub struct Trainer {
 impl Trainer {
     pub fn run(mut self) -> anyhow::Result<()> {
         let _span = tracing::info_span!("trainer", task = %self.core.cfg.task).entered();
+        crate::ppo::subnormal::flush_subnormals_on_this_thread();
         self.publish_weights()?;
         let started = Instant::now();
         let mut last_update = Instant::now();

@@ -291,25 +291,14 @@ fn sync_updates_go_on_past_a_hung_actor_by_timeout_or_quorum_and_say_so() {
 
 /// The 60-second version of the documented soak (docs/soak.md): a learner process in async
 /// mode checkpointing after every update, 16 synthetic actors. Descriptors and threads must
-/// stay flat and training must move. RSS still climbs towards its high-water mark in the
-/// first minutes of an overloaded async run (docs/soak.md), so here it only has a ceiling:
-/// 256 MiB of growth catches a gross leak without calling that climb one.
+/// stay flat and training must move. With one malloc arena RSS grew 0–0.3 MiB from 20 s to
+/// 60 s and its largest step in 30 minutes was 8.4 MiB (docs/soak.md); 48 MiB of growth in
+/// 40 s (1.2 MiB/s) fails as a leak without calling a loaded CI machine's noise one.
 #[test]
 #[ignore = "heavy: scripts/test.sh runs it serially"]
 fn a_minute_of_soak_leaves_memory_files_and_threads_flat() {
     let out = std::process::Command::new(bin("pushback"))
-        .args([
-            "bench",
-            "soak",
-            "--seconds",
-            "60",
-            "--sample-seconds",
-            "10",
-            "--actors",
-            "16",
-            "--rss-slack-mib",
-            "256",
-        ])
+        .args(["bench", "soak", "--seconds", "60", "--sample-seconds", "10", "--actors", "16", "--rss-slack-mib", "48"])
         .output()
         .expect("running pushback bench soak");
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -317,4 +306,41 @@ fn a_minute_of_soak_leaves_memory_files_and_threads_flat() {
     assert!(stdout.contains("flat: within"), "no verdict:\n{stdout}");
     let rows = stdout.lines().filter(|l| l.trim_start().chars().next().is_some_and(|c| c.is_ascii_digit())).count();
     assert!(rows >= 6, "a sample every 10 s for 60 s:\n{stdout}");
+}
+
+/// The soak's learner is a child process: killing the bench with SIGKILL (no cleanup runs)
+/// must not leave that learner training on both cores forever.
+#[test]
+#[ignore = "heavy: scripts/test.sh runs it serially"]
+fn a_killed_soak_bench_takes_its_learner_down_with_it() {
+    use std::io::BufRead;
+    let mut bench = std::process::Command::new(bin("pushback"))
+        .args(["bench", "soak", "--seconds", "600", "--sample-seconds", "5"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("starting pushback bench soak");
+    let mut first = String::new();
+    std::io::BufReader::new(bench.stdout.take().expect("piped")).read_line(&mut first).expect("reading the bench");
+    let learner: u32 = first
+        .split("learner pid ")
+        .nth(1)
+        .and_then(|r| r.split_whitespace().next())
+        .and_then(|p| p.parse().ok())
+        .unwrap_or_else(|| panic!("no learner pid in {first:?}"));
+    // Running, not a zombie: the third field of /proc/<pid>/stat is the state.
+    let running = |pid: u32| {
+        std::fs::read_to_string(format!("/proc/{pid}/stat"))
+            .is_ok_and(|s| s.rsplit(')').next().and_then(|r| r.split_whitespace().next()) != Some("Z"))
+    };
+    assert!(running(learner), "the learner {learner} should run while the bench does");
+    std::thread::sleep(Duration::from_secs(2));
+    bench.kill().expect("SIGKILL to the bench");
+    bench.wait().expect("reaping the bench");
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while running(learner) && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let _ = std::fs::remove_dir_all(std::env::temp_dir().join(format!("pushback-soak-{}", bench.id())));
+    assert!(!running(learner), "learner {learner} still runs 30 s after its bench was killed");
 }

@@ -35,7 +35,6 @@ pub struct ClusterRow {
     pub process_cpu: f64,
     /// Batches the learner dropped (async: older than `max_policy_lag`).
     pub dropped: u64,
-    pub updates: u64,
 }
 
 /// Clock ticks of the process and of the thread named `trainer` (Linux /proc, 100 Hz).
@@ -172,7 +171,6 @@ async fn run_one(mode: Mode, n: usize, env_rate: f64, updates: u64) -> anyhow::R
             .map(|d| d.count)
             .sum::<u64>()
             .saturating_sub(first.dropped_batches.iter().map(|d| d.count).sum::<u64>()),
-        updates,
     })
 }
 

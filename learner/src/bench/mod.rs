@@ -26,6 +26,7 @@ use std::time::{Duration, Instant};
 /// 2 actors × 4 envs × 512 steps, minibatch 256, 10 epochs) on this process's rayon threads:
 /// the median samples·epoch/s and the fresh env steps/s one learner can train on (÷ epochs).
 pub fn bench_ppo() -> anyhow::Result<f64> {
+    crate::ppo::subnormal::flush_subnormals_on_this_thread(); // as the trainer thread runs
     let preset = Config::preset(Task::Ras);
     let spec = PolicySpec { obs_dim: 39, act_dim: 10, hidden: preset.ppo.hidden as usize };
     let n = (preset.ppo.n_steps * preset.actors * preset.envs_per_actor) as usize;

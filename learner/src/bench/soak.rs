@@ -60,15 +60,16 @@ pub async fn bench_soak(
     cfg.total_timesteps = 1 << 40;
     let config = dir.join("soak.toml");
     std::fs::write(&config, cfg.to_toml())?;
-    let mut child = Command::new(std::env::current_exe()?)
+    let mut learner = Command::new(std::env::current_exe()?);
+    learner
         .args(["learner", "--listen", "127.0.0.1:0", "--min-actors", "1", "--run"])
         .arg(dir.join("run"))
         .arg("--config")
         .arg(&config)
         .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .context("starting the learner process")?;
+        .stderr(Stdio::null());
+    stop_with_parent(&mut learner);
+    let mut child = learner.spawn().context("starting the learner process")?;
     let pid = child.id();
     let mut line = String::new();
     let mut out = BufReader::new(child.stdout.take().expect("piped"));
@@ -95,6 +96,31 @@ pub async fn bench_soak(
     let samples = result?;
     verdict(&samples, rss_slack_mib)?;
     Ok(samples)
+}
+
+/// A bench killed from outside (Ctrl-C, `kill`) must not leave its learner training forever:
+/// on Linux the child gets SIGTERM, which it handles by stopping cleanly, when the bench dies.
+fn stop_with_parent(cmd: &mut Command) {
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::unix::process::CommandExt;
+        let parent = std::process::id() as libc::pid_t;
+        // SAFETY: prctl, getppid and kill are async-signal-safe, as pre_exec requires.
+        unsafe {
+            cmd.pre_exec(move || {
+                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                // The parent may have died before prctl took effect.
+                if libc::getppid() != parent {
+                    libc::kill(libc::getpid(), libc::SIGTERM);
+                }
+                Ok(())
+            });
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = cmd;
 }
 
 async fn soak(

@@ -6,6 +6,7 @@ pub mod adam;
 pub mod gae;
 pub mod loss;
 pub mod reward_norm;
+pub mod subnormal;
 
 use adam::Adam;
 use candle_core::{DType, Device, Tensor, Var};

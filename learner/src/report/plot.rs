@@ -157,10 +157,20 @@ where
         .draw_series(LineSeries::new(c.points.iter().map(|(x, m)| (*x, m.mean)), line))?
         .label(format!("mean of {} sessions", c.sessions))
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], line));
+    legend(&mut chart, SeriesLabelPosition::UpperLeft, 14)
+}
+
+/// The legend box both figures use: translucent white over the plot, a grey border.
+fn legend<'a, DB, CT>(chart: &mut ChartContext<'a, DB, CT>, at: SeriesLabelPosition, font: u32) -> DrawResult
+where
+    DB: DrawingBackend + 'a,
+    DB::ErrorType: 'static,
+    CT: CoordTranslate,
+{
     chart
         .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .label_font(("sans-serif", 14))
+        .position(at)
+        .label_font(("sans-serif", font))
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK.mix(0.4))
         .draw()?;
@@ -247,13 +257,7 @@ where
             }))?;
             chart.draw_series(line.iter().map(|p| Circle::new((p.0, p.1), 4, stroke)))?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerLeft)
-            .label_font(("sans-serif", 12))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK.mix(0.4))
-            .draw()?;
+        legend(&mut chart, SeriesLabelPosition::LowerLeft, 12)?;
     }
     Ok(())
 }
