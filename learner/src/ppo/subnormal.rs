@@ -1,12 +1,12 @@
 //! Flush subnormal floats to zero on the calling thread.
 //!
-//! When a gradient is exactly zero for many steps (a value head that fits its targets), Adam's
-//! first moment decays geometrically into the subnormal range and stays there: every later
-//! arithmetic on it takes a microcode assist of ~100 cycles. In the soak (docs/soak.md) all
-//! 6,785 value-head moments were subnormal and a PPO update took 3.0 s instead of 1.4 s. The
-//! trainer thread therefore runs with FTZ/DAZ (x86-64) or FZ (aarch64): results below 2⁻¹²⁶
-//! become 0. Only the trainer does; evaluation and the actors' physics keep IEEE semantics, so
-//! their figures are unchanged.
+//! When a gradient is exactly zero for many steps (a value head on the clipped branch of the
+//! value loss), Adam's first moment decays geometrically into the subnormal range and stays
+//! there: every later arithmetic on it takes a microcode assist of ~100 cycles. In the soak
+//! (docs/soak.md) all 6,785 value-head moments were subnormal and a PPO update took 3.0 s
+//! instead of 1.4 s. The trainer thread therefore runs with FTZ/DAZ (x86-64) or FZ (aarch64):
+//! results below 2⁻¹²⁶ become 0. Only the trainer does; evaluation and the actors' physics keep
+//! IEEE semantics, so their figures are unchanged.
 
 /// Sets flush-to-zero for this thread only; threads it spawns afterwards inherit it.
 pub fn flush_subnormals_on_this_thread() {
