@@ -116,25 +116,32 @@ impl LearnerCore {
 
     /// Takes a validated batch (its version is not from the future: the service checked).
     /// Its episodes count toward the statistics even when the steps are too stale to train on.
+    /// A queued batch's episodes join the moving window at the update, in the update's
+    /// (actor, version) order: joined on arrival, which of two actors' episodes the window
+    /// evicts, and so `eplenmean`/`eprewmean`, would depend on which batch came first.
     pub fn ingest(&mut self, batch: Batch) -> (Ingest, Vec<EpisodeRecord>) {
         let episodes = batch.episodes.clone();
-        for e in &episodes {
-            if self.window.len() == EPISODE_WINDOW {
-                self.window.pop_front();
-            }
-            self.window.push_back(*e);
-            self.total_episodes += 1;
-        }
+        self.total_episodes += episodes.len() as u64;
         let lag = self.lag(&batch);
         let bound = match self.cfg.mode {
             Mode::Sync => 0,
             Mode::Async => self.cfg.max_policy_lag,
         };
         if lag > bound {
+            self.remember(&episodes);
             return (Ingest::Stale { lag }, episodes);
         }
         self.pending.push(batch);
         (Ingest::Queued, episodes)
+    }
+
+    fn remember(&mut self, episodes: &[EpisodeRecord]) {
+        for e in episodes {
+            if self.window.len() == EPISODE_WINDOW {
+                self.window.pop_front();
+            }
+            self.window.push_back(*e);
+        }
     }
 
     /// Whether to update now, and if so whether the update is partial (sync timeout or quorum).
@@ -189,9 +196,12 @@ impl LearnerCore {
             Mode::Sync => 0,
             Mode::Async => self.cfg.max_policy_lag,
         };
-        batches.retain(|b| self.lag(b) <= bound);
         // Fixed order (actor, version) keeps updates deterministic whatever the arrival order.
         batches.sort_by_key(|b| (b.actor_id, b.policy_version));
+        for b in &batches {
+            self.remember(&b.episodes);
+        }
+        batches.retain(|b| self.lag(b) <= bound);
         let lags: Vec<f64> = batches.iter().map(|b| self.lag(b) as f64).collect();
         let lr = self.learning_rate();
         let rollout = self.ppo.prepare(&batches)?;
@@ -261,6 +271,35 @@ mod tests {
         cfg.ppo.num_minibatches = 2;
         cfg.ppo.update_epochs = 1;
         LearnerCore::new(cfg, PolicySpec { obs_dim: 4, act_dim: 1, hidden: 8 }).unwrap()
+    }
+
+    #[test]
+    fn episode_statistics_do_not_depend_on_which_actor_reported_first() {
+        // Each actor ends more episodes than the window holds, so the window keeps only the
+        // last actor's: that must be the same actor whatever the arrival order.
+        let many = |actor: u64, c: &LearnerCore| {
+            let mut b = batch(actor, 0, &c.cfg);
+            b.episodes = (0..EPISODE_WINDOW as u32)
+                .map(|i| EpisodeRecord {
+                    length: 100 * actor as u32 + i,
+                    episode_return: actor as f32,
+                    end: EpisodeEnd::Terminated,
+                })
+                .collect();
+            b
+        };
+        let stats = |order: [u64; 2]| {
+            let mut c = core(Mode::Sync);
+            for a in order {
+                let b = many(a, &c);
+                assert_eq!(c.ingest(b).0, Ingest::Queued);
+            }
+            c.update(false).unwrap();
+            let s = c.episode_stats();
+            (s.length_mean, s.return_mean, s.total)
+        };
+        assert_eq!(stats([1, 2]), stats([2, 1]));
+        assert_eq!(stats([2, 1]).1, 2.0, "the window holds the higher actor id's episodes");
     }
 
     #[test]

@@ -82,19 +82,21 @@ fn ctrl_c_checkpoints_and_resume_continues_counters() {
     assert_eq!(adam_steps(&run, &m2), t1 + updates * mb, "Adam's step count continues");
 }
 
+/// Two actor processes, sync mode: the same seed repeats losses and episode statistics
+/// whichever actor's batch reaches the learner first.
 #[test]
-fn one_actor_sync_runs_repeat_their_losses() {
+fn sync_runs_repeat_their_losses_and_episode_statistics() {
     let dir = temp_dir("determinism");
-    let mut losses = Vec::new();
+    let mut logs = Vec::new();
     for k in 0..2 {
         let run = dir.join(format!("run{k}"));
         let mut p = local(&[
             "--actors",
-            "1",
+            "2",
             "--envs-per-actor",
             "2",
             "--steps",
-            "4096",
+            "8192",
             "--seed",
             "11",
             "--run",
@@ -102,14 +104,15 @@ fn one_actor_sync_runs_repeat_their_losses() {
         ]);
         assert_eq!(p.wait_exit(Duration::from_secs(120)), Some(0));
         let (h, rows) = read_csv(&run.join("progress.csv"));
-        let cols: Vec<Vec<String>> = ["losses/policy_loss", "losses/value_loss", "losses/approx_kl", "eplenmean"]
-            .iter()
-            .map(|c| column(&h, &rows, c))
-            .collect();
-        losses.push(cols);
+        let cols: Vec<Vec<String>> =
+            ["losses/policy_loss", "losses/value_loss", "losses/approx_kl", "eplenmean", "eprewmean"]
+                .iter()
+                .map(|c| column(&h, &rows, c))
+                .collect();
+        logs.push(cols);
     }
-    assert_eq!(losses[0][0].len(), 8);
-    assert_eq!(losses[0], losses[1], "same seed, sync, one actor: identical losses");
+    assert_eq!(logs[0][0].len(), 8);
+    assert_eq!(logs[0], logs[1], "same seed, sync, two actors: identical losses and episode statistics");
 }
 
 fn tensors(run: &std::path::Path, manifest: &serde_json::Value) -> TensorBag {
