@@ -328,11 +328,8 @@ fn a_killed_soak_bench_takes_its_learner_down_with_it() {
         .and_then(|r| r.split_whitespace().next())
         .and_then(|p| p.parse().ok())
         .unwrap_or_else(|| panic!("no learner pid in {first:?}"));
-    // Running, not a zombie: the third field of /proc/<pid>/stat is the state.
-    let running = |pid: u32| {
-        std::fs::read_to_string(format!("/proc/{pid}/stat"))
-            .is_ok_and(|s| s.rsplit(')').next().and_then(|r| r.split_whitespace().next()) != Some("Z"))
-    };
+    // Running, not a zombie: a zombie's /proc status has no VmRSS.
+    let running = |pid: u32| rss_kib(pid).is_some();
     assert!(running(learner), "the learner {learner} should run while the bench does");
     std::thread::sleep(Duration::from_secs(2));
     bench.kill().expect("SIGKILL to the bench");
