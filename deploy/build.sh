@@ -16,7 +16,7 @@ require_glibc_234
 # proc-macros, which must stay dynamic.
 step="building static release binaries (cargo build --target $target)"
 RUSTFLAGS="-C target-feature=+crt-static" cargo build --release --target "$target" \
-    -p pushback-learner -p pushback-actor --bins
+    -p pushback-cli -p pushback-actor --no-default-features --bins
 step="preparing the build context"
 ctx=target/docker-context
 rm -rf "$ctx"

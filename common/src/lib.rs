@@ -7,7 +7,6 @@
 pub mod config;
 pub mod connect_args;
 pub mod env;
-pub mod eval;
 pub mod ids;
 pub mod net;
 pub mod policy;

@@ -5,6 +5,7 @@
 //! byte length and FNV-1a hash of its tensors, and loading checks both.
 
 use pushback_common::spec::Fnv1a;
+use pushback_common::task::Task;
 use pushback_common::tensors::TensorBag;
 use serde::{Deserialize, Serialize};
 use std::fs;
@@ -16,7 +17,7 @@ pub const FORMAT: u32 = 1;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Manifest {
     pub format: u32,
-    pub task: String,
+    pub task: Task,
     pub spec_hash: u64,
     pub policy_version: u64,
     pub timesteps: u64,
@@ -146,7 +147,7 @@ mod tests {
     fn manifest(v: u64) -> Manifest {
         Manifest {
             format: FORMAT,
-            task: "cartpole".into(),
+            task: Task::Cartpole,
             spec_hash: 1,
             policy_version: v,
             timesteps: v * 100,

@@ -48,14 +48,14 @@ pub struct UpdateReport {
     pub partial: bool,
     /// Steps trained on and falls (terminated steps) among them over the last
     /// [`FALL_WINDOW_UPDATES`] updates: steps ÷ falls, not capped by the training time limit.
-    pub window_steps: u64,
-    pub window_falls: u64,
+    pub steps_window: u64,
+    pub falls_window: u64,
 }
 
 impl UpdateReport {
     /// Steps per fall over the window; with no fall, the window's steps (a lower bound).
     pub fn steps_per_fall(&self) -> f64 {
-        self.window_steps as f64 / self.window_falls.max(1) as f64
+        self.steps_window as f64 / self.falls_window.max(1) as f64
     }
 }
 
@@ -65,7 +65,7 @@ pub struct EpisodeStats {
     pub length_mean: f64,
     pub length_p50: f64,
     pub length_p95: f64,
-    pub return_mean: f64,
+    pub reward_mean: f64,
     pub total: u64,
 }
 
@@ -229,8 +229,8 @@ impl LearnerCore {
             lag_mean: lags.iter().sum::<f64>() / n,
             lag_max: lags.iter().copied().fold(0.0, f64::max),
             partial,
-            window_steps: self.falls.iter().map(|w| w.0).sum(),
-            window_falls: self.falls.iter().map(|w| w.1).sum(),
+            steps_window: self.falls.iter().map(|w| w.0).sum(),
+            falls_window: self.falls.iter().map(|w| w.1).sum(),
         })
     }
 
@@ -246,7 +246,7 @@ impl LearnerCore {
             length_mean: lens.iter().sum::<f64>() / n,
             length_p50: q(0.5),
             length_p95: q(0.95),
-            return_mean: self.window.iter().map(|e| f64::from(e.episode_return)).sum::<f64>() / n,
+            reward_mean: self.window.iter().map(|e| f64::from(e.episode_return)).sum::<f64>() / n,
             total: self.total_episodes,
         }
     }
@@ -296,7 +296,7 @@ mod tests {
             }
             c.update(false).unwrap();
             let s = c.episode_stats();
-            (s.length_mean, s.return_mean, s.total)
+            (s.length_mean, s.reward_mean, s.total)
         };
         assert_eq!(stats([1, 2]), stats([2, 1]));
         assert_eq!(stats([2, 1]).1, 2.0, "the window holds the higher actor id's episodes");

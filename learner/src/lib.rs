@@ -1,18 +1,15 @@
-//! The Pushback learner: gRPC service, ingest validation, PPO, checkpoints, run logs, monitor,
-//! and the `pushback` CLI.
+//! The Pushback learner, the training server: gRPC services and ingest validation, the learner
+//! core, PPO in candle, checkpoints, run logs, TensorBoard and Prometheus metrics, and single-box
+//! sessions. It knows nothing of evaluation, reports or plots (`pushback-lab`) or of the CLI
+//! (`pushback-cli`).
 
 pub mod auth;
-pub mod bench;
 pub mod checkpoint;
-pub mod cli;
 pub mod core;
-pub mod distill;
-pub mod evaluation;
 pub mod metrics;
 pub mod ppo;
 pub mod prometheus;
-pub mod render;
-pub mod report;
+pub mod run_dir;
 pub mod run_policy;
 pub mod runlog;
 pub mod server;
@@ -21,3 +18,4 @@ pub mod session;
 pub mod shared;
 pub mod tensorboard;
 pub mod trainer;
+pub mod wire;

@@ -2,9 +2,9 @@
 //! column table [`COLUMNS`] names every scalar once for each place it goes: the `progress.csv`
 //! header (CleanRL/Baselines names, e.g. `losses/clipfrac`), the monitor's JSON keys and the
 //! tracing fields (the proto field names, e.g. `clip_fraction`). The proto message converts to
-//! and from the record here, so no reader indexes a row by position or guesses a name.
+//! and from the record in `crate::wire`, so no reader indexes a row by position or guesses a name.
 
-use pushback_common::proto;
+pub use crate::ppo::UpdateStats;
 use serde_json::json;
 
 /// Why a batch was dropped instead of trained on.
@@ -64,11 +64,6 @@ impl std::fmt::Display for DropReason {
 /// Batches dropped so far, by reason.
 pub type DropCounts = std::collections::BTreeMap<DropReason, u64>;
 
-/// The wire form of drop counts.
-pub fn drop_counts_proto(d: &DropCounts) -> Vec<proto::DropCount> {
-    d.iter().map(|(r, &count)| proto::DropCount { reason: r.as_str().into(), count }).collect()
-}
-
 /// Everything measured about one PPO update.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct UpdateRecord {
@@ -79,14 +74,8 @@ pub struct UpdateRecord {
     pub episode_length_p50: f64,
     pub episode_length_p95: f64,
     pub reward_mean: f64,
-    pub policy_loss: f64,
-    pub value_loss: f64,
-    pub entropy: f64,
-    pub approx_kl: f64,
-    pub clip_fraction: f64,
-    pub explained_variance: f64,
-    /// Global gradient norm before clipping, mean over the update's minibatches.
-    pub grad_norm: f64,
+    /// The PPO update's own diagnostics (losses, KL, clip fraction, gradient norm).
+    pub stats: UpdateStats,
     pub learning_rate: f64,
     /// Env steps of this update ÷ wall time since the previous one.
     pub steps_per_second: f64,
@@ -118,10 +107,13 @@ pub struct Column {
     pub get: fn(&UpdateRecord) -> f64,
 }
 
+/// `"csv" => field` or `"csv" => stats.field`; the key is the last field name.
 macro_rules! columns {
-    ($($csv:literal => $field:ident),* $(,)?) => {
-        &[$(Column { csv: $csv, key: stringify!($field), get: |r| r.$field as f64 }),*]
+    ($($csv:literal => $($path:ident).+),* $(,)?) => {
+        &[$(Column { csv: $csv, key: columns!(@last $($path).+), get: |r| r.$($path).+ as f64 }),*]
     };
+    (@last $head:ident . $($rest:ident).+) => { columns!(@last $($rest).+) };
+    (@last $last:ident) => { stringify!($last) };
 }
 
 /// The columns of `progress.csv`, in file order. New columns go at the end, so files written
@@ -132,16 +124,16 @@ pub const COLUMNS: &[Column] = columns![
     "policy_version" => policy_version,
     "eplenmean" => episode_length_mean,
     "eprewmean" => reward_mean,
-    "losses/policy_loss" => policy_loss,
-    "losses/value_loss" => value_loss,
-    "losses/entropy" => entropy,
-    "losses/approx_kl" => approx_kl,
-    "losses/clipfrac" => clip_fraction,
-    "losses/explained_variance" => explained_variance,
+    "losses/policy_loss" => stats.policy_loss,
+    "losses/value_loss" => stats.value_loss,
+    "losses/entropy" => stats.entropy,
+    "losses/approx_kl" => stats.approx_kl,
+    "losses/clipfrac" => stats.clip_fraction,
+    "losses/explained_variance" => stats.explained_variance,
     "charts/learning_rate" => learning_rate,
     "charts/sps" => steps_per_second,
     "time_elapsed" => time_elapsed,
-    "losses/grad_norm" => grad_norm,
+    "losses/grad_norm" => stats.grad_norm,
     "charts/update_seconds" => update_seconds,
     "charts/steps_per_fall" => steps_per_fall,
     "charts/falls_window" => falls_window,
@@ -189,11 +181,11 @@ impl UpdateRecord {
             timesteps = self.timesteps,
             policy_version = self.policy_version,
             episode_length_mean = self.episode_length_mean,
-            policy_loss = self.policy_loss,
-            value_loss = self.value_loss,
-            approx_kl = self.approx_kl,
-            clip_fraction = self.clip_fraction,
-            grad_norm = self.grad_norm,
+            policy_loss = self.stats.policy_loss,
+            value_loss = self.stats.value_loss,
+            approx_kl = self.stats.approx_kl,
+            clip_fraction = self.stats.clip_fraction,
+            grad_norm = self.stats.grad_norm,
             steps_per_second = self.steps_per_second,
             partial = self.partial,
             "update"
@@ -206,80 +198,6 @@ fn json_number(v: f64) -> serde_json::Value {
     if v.fract() == 0.0 && v.abs() < 9.0e15 { json!(v as i64) } else { json!(v) }
 }
 
-impl From<&UpdateRecord> for proto::UpdateMetrics {
-    fn from(r: &UpdateRecord) -> Self {
-        proto::UpdateMetrics {
-            iteration: r.iteration,
-            timesteps: r.timesteps,
-            policy_version: r.policy_version,
-            steps_per_second: r.steps_per_second,
-            episode_length_mean: r.episode_length_mean,
-            episode_length_p50: r.episode_length_p50,
-            episode_length_p95: r.episode_length_p95,
-            reward_mean: r.reward_mean,
-            policy_loss: r.policy_loss,
-            value_loss: r.value_loss,
-            entropy: r.entropy,
-            approx_kl: r.approx_kl,
-            clip_fraction: r.clip_fraction,
-            explained_variance: r.explained_variance,
-            connected_actors: r.connected_actors,
-            dropped_batches: drop_counts_proto(&r.dropped_batches),
-            policy_lag_min: r.policy_lag_min,
-            policy_lag_mean: r.policy_lag_mean,
-            policy_lag_max: r.policy_lag_max,
-            learning_rate: r.learning_rate,
-            episodes: r.episodes,
-            partial: r.partial,
-            update_seconds: r.update_seconds,
-            grad_norm: r.grad_norm,
-            time_elapsed: r.time_elapsed,
-            steps_per_fall: r.steps_per_fall,
-            falls_window: r.falls_window,
-        }
-    }
-}
-
-impl From<&proto::UpdateMetrics> for UpdateRecord {
-    /// Drop reasons a newer learner may send that this build does not know are left out.
-    fn from(m: &proto::UpdateMetrics) -> Self {
-        let dropped_batches = m
-            .dropped_batches
-            .iter()
-            .filter_map(|d| DropReason::ALL.into_iter().find(|r| r.as_str() == d.reason).map(|r| (r, d.count)))
-            .collect();
-        UpdateRecord {
-            iteration: m.iteration,
-            timesteps: m.timesteps,
-            policy_version: m.policy_version,
-            episode_length_mean: m.episode_length_mean,
-            episode_length_p50: m.episode_length_p50,
-            episode_length_p95: m.episode_length_p95,
-            reward_mean: m.reward_mean,
-            policy_loss: m.policy_loss,
-            value_loss: m.value_loss,
-            entropy: m.entropy,
-            approx_kl: m.approx_kl,
-            clip_fraction: m.clip_fraction,
-            explained_variance: m.explained_variance,
-            grad_norm: m.grad_norm,
-            learning_rate: m.learning_rate,
-            steps_per_second: m.steps_per_second,
-            time_elapsed: m.time_elapsed,
-            update_seconds: m.update_seconds,
-            connected_actors: m.connected_actors,
-            episodes: m.episodes,
-            policy_lag_min: m.policy_lag_min,
-            policy_lag_mean: m.policy_lag_mean,
-            policy_lag_max: m.policy_lag_max,
-            partial: m.partial,
-            steps_per_fall: m.steps_per_fall,
-            falls_window: m.falls_window,
-            dropped_batches,
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -290,8 +208,7 @@ mod tests {
             timesteps: 12_288,
             policy_version: 3,
             episode_length_mean: 101.5,
-            clip_fraction: 0.125,
-            grad_norm: 0.75,
+            stats: UpdateStats { clip_fraction: 0.125, grad_norm: 0.75, ..Default::default() },
             steps_per_second: 2048.5,
             partial: true,
             dropped_batches: [(DropReason::Stale, 2), (DropReason::QueueFull, 1)].into_iter().collect(),
@@ -319,10 +236,8 @@ mod tests {
     }
 
     #[test]
-    fn proto_round_trip_and_json_keys() {
+    fn json_has_every_column_key() {
         let r = record();
-        let back = UpdateRecord::from(&proto::UpdateMetrics::from(&r));
-        assert_eq!(back, r);
         let j = r.to_json();
         for c in COLUMNS {
             assert!(j.get(c.key).is_some(), "{} missing from the monitor JSON", c.key);

@@ -6,7 +6,6 @@
 //! as the monitor's (`UpdateRecord`, the drop counters, the token guard), so the two views agree.
 
 use crate::metrics::{DropReason, UpdateRecord};
-use crate::shared::Shared;
 use http_body_util::Full;
 use hyper::body::Bytes;
 use hyper::{Method, Request, Response, StatusCode};
@@ -136,11 +135,10 @@ impl PromMetrics {
         self.actor_steps_per_second.remove(&ActorLabel { actor_id: actor_id.to_string() });
     }
 
-    /// The exposition, with the sampled gauges (live actors, queue depth) read now.
-    pub fn encode(&self, shared: &Shared) -> String {
-        self.connected_actors.set(shared.live_actors().len() as i64);
-        let q = &shared.to_trainer;
-        self.queue_depth.set((q.max_capacity() - q.capacity()) as i64);
+    /// The exposition, with the sampled gauges (live actors, queue depth) as given.
+    pub fn encode(&self, live_actors: usize, queue_depth: usize) -> String {
+        self.connected_actors.set(live_actors as i64);
+        self.queue_depth.set(queue_depth as i64);
         let mut out = String::new();
         prometheus_client::encoding::text::encode(&mut out, &self.registry).expect("writing to a String cannot fail");
         out
@@ -149,14 +147,17 @@ impl PromMetrics {
 
 const CONTENT_TYPE: &str = "application/openmetrics-text; version=1.0.0; charset=utf-8";
 
+/// What `/metrics` answers: the exposition, read at each scrape.
+pub type Exposition = Arc<dyn Fn() -> String + Send + Sync>;
+
 async fn handle(
     req: Request<hyper::body::Incoming>,
-    shared: Arc<Shared>,
+    exposition: Exposition,
 ) -> Result<Response<Full<Bytes>>, hyper::http::Error> {
     match (req.method(), req.uri().path()) {
         (&Method::GET, "/metrics") => Response::builder()
             .header(hyper::header::CONTENT_TYPE, CONTENT_TYPE)
-            .body(Full::new(Bytes::from(shared.prom.encode(&shared)))),
+            .body(Full::new(Bytes::from(exposition()))),
         (_, "/metrics") => Response::builder()
             .status(StatusCode::METHOD_NOT_ALLOWED)
             .body(Full::new(Bytes::from_static(b"only GET /metrics\n"))),
@@ -168,7 +169,7 @@ async fn handle(
 
 /// Serves `/metrics` on `listener` until the task is aborted. One task per connection, so a
 /// slow scraper delays nobody.
-pub async fn serve(listener: tokio::net::TcpListener, shared: Arc<Shared>) {
+pub async fn serve(listener: tokio::net::TcpListener, exposition: Exposition) {
     loop {
         let (stream, peer) = match listener.accept().await {
             Ok(c) => c,
@@ -178,9 +179,9 @@ pub async fn serve(listener: tokio::net::TcpListener, shared: Arc<Shared>) {
                 continue;
             }
         };
-        let shared = shared.clone();
+        let exposition = exposition.clone();
         tokio::spawn(async move {
-            let svc = hyper::service::service_fn(move |req| handle(req, shared.clone()));
+            let svc = hyper::service::service_fn(move |req| handle(req, exposition.clone()));
             let io = hyper_util::rt::TokioIo::new(stream);
             if let Err(e) = hyper::server::conn::http1::Builder::new().serve_connection(io, svc).await {
                 tracing::debug!(%peer, "metrics connection: {e}");

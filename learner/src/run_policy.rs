@@ -3,7 +3,6 @@
 
 use crate::checkpoint::{self, Manifest};
 use anyhow::{Context, bail};
-use pushback_common::config::Config;
 use pushback_common::policy::{ObsNormalizer, PolicyParams, PolicySnapshot};
 use pushback_common::task::Task;
 use std::path::{Path, PathBuf};
@@ -44,11 +43,4 @@ impl RunPolicy {
 fn checkpoints_dir(dir: &Path) -> PathBuf {
     let inner = dir.join("checkpoints");
     if inner.is_dir() { inner } else { dir.to_path_buf() }
-}
-
-/// The resolved config a run saved (`config.toml`); `default_task` fills a file that names none.
-pub fn run_config(dir: &Path, default_task: Task) -> anyhow::Result<Config> {
-    let p = dir.join("config.toml");
-    let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
-    Config::from_toml_layered(&text, default_task).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))
 }

@@ -5,7 +5,9 @@ use crate::auth::{RequireToken, Security};
 use crate::checkpoint;
 use crate::core::LearnerCore;
 use crate::ppo::Ppo;
-use crate::run_policy::{RunPolicy, run_config};
+pub use crate::run_dir::ResumePolicy;
+use crate::run_dir::RunDir;
+use crate::run_policy::RunPolicy;
 use crate::runlog::{self, CsvLog};
 use crate::service::{MonitorSvc, TrainerSvc};
 use crate::shared::{Shared, SharedInit, TrainerMsg};
@@ -23,20 +25,9 @@ use std::time::{Duration, Instant};
 use tokio::sync::oneshot;
 use tokio_stream::wrappers::TcpListenerStream;
 
-/// What to do with checkpoints already in the run directory.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum ResumePolicy {
-    /// Resume if there is one (a restarted cluster learner).
-    Auto,
-    /// There must be one (`--resume`).
-    Require,
-    /// There must be none (a new `pushback local` run must not silently continue an old one).
-    Refuse,
-}
-
 pub struct LearnerOptions {
     pub cfg: Config,
-    pub run_dir: PathBuf,
+    pub run_dir: RunDir,
     pub listen: SocketAddr,
     /// Sync mode does not update before this many actors are live (unless the timeout fires).
     pub min_actors: usize,
@@ -57,7 +48,7 @@ pub struct LearnerOptions {
 /// first fine-tuning steps by another task's statistics. Observation, action and hidden sizes
 /// must match; anything else is refused with a sentence.
 pub fn warm_start(src: &Path, pspec: PolicySpec, cfg: &Config) -> anyhow::Result<(Ppo, InitFrom)> {
-    let src_cfg = run_config(src, cfg.task).with_context(|| format!("--init-from {}", src.display()))?;
+    let src_cfg = RunDir::new(src).load_config(cfg.task).with_context(|| format!("--init-from {}", src.display()))?;
     let policy = RunPolicy::load(src).with_context(|| format!("--init-from {}", src.display()))?;
     let have = policy.snapshot.params.spec;
     if have != pspec {
@@ -84,6 +75,17 @@ pub fn warm_start(src: &Path, pspec: PolicySpec, cfg: &Config) -> anyhow::Result
     Ok((ppo, from))
 }
 
+/// How [`Learner::run_until_done`] ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Ended {
+    /// The step budget was reached and the final checkpoint written.
+    Done,
+    /// Ctrl-C or SIGTERM: [`Learner::stop`] writes a checkpoint.
+    Interrupted,
+    /// The trainer thread ended before the budget (its error comes from [`Learner::stop`]).
+    TrainerFailed,
+}
+
 pub struct Learner {
     pub addr: SocketAddr,
     tls: bool,
@@ -100,15 +102,16 @@ impl Learner {
     pub async fn start(opts: LearnerOptions) -> anyhow::Result<Learner> {
         let LearnerOptions { mut cfg, run_dir, listen, min_actors, resume, security, init_from, metrics_listen } = opts;
         cfg.validate().context("invalid config")?;
-        let ckpt_dir = run_dir.join("checkpoints");
-        std::fs::create_dir_all(&ckpt_dir).with_context(|| format!("creating run directory {}", run_dir.display()))?;
+        let ckpt_dir = run_dir.checkpoints();
+        std::fs::create_dir_all(&ckpt_dir)
+            .with_context(|| format!("creating run directory {}", run_dir.path().display()))?;
         let spec = spec_for(cfg.task, &cfg.env);
         let spec_hash = spec.hash();
         let pspec = PolicySpec { obs_dim: spec.obs_dim(), act_dim: spec.act_dim(), hidden: cfg.ppo.hidden as usize };
 
         let core = match (checkpoint::load_latest(&ckpt_dir), resume) {
             (Ok((m, bag)), ResumePolicy::Auto | ResumePolicy::Require) => {
-                if m.spec_hash != spec_hash || m.task != cfg.task.name() {
+                if m.spec_hash != spec_hash || m.task != cfg.task {
                     bail!(
                         "checkpoint {} is for task {} (spec hash {:#x}), this run is task {} (spec hash {spec_hash:#x})",
                         m.policy_version,
@@ -122,10 +125,10 @@ impl Learner {
                 // Rows logged after this checkpoint describe updates and episodes the resumed
                 // model never had: drop them so the logs stay strictly increasing.
                 let iteration = m.iteration as f64;
-                let progress = runlog::truncate_log(&run_dir.join("progress.csv"), "iteration", |i| i <= iteration)
+                let progress = runlog::truncate_log(&run_dir.progress(), "iteration", |i| i <= iteration)
                     .context("truncating progress.csv to the checkpoint")?;
                 let ts = m.timesteps as f64;
-                let episodes = runlog::truncate_log(&run_dir.join("episodes.csv"), "timesteps", |t| t < ts)
+                let episodes = runlog::truncate_log(&run_dir.episodes(), "timesteps", |t| t < ts)
                     .context("truncating episodes.csv to the checkpoint")?;
                 if progress + episodes > 0 {
                     tracing::info!(progress, episodes, "dropped log rows written after the checkpoint");
@@ -134,12 +137,12 @@ impl Learner {
             }
             (Ok((m, _)), ResumePolicy::Refuse) => bail!(
                 "{} already holds a checkpoint (policy version {}); pass --resume {} to continue it or choose another --run",
-                run_dir.display(),
+                run_dir.path().display(),
                 m.policy_version,
-                run_dir.display()
+                run_dir.path().display()
             ),
             (Err(_), ResumePolicy::Require) => {
-                bail!("--resume {}: no complete checkpoint in {}", run_dir.display(), ckpt_dir.display())
+                bail!("--resume {}: no complete checkpoint in {}", run_dir.path().display(), ckpt_dir.display())
             }
             (Err(_), _) => match &init_from {
                 Some(src) => {
@@ -152,12 +155,12 @@ impl Learner {
             },
         };
         // Events past the checkpoint (all of them on a fresh start) go, as the CSV rows did.
-        let (tb, tb_dropped) = crate::tensorboard::EventLog::open(&run_dir.join("tb"), core.timesteps)
+        let (tb, tb_dropped) = crate::tensorboard::EventLog::open(&run_dir.tensorboard(), core.timesteps)
             .context("opening the TensorBoard event file")?;
         if tb_dropped > 0 {
             tracing::info!(events = tb_dropped, "dropped TensorBoard events written after the checkpoint");
         }
-        std::fs::write(run_dir.join("config.toml"), cfg.to_toml()).context("writing config.toml")?;
+        std::fs::write(run_dir.config_file(), cfg.to_toml()).context("writing config.toml")?;
         tracing::info!(config = %cfg.to_toml(), "resolved config");
 
         let listener = tokio::net::TcpListener::bind(listen).await.with_context(|| format!("binding {listen}"))?;
@@ -176,8 +179,8 @@ impl Learner {
             rx,
             handle: tokio::runtime::Handle::current(),
             checkpoint_dir: ckpt_dir,
-            progress: CsvLog::open(&run_dir.join("progress.csv"), &crate::metrics::csv_header())?,
-            episodes: CsvLog::open(&run_dir.join("episodes.csv"), runlog::EPISODE_COLUMNS)?,
+            progress: CsvLog::open(&run_dir.progress(), &crate::metrics::csv_header())?,
+            episodes: CsvLog::open(&run_dir.episodes(), runlog::EPISODE_COLUMNS)?,
             tb,
         };
         let trainer = std::thread::Builder::new().name("trainer".into()).spawn(move || trainer.run())?;
@@ -192,7 +195,9 @@ impl Learner {
                     .with_context(|| format!("binding --metrics-listen {at}"))?;
                 let at = l.local_addr()?;
                 tracing::info!(addr = %at, "Prometheus metrics at http://{at}/metrics");
-                (Some(at), Some(tokio::spawn(crate::prometheus::serve(l, shared.clone()))))
+                let source = shared.clone();
+                let exposition: crate::prometheus::Exposition = Arc::new(move || source.prometheus_text());
+                (Some(at), Some(tokio::spawn(crate::prometheus::serve(l, exposition))))
             }
             None => (None, None),
         };
@@ -210,6 +215,29 @@ impl Learner {
 
     pub fn url(&self) -> String {
         format!("{}://{}", if self.tls { "https" } else { "http" }, self.addr)
+    }
+
+    /// Serves until the step budget is reached (then waits, bounded, for the actors to see
+    /// it), Ctrl-C or SIGTERM arrives, or the trainer thread ends without finishing (a failed
+    /// update or checkpoint). Does not stop the learner: [`Learner::stop`] does.
+    pub async fn run_until_done(&self) -> anyhow::Result<Ended> {
+        let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
+        let trainer_ended = async {
+            while !self.trainer_finished() {
+                tokio::time::sleep(Duration::from_millis(200)).await;
+            }
+        };
+        Ok(tokio::select! {
+            // Done first: a trainer that finished also ends its thread, and that is no failure.
+            biased;
+            _ = self.wait_done() => {
+                self.wait_actors_gone(Duration::from_secs(10)).await;
+                Ended::Done
+            }
+            _ = trainer_ended => if *self.shared.done.borrow() { Ended::Done } else { Ended::TrainerFailed },
+            _ = tokio::signal::ctrl_c() => Ended::Interrupted,
+            _ = term.recv() => Ended::Interrupted,
+        })
     }
 
     /// Resolves once the step budget is reached and the final checkpoint is written.

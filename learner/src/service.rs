@@ -87,7 +87,7 @@ impl Trainer for TrainerSvc {
         &self,
         _: Request<proto::GetRunConfigRequest>,
     ) -> Result<Response<proto::RunConfig>, Status> {
-        Ok(Response::new(self.0.run_config()))
+        Ok(Response::new(crate::wire::run_config(&self.0.cfg)))
     }
 
     async fn register(
@@ -140,7 +140,7 @@ impl Trainer for TrainerSvc {
         tracing::info!(actor_id = id.0, num_envs = req.num_envs, build = %req.build_version, "actor registered");
         Ok(Response::new(proto::RegisterResponse {
             actor_id: id.0,
-            config: Some(s.run_config()),
+            config: Some(crate::wire::run_config(&s.cfg)),
             policy_version: s.current_version(),
         }))
     }
@@ -221,7 +221,7 @@ impl Trainer for TrainerSvc {
             loop {
                 let w = weights.borrow_and_update().clone();
                 let done = w.training_done;
-                if tx.send(Ok((*w).clone())).await.is_err() || done {
+                if tx.send(Ok(proto::WeightsUpdate::from(&*w))).await.is_err() || done {
                     break;
                 }
                 tokio::select! {
@@ -256,12 +256,7 @@ impl Trainer for TrainerSvc {
 #[tonic::async_trait]
 impl Monitor for MonitorSvc {
     async fn status(&self, _: Request<proto::StatusRequest>) -> Result<Response<proto::StatusSnapshot>, Status> {
-        let mut snap = self.0.status.lock().expect("status lock").clone();
-        snap.connected_actors = self.0.live_actors().len() as u32;
-        snap.uptime_seconds = self.0.started.elapsed().as_secs_f64();
-        snap.unauthenticated_requests = self.0.unauthenticated.get();
-        snap.dropped_batches = self.0.drop_counts();
-        Ok(Response::new(snap))
+        Ok(Response::new(crate::wire::status_snapshot(&self.0)))
     }
 
     type WatchStream = Boxed<proto::UpdateMetrics>;
@@ -284,7 +279,7 @@ impl Monitor for MonitorSvc {
                     Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => continue,
                     Err(tokio::sync::broadcast::error::RecvError::Closed) => break,
                 };
-                if tx.send(Ok(m)).await.is_err() {
+                if tx.send(Ok(proto::UpdateMetrics::from(&*m))).await.is_err() {
                     break;
                 }
             }

@@ -2,7 +2,8 @@
 //! `pushback-actor` child processes on loopback, until the step budget is reached or Ctrl-C /
 //! SIGTERM arrives. `pushback local`, `experiment` and `bench e2e` run it.
 
-use crate::server::{Learner, LearnerOptions, ResumePolicy};
+use crate::run_dir::{ResumePolicy, RunDir};
+use crate::server::{Ended, Learner, LearnerOptions};
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use pushback_common::config::Config;
@@ -33,7 +34,7 @@ pub fn actor_binary() -> anyhow::Result<PathBuf> {
 /// How a local run ended.
 pub struct LocalOutcome {
     pub interrupted: bool,
-    pub status: pushback_common::proto::StatusSnapshot,
+    pub status: crate::shared::Status,
     pub wall_seconds: f64,
     /// Seconds the trainer spent in PPO updates.
     pub update_seconds: f64,
@@ -42,7 +43,7 @@ pub struct LocalOutcome {
 /// Where a session runs and how it starts.
 #[derive(Clone, Debug)]
 pub struct SessionOptions {
-    pub run_dir: PathBuf,
+    pub run_dir: RunDir,
     pub resume: ResumePolicy,
     pub show_progress: bool,
     /// Warm start a fresh run from this run's newest policy (`--init-from`).
@@ -77,12 +78,12 @@ pub async fn train(cfg: Config, opts: SessionOptions) -> anyhow::Result<LocalOut
             cfg.actors,
             cfg.envs_per_actor,
             cfg.total_timesteps,
-            run_dir.display()
+            run_dir.path().display()
         );
     }
     let mut children = Vec::new();
     for i in 0..cfg.actors {
-        let log = std::fs::File::create(run_dir.join(format!("actor-{i}.log"))).context("creating actor log")?;
+        let log = std::fs::File::create(run_dir.actor_log(i)).context("creating actor log")?;
         let child = Command::new(&actor_bin)
             .args([
                 "--learner",
@@ -124,20 +125,19 @@ pub async fn train(cfg: Config, opts: SessionOptions) -> anyhow::Result<LocalOut
             ));
         }
     });
-    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
-    let interrupted = tokio::select! {
-        _ = learner.wait_done() => {
-            learner.wait_actors_gone(Duration::from_secs(10)).await;
-            false
-        }
-        _ = tokio::signal::ctrl_c() => true,
-        _ = term.recv() => true,
-    };
+    let ended = learner.run_until_done().await?;
+    let interrupted = ended == Ended::Interrupted;
     let wall_seconds = started.elapsed().as_secs_f64();
     bar.finish_and_clear();
     let status = learner.shared.status.lock().expect("status lock").clone();
     progress.abort();
-    learner.stop().await?;
+    let stopped = learner.stop().await;
+    if ended == Ended::TrainerFailed {
+        end_children(&mut children).await;
+        stopped?;
+        bail!("the trainer stopped before training was done");
+    }
+    stopped?;
     let update_seconds = *update_total.lock().expect("update time lock");
     end_children(&mut children).await;
     Ok(LocalOutcome { interrupted, status, wall_seconds, update_seconds })

@@ -2,10 +2,10 @@
 //! weights (a watch channel every subscriber reads), metrics broadcast, drop counters, status.
 
 use crate::core::LiveActor;
-use crate::metrics::{DropCounts, DropReason, drop_counts_proto};
+use crate::metrics::{DropCounts, DropReason, UpdateRecord};
+use crate::prometheus::{PromMetrics, ReasonLabel};
 use pushback_common::config::Config;
-use pushback_common::ids::ActorId;
-use pushback_common::proto;
+use pushback_common::ids::{ActorId, PolicyVersion};
 use pushback_common::spec::EnvSpec;
 use pushback_common::trajectory::Batch;
 use std::collections::BTreeMap;
@@ -67,6 +67,27 @@ impl Registry {
     }
 }
 
+/// The newest published weights, as every subscriber reads them.
+#[derive(Clone, Debug, Default)]
+pub struct Weights {
+    pub version: PolicyVersion,
+    pub spec_hash: u64,
+    /// safetensors bytes: the policy's tensors and the observation statistics.
+    pub safetensors: bytes::Bytes,
+    /// The run reached its step budget; actors should stop.
+    pub training_done: bool,
+}
+
+/// Where training stands, as the trainer last left it.
+#[derive(Clone, Debug, Default)]
+pub struct Status {
+    pub timesteps: u64,
+    pub policy_version: u64,
+    /// Absent before the first update.
+    pub last_update: Option<UpdateRecord>,
+    pub training_done: bool,
+}
+
 pub struct Shared {
     pub cfg: Config,
     pub spec: EnvSpec,
@@ -76,9 +97,10 @@ pub struct Shared {
     pub registry: Mutex<Registry>,
     /// The policy version the trainer last published (what new batches may carry at most).
     pub version: AtomicU64,
-    pub weights: watch::Sender<Arc<proto::WeightsUpdate>>,
-    pub metrics: broadcast::Sender<proto::UpdateMetrics>,
-    pub status: Mutex<proto::StatusSnapshot>,
+    pub weights: watch::Sender<Arc<Weights>>,
+    /// One record per PPO update, for watchers and local sessions.
+    pub metrics: broadcast::Sender<Arc<UpdateRecord>>,
+    pub status: Mutex<Status>,
     pub drops: Mutex<DropCounts>,
     pub to_trainer: mpsc::Sender<TrainerMsg>,
     pub done: watch::Sender<bool>,
@@ -86,7 +108,7 @@ pub struct Shared {
     /// Requests refused by the token check (also exported to Prometheus).
     pub unauthenticated: prometheus_client::metrics::counter::Counter,
     /// What `/metrics` exports.
-    pub prom: crate::prometheus::PromMetrics,
+    pub prom: PromMetrics,
     /// How long an upload waits for room in the full trainer queue before dropping its batch.
     pub queue_wait: std::time::Duration,
 }
@@ -107,17 +129,11 @@ impl Shared {
     pub fn new(init: SharedInit) -> (Arc<Shared>, mpsc::Receiver<TrainerMsg>) {
         let SharedInit { cfg, spec, min_actors, version, timesteps, first_actor_id } = init;
         let (to_trainer, rx) = mpsc::channel(cfg.learner.queue_batches);
-        let (weights, _) = watch::channel(Arc::new(proto::WeightsUpdate::default()));
+        let (weights, _) = watch::channel(Arc::new(Weights::default()));
         let (metrics, _) = broadcast::channel(64);
         let (done, _) = watch::channel(false);
-        let prom = crate::prometheus::PromMetrics::new(timesteps);
-        let status = proto::StatusSnapshot {
-            task: cfg.task.name().into(),
-            timesteps,
-            total_timesteps: cfg.total_timesteps,
-            policy_version: version,
-            ..Default::default()
-        };
+        let prom = PromMetrics::new(timesteps);
+        let status = Status { timesteps, policy_version: version, ..Default::default() };
         let shared = Shared {
             spec_hash: spec.hash(),
             spec,
@@ -141,15 +157,11 @@ impl Shared {
 
     pub fn count_drop(&self, reason: DropReason) {
         *self.drops.lock().expect("drop counter lock").entry(reason).or_default() += 1;
-        self.prom.dropped.get_or_create(&crate::prometheus::ReasonLabel { reason: reason.as_str() }).inc();
+        self.prom.dropped.get_or_create(&ReasonLabel { reason: reason.as_str() }).inc();
     }
 
     pub fn drops(&self) -> DropCounts {
         self.drops.lock().expect("drop counter lock").clone()
-    }
-
-    pub fn drop_counts(&self) -> Vec<proto::DropCount> {
-        drop_counts_proto(&self.drops.lock().expect("drop counter lock"))
     }
 
     pub fn current_version(&self) -> u64 {
@@ -160,16 +172,13 @@ impl Shared {
         self.registry.lock().expect("registry lock").live()
     }
 
-    pub fn run_config(&self) -> proto::RunConfig {
-        proto::RunConfig {
-            task: self.cfg.task.name().to_string(),
-            n_steps: self.cfg.ppo.n_steps,
-            sync: self.cfg.mode == pushback_common::config::Mode::Sync,
-            seed: self.cfg.seed,
-            env_config_toml: self.cfg.env.canonical_toml(),
-            max_envs_per_actor: self.cfg.learner.max_envs_per_actor,
-            hidden: self.cfg.ppo.hidden,
-            envs_per_actor: self.cfg.envs_per_actor,
-        }
+    /// Batches waiting in the trainer queue.
+    pub fn queue_depth(&self) -> usize {
+        self.to_trainer.max_capacity() - self.to_trainer.capacity()
+    }
+
+    /// The Prometheus exposition, with the sampled gauges read now.
+    pub fn prometheus_text(&self) -> String {
+        self.prom.encode(self.live_actors().len(), self.queue_depth())
     }
 }

@@ -5,9 +5,8 @@ use crate::checkpoint::{self, Manifest};
 use crate::core::{Ingest, LearnerCore, UpdateReport};
 use crate::metrics::{DropReason, UpdateRecord};
 use crate::runlog::{self, CsvLog};
-use crate::shared::{Shared, TrainerMsg};
+use crate::shared::{Shared, TrainerMsg, Weights};
 use anyhow::Context;
-use pushback_common::proto;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -109,8 +108,8 @@ impl Trainer {
 
     fn publish_weights(&mut self) -> anyhow::Result<()> {
         let snap = self.core.ppo.snapshot().context("reading weights")?;
-        let update = proto::WeightsUpdate {
-            policy_version: self.core.version.0,
+        let update = Weights {
+            version: self.core.version,
             spec_hash: self.shared.spec_hash,
             safetensors: snap.to_bytes().into(),
             training_done: self.core.done(),
@@ -136,14 +135,8 @@ impl Trainer {
             episode_length_mean: ep.length_mean,
             episode_length_p50: ep.length_p50,
             episode_length_p95: ep.length_p95,
-            reward_mean: ep.return_mean,
-            policy_loss: r.stats.policy_loss,
-            value_loss: r.stats.value_loss,
-            entropy: r.stats.entropy,
-            approx_kl: r.stats.approx_kl,
-            clip_fraction: r.stats.clip_fraction,
-            explained_variance: r.stats.explained_variance,
-            grad_norm: r.stats.grad_norm,
+            reward_mean: ep.reward_mean,
+            stats: r.stats,
             learning_rate: r.learning_rate,
             steps_per_second: sps,
             time_elapsed: elapsed,
@@ -155,7 +148,7 @@ impl Trainer {
             policy_lag_max: r.lag_max,
             partial: r.partial,
             steps_per_fall: r.steps_per_fall(),
-            falls_window: r.window_falls,
+            falls_window: r.falls_window,
             dropped_batches: self.shared.drops(),
         };
         record.log();
@@ -164,14 +157,14 @@ impl Trainer {
         let scalars =
             crate::metrics::COLUMNS.iter().filter(|c| c.key != "timesteps").map(|c| (c.csv, (c.get)(&record)));
         self.tb.scalars(record.timesteps, scalars).context("writing the TensorBoard event file")?;
-        let m = proto::UpdateMetrics::from(&record);
+        let record = Arc::new(record);
         {
             let mut st = self.shared.status.lock().expect("status lock");
             st.timesteps = r.timesteps;
             st.policy_version = r.version.0;
-            st.last_update = Some(m.clone());
+            st.last_update = Some((*record).clone());
         }
-        let _ = self.shared.metrics.send(m);
+        let _ = self.shared.metrics.send(record);
         Ok(())
     }
 
@@ -180,7 +173,7 @@ impl Trainer {
         let state = self.core.ppo.state().context("reading trainer state")?;
         let manifest = Manifest {
             format: checkpoint::FORMAT,
-            task: self.core.cfg.task.name().into(),
+            task: self.core.cfg.task,
             spec_hash: self.shared.spec_hash,
             policy_version: self.core.version.0,
             timesteps: self.core.timesteps,

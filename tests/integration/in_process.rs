@@ -22,7 +22,7 @@ async fn start(cfg: Config, name: &str) -> (Learner, std::path::PathBuf) {
     let run = temp_dir(name);
     let learner = Learner::start(LearnerOptions {
         cfg,
-        run_dir: run.clone(),
+        run_dir: pushback_learner::run_dir::RunDir::new(&run),
         listen: "127.0.0.1:0".parse().expect("a literal address"),
         min_actors: 1,
         resume: ResumePolicy::Refuse,

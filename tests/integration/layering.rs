@@ -1,6 +1,8 @@
-//! The layering docs/architecture.md promises, checked on the source: the modules of `common`
-//! import each other without cycles, the pure layers never reach for transport, and the learner
-//! does not link the actor crate. Comments and `#[cfg(test)]` tails are not imports.
+//! The layering docs/architecture.md promises, checked on the source: the modules of `common`,
+//! the learner and the lab import each other without cycles, the pure layers never reach for
+//! transport, generated proto types stop at the learner's edge, and the crates link only
+//! downwards (common ← actor; common ← learner ← lab ← cli). Comments and `#[cfg(test)]` tails
+//! are not imports.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -63,23 +65,30 @@ fn crate_refs(code: &str) -> BTreeSet<String> {
         .collect()
 }
 
-#[test]
-fn common_modules_import_without_cycles() {
-    let mods = modules(&repo().join("common/src"));
-    let graph: BTreeMap<&str, BTreeSet<String>> = mods
+/// Panics if a module of `crate_name` reaches itself through its `crate::` imports.
+fn assert_acyclic(crate_name: &str, mods: &BTreeMap<String, String>) -> BTreeMap<String, BTreeSet<String>> {
+    let graph: BTreeMap<String, BTreeSet<String>> = mods
         .iter()
-        .map(|(k, v)| (k.as_str(), crate_refs(v).into_iter().filter(|d| d != k && mods.contains_key(d)).collect()))
+        .map(|(k, v)| (k.clone(), crate_refs(v).into_iter().filter(|d| d != k && mods.contains_key(d)).collect()))
         .collect();
     for start in graph.keys() {
         let mut seen = BTreeSet::new();
         let mut stack: Vec<&str> = graph[start].iter().map(String::as_str).collect();
         while let Some(m) = stack.pop() {
-            assert_ne!(m, *start, "common::{start} reaches itself through its imports: {graph:?}");
+            assert_ne!(m, start, "{crate_name}::{start} reaches itself through its imports: {graph:?}");
             if seen.insert(m) {
                 stack.extend(graph[m].iter().map(String::as_str));
             }
         }
     }
+    graph
+}
+
+#[test]
+fn modules_import_without_cycles() {
+    let graph = assert_acyclic("common", &modules(&repo().join("common/src")));
+    assert_acyclic("learner", &modules(&repo().join("learner/src")));
+    assert_acyclic("lab", &modules(&repo().join("learner/lab/src")));
     for leaf in ["config", "walk", "robot", "task"] {
         assert!(!graph[leaf].contains("env"), "common::{leaf} imports env: {:?}", graph[leaf]);
     }
@@ -102,23 +111,70 @@ fn pure_layers_never_reach_for_transport() {
     let common = modules(&repo().join("common/src"));
     let learner = modules(&repo().join("learner/src"));
     let pure = [
-        ("common::env", &common["env"]),
-        ("common::walk", &common["walk"]),
-        ("common::robot", &common["robot"]),
-        ("common::policy", &common["policy"]),
-        ("common::trajectory", &common["trajectory"]),
-        ("learner::ppo", &learner["ppo"]),
-        ("learner::core", &learner["core"]),
+        ("common", &common, &["env", "walk", "robot", "policy", "trajectory"][..]),
+        // (`tensorboard` encodes TensorBoard's event records with prost: a file format, not transport.)
+        ("learner", &learner, &["ppo", "core", "metrics", "checkpoint", "runlog", "run_policy"][..]),
     ];
-    for (name, code) in pure {
-        for t in transport {
-            assert!(!code.contains(t), "{name} uses {t}");
+    for (krate, mods, names) in pure {
+        for name in names {
+            for t in transport {
+                assert!(!mods[*name].contains(t), "{krate}::{name} uses {t}");
+            }
         }
     }
 }
 
+/// Generated types stop at the learner's edge: `service` (the gRPC handlers), `server` (which
+/// mounts them) and `wire` (the conversions). The trainer, shared state, sessions, metrics and
+/// the lab (but its gRPC ingest benchmark) work on domain types.
 #[test]
-fn the_learner_does_not_link_the_actor() {
-    let manifest = std::fs::read_to_string(repo().join("learner/Cargo.toml")).expect("learner/Cargo.toml");
-    assert!(!manifest.contains("pushback-actor"), "learner/Cargo.toml depends on pushback-actor");
+fn proto_types_stop_at_the_learners_edge() {
+    let proto = ["pushback_common::proto", "proto::"];
+    let edge = ["service", "server", "wire"];
+    for (name, code) in modules(&repo().join("learner/src")) {
+        if edge.contains(&name.as_str()) {
+            continue;
+        }
+        for p in proto {
+            assert!(!code.contains(p), "learner::{name} names generated proto types ({p}); convert in learner::wire");
+        }
+    }
+    for (name, code) in modules(&repo().join("learner/lab/src")) {
+        if name == "bench" {
+            continue;
+        }
+        for p in proto {
+            assert!(!code.contains(p), "lab::{name} names generated proto types ({p})");
+        }
+    }
+}
+
+/// Crates link downwards only: the learner never links the actor, the lab or the CLI; the lab
+/// never links the CLI or the actor; the actor never links the learner side.
+#[test]
+fn crates_link_downwards() {
+    let manifest = |p: &str| std::fs::read_to_string(repo().join(p)).unwrap_or_else(|e| panic!("{p}: {e}"));
+    let deps = |p: &str| -> Vec<String> {
+        let text = manifest(p);
+        let start = text.find("[dependencies]").expect("a [dependencies] table");
+        let table = &text[start..];
+        let end = table[1..].find("\n[").map_or(table.len(), |i| i + 1);
+        table[..end].lines().filter_map(|l| l.split(['=', '.']).next()).map(|n| n.trim().to_string()).collect()
+    };
+    let rules = [
+        ("learner/Cargo.toml", &["pushback-actor", "pushback-lab", "pushback-cli"][..]),
+        ("learner/lab/Cargo.toml", &["pushback-actor", "pushback-cli"][..]),
+        ("actor/Cargo.toml", &["pushback-learner", "pushback-lab", "pushback-cli"][..]),
+        ("common/Cargo.toml", &["pushback-learner", "pushback-lab", "pushback-cli", "pushback-actor"][..]),
+    ];
+    for (file, forbidden) in rules {
+        let d = deps(file);
+        for f in forbidden {
+            assert!(!d.iter().any(|x| x == f), "{file} depends on {f}");
+        }
+    }
+    // The plotting stack is the lab's: the training server's image must not carry it.
+    for heavy in ["plotters", "gif", "png", "dejavu", "ab_glyph"] {
+        assert!(!deps("learner/Cargo.toml").iter().any(|x| x == heavy), "learner/Cargo.toml depends on {heavy}");
+    }
 }

@@ -6,6 +6,7 @@
 
 mod cartpole;
 mod env;
+mod eval_task;
 mod humanoid;
 mod learner;
 mod nao;

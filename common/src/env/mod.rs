@@ -13,9 +13,6 @@ pub mod nao;
 pub mod pusher;
 pub mod reward;
 pub mod sensors;
-pub mod walk_probe;
-#[cfg(test)]
-mod walk_tests;
 
 use crate::config::EnvConfig;
 use crate::ids::Seed;

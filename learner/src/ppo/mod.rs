@@ -25,7 +25,7 @@ use reward_norm::RewardNormalizer;
 pub type CandleResult<T> = candle_core::Result<T>;
 
 /// A batch ready for optimisation: flat `[N, …]` arrays, rows in (batch, t, env) order.
-pub struct Rollout {
+pub struct TrainingSet {
     /// Raw observations [N, obs_dim].
     pub observations: Vec<f32>,
     pub actions: Vec<f32>,
@@ -35,7 +35,7 @@ pub struct Rollout {
     pub returns: Vec<f32>,
 }
 
-impl Rollout {
+impl TrainingSet {
     pub fn len(&self) -> usize {
         self.old_values.len()
     }
@@ -54,6 +54,7 @@ pub struct UpdateStats {
     pub approx_kl: f64,
     pub clip_fraction: f64,
     pub explained_variance: f64,
+    /// Global gradient norm before clipping, mean over the update's minibatches.
     pub grad_norm: f64,
     /// Epochs actually run (fewer than configured when `target_kl` stopped early).
     pub epochs: u32,
@@ -158,8 +159,8 @@ impl Ppo {
 
     /// GAE over each batch (on normalised rewards with `norm_reward`), bootstrapping from the
     /// final and truncated observations with the current value network; then one flat rollout.
-    pub fn prepare(&mut self, batches: &[Batch]) -> CandleResult<Rollout> {
-        let mut r = Rollout {
+    pub fn prepare(&mut self, batches: &[Batch]) -> CandleResult<TrainingSet> {
+        let mut r = TrainingSet {
             observations: Vec::new(),
             actions: Vec::new(),
             old_log_probs: Vec::new(),
@@ -215,7 +216,7 @@ impl Ppo {
 
     /// `update_epochs` passes of shuffled minibatches over the rollout at step size `lr`.
     /// `seed` fixes the shuffles.
-    pub fn update(&mut self, r: &Rollout, lr: f64, seed: u64) -> CandleResult<UpdateStats> {
+    pub fn update(&mut self, r: &TrainingSet, lr: f64, seed: u64) -> CandleResult<UpdateStats> {
         let n = r.len();
         let mut stats =
             UpdateStats { explained_variance: explained_variance(&r.old_values, &r.returns), ..Default::default() };

@@ -1,0 +1,257 @@
+//! `pushback bench cluster`: one real learner (gRPC server, validation, the trainer thread
+//! running PPO on the RAS preset's shape) fed by N synthetic actors in this process. Each actor
+//! registers, subscribes to weights and uploads valid RAS-shaped batches, paced as its envs
+//! stepping at R steps/s would produce them (±20 % per batch, seeded, so sync mode meets
+//! stragglers), tagged with the newest version it holds; in sync mode it waits for the next
+//! version after each batch, as real actors do. The figures say where one learner saturates.
+
+use anyhow::Context;
+use pushback_common::config::{Config, MAX_MESSAGE_BYTES, Mode};
+use pushback_common::env::spec_for;
+use pushback_common::ids::{ActorId, PolicyVersion};
+use pushback_common::proto::{self, trainer_client::TrainerClient};
+use pushback_common::task::Task;
+use pushback_common::trajectory::{Batch, BatchShape};
+use pushback_learner::server::{Learner, LearnerOptions, ResumePolicy};
+use rand::{Rng, SeedableRng};
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use tokio::sync::watch;
+
+/// One configuration's figures over the measured updates.
+pub struct ClusterRow {
+    pub mode: Mode,
+    pub actors: usize,
+    /// Trained env steps/s, and what the actors' envs would produce if they never waited.
+    pub achieved: f64,
+    pub ideal: f64,
+    pub update_seconds: f64,
+    /// Weight broadcast: from the trainer publishing a version to an actor holding it, ms.
+    pub broadcast_p50_ms: f64,
+    pub broadcast_max_ms: f64,
+    /// CPU of the trainer thread and of the whole process, in cores.
+    pub trainer_cpu: f64,
+    pub process_cpu: f64,
+    /// Batches the learner dropped (async: older than `max_policy_lag`).
+    pub dropped: u64,
+}
+
+/// Clock ticks of the process and of the thread named `trainer` (Linux /proc, 100 Hz).
+fn cpu_ticks() -> (u64, u64) {
+    let ticks = |stat: &str| -> u64 {
+        // Fields after the parenthesised name: utime and stime are the 12th and 13th.
+        let rest = stat.rsplit_once(')').map_or("", |r| r.1);
+        let f: Vec<&str> = rest.split_whitespace().collect();
+        f.get(11).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0)
+            + f.get(12).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0)
+    };
+    let process = std::fs::read_to_string("/proc/self/stat").map(|s| ticks(&s)).unwrap_or(0);
+    let mut trainer = 0;
+    if let Ok(tasks) = std::fs::read_dir("/proc/self/task") {
+        for t in tasks.flatten() {
+            if std::fs::read_to_string(t.path().join("comm")).is_ok_and(|c| c.trim() == "trainer") {
+                trainer = std::fs::read_to_string(t.path().join("stat")).map(|s| ticks(&s)).unwrap_or(0);
+            }
+        }
+    }
+    (process, trainer)
+}
+
+pub async fn bench_cluster(counts: &[usize], env_rate: f64, updates: u64) -> anyhow::Result<()> {
+    let preset = Config::preset(Task::Ras);
+    println!(
+        "bench cluster: RAS shape (obs 39, act 10, 64 units, {} steps × {} envs per batch, {} epochs), synthetic actors at {env_rate:.0} env steps/s each (±20 %), {updates} updates measured after one warm-up",
+        preset.ppo.n_steps, preset.envs_per_actor, preset.ppo.update_epochs
+    );
+    println!(
+        "  {:<5} {:>6} {:>12} {:>12} {:>8} {:>9} {:>16} {:>9} {:>9} {:>7}",
+        "mode", "actors", "achieved/s", "ideal/s", "share", "update s", "broadcast ms", "trainer", "process", "dropped"
+    );
+    for mode in [Mode::Sync, Mode::Async] {
+        for &n in counts {
+            let r = run_one(mode, n, env_rate, updates).await?;
+            println!(
+                "  {:<5} {:>6} {:>12.0} {:>12.0} {:>7.1}% {:>9.2} {:>7.1} (max {:>5.0}) {:>8.2}c {:>8.2}c {:>7}",
+                format!("{:?}", r.mode).to_lowercase(),
+                r.actors,
+                r.achieved,
+                r.ideal,
+                100.0 * r.achieved / r.ideal,
+                r.update_seconds,
+                r.broadcast_p50_ms,
+                r.broadcast_max_ms,
+                r.trainer_cpu,
+                r.process_cpu,
+                r.dropped
+            );
+        }
+    }
+    Ok(())
+}
+
+async fn run_one(mode: Mode, n: usize, env_rate: f64, updates: u64) -> anyhow::Result<ClusterRow> {
+    let mut cfg = Config::preset(Task::Ras);
+    cfg.mode = mode;
+    cfg.actors = n as u32;
+    let batch_steps = u64::from(cfg.ppo.n_steps * cfg.envs_per_actor);
+    // Never finishes inside the bench; the schedule barely moves.
+    cfg.total_timesteps = 1000 * batch_steps * n as u64 * (updates + 2);
+    cfg.learner.checkpoint_every = 1_000_000;
+    let dir = std::env::temp_dir().join(format!("pushback-bench-cluster-{}-{mode:?}-{n}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let learner = Learner::start(LearnerOptions {
+        cfg: cfg.clone(),
+        run_dir: pushback_learner::run_dir::RunDir::new(&dir),
+        listen: "127.0.0.1:0".parse().expect("a literal address"),
+        min_actors: n,
+        resume: ResumePolicy::Refuse,
+        security: Default::default(),
+        init_from: None,
+        metrics_listen: None,
+    })
+    .await?;
+    let url = learner.url();
+
+    // When each version was published, seen from inside the learner's process.
+    let published: Arc<Mutex<HashMap<u64, Instant>>> = Default::default();
+    let mut wrx = learner.shared.weights.subscribe();
+    let pub2 = published.clone();
+    let watcher = tokio::spawn(async move {
+        while wrx.changed().await.is_ok() {
+            let v = wrx.borrow().version.0;
+            pub2.lock().expect("publication lock").insert(v, Instant::now());
+        }
+    });
+    let latencies: Arc<Mutex<Vec<f64>>> = Default::default();
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let mut tasks = Vec::new();
+    for k in 0..n {
+        let a = SyntheticActor { url: url.clone(), mode, env_rate, seed: k as u64 };
+        tasks.push(a.spawn(&cfg, Some((published.clone(), latencies.clone())), stop_rx.clone()).await?);
+    }
+
+    // Warm-up update, then the measured window.
+    let mut metrics = learner.shared.metrics.subscribe();
+    let first = metrics.recv().await.context("the learner stopped before its first update")?;
+    latencies.lock().expect("latency lock").clear();
+    let (p0, t0) = cpu_ticks();
+    let clock = Instant::now();
+    let mut last = first.clone();
+    let mut update_seconds = 0.0;
+    for _ in 0..updates {
+        last = metrics.recv().await.context("the learner stopped during the bench")?;
+        update_seconds += last.update_seconds;
+    }
+    let secs = clock.elapsed().as_secs_f64();
+    let (p1, t1) = cpu_ticks();
+    let _ = stop_tx.send(true);
+    for t in tasks {
+        let _ = tokio::time::timeout(Duration::from_secs(5), t).await;
+    }
+    watcher.abort();
+    learner.stop().await?;
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut lat = latencies.lock().expect("latency lock").clone();
+    lat.sort_by(f64::total_cmp);
+    let q = |f: f64| if lat.is_empty() { f64::NAN } else { lat[((lat.len() - 1) as f64 * f) as usize] };
+    Ok(ClusterRow {
+        mode,
+        actors: n,
+        achieved: (last.timesteps - first.timesteps) as f64 / secs,
+        ideal: n as f64 * env_rate,
+        update_seconds: update_seconds / updates as f64,
+        broadcast_p50_ms: q(0.5),
+        broadcast_max_ms: q(1.0),
+        trainer_cpu: (t1 - t0) as f64 / 100.0 / secs,
+        process_cpu: (p1 - p0) as f64 / 100.0 / secs,
+        dropped: last.dropped_batches.values().sum::<u64>().saturating_sub(first.dropped_batches.values().sum()),
+    })
+}
+
+/// Where the broadcast latency is measured: publication instants and the latencies seen.
+pub type BroadcastProbe = (Arc<Mutex<HashMap<u64, Instant>>>, Arc<Mutex<Vec<f64>>>);
+
+/// An in-process actor without envs: it registers with `cfg`'s spec, follows the weights
+/// stream and uploads valid batches of the preset's shape, paced like envs at `env_rate`.
+pub struct SyntheticActor {
+    pub url: String,
+    pub mode: Mode,
+    /// Env steps/s its envs would produce (each batch's time varies ±20 %).
+    pub env_rate: f64,
+    pub seed: u64,
+}
+
+impl SyntheticActor {
+    /// Registers and subscribes now; the returned task uploads until `stop` turns true.
+    pub async fn spawn(
+        self,
+        cfg: &Config,
+        probe: Option<BroadcastProbe>,
+        mut stop: watch::Receiver<bool>,
+    ) -> anyhow::Result<tokio::task::JoinHandle<()>> {
+        let spec = spec_for(cfg.task, &cfg.env);
+        let envs = cfg.envs_per_actor;
+        let shape = BatchShape {
+            n_steps: cfg.ppo.n_steps as usize,
+            num_envs: envs as usize,
+            obs_dim: spec.obs_dim(),
+            act_dim: spec.act_dim(),
+        };
+        let batch_steps = (shape.n_steps * shape.num_envs) as f64;
+        let mut client = TrainerClient::connect(self.url.clone())
+            .await
+            .context("connecting a synthetic actor")?
+            .max_encoding_message_size(MAX_MESSAGE_BYTES)
+            .max_decoding_message_size(MAX_MESSAGE_BYTES);
+        let reg = super::register_bench_actor(&mut client, &spec, envs).await?;
+        let id = reg.actor_id;
+        let mut weights = client.subscribe_weights(proto::SubscribeWeightsRequest { actor_id: id }).await?.into_inner();
+        let (vtx, mut vrx) = watch::channel(reg.policy_version);
+        tokio::spawn(async move {
+            while let Ok(Some(w)) = weights.message().await {
+                let got = Instant::now();
+                if let Some((published, latencies)) = &probe
+                    && let Some(t) = published.lock().expect("publication lock").get(&w.policy_version)
+                {
+                    latencies.lock().expect("latency lock").push(got.saturating_duration_since(*t).as_secs_f64() * 1e3);
+                }
+                if vtx.send(w.policy_version).is_err() || w.training_done {
+                    break;
+                }
+            }
+        });
+        let mut template: proto::TrajectoryBatch =
+            Batch::synthetic(ActorId(id), PolicyVersion(0), spec.hash(), shape).into();
+        template.env_steps_per_second = self.env_rate;
+        let (sync, env_rate, seed) = (self.mode == Mode::Sync, self.env_rate, self.seed);
+        Ok(tokio::spawn(async move {
+            let (tx, rx) = tokio::sync::mpsc::channel(2);
+            let up = tokio::spawn(async move {
+                client.upload_trajectories(tokio_stream::wrappers::ReceiverStream::new(rx)).await
+            });
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            loop {
+                let env_time = batch_steps / env_rate * rng.random_range(0.8..1.2);
+                tokio::select! {
+                    _ = tokio::time::sleep(Duration::from_secs_f64(env_time)) => {}
+                    _ = stop.wait_for(|s| *s) => break,
+                }
+                let v = *vrx.borrow_and_update();
+                let mut b = template.clone();
+                b.policy_version = v;
+                if tx.send(b).await.is_err() {
+                    break;
+                }
+                if sync {
+                    tokio::select! {
+                        _ = vrx.wait_for(|now| *now > v) => {}
+                        _ = stop.wait_for(|s| *s) => break,
+                    }
+                }
+            }
+            drop(tx);
+            let _ = up.await;
+        }))
+    }
+}

@@ -1,0 +1,232 @@
+//! `pushback report`'s work: the paper's Table 1, learning curves and robustness curves.
+//!
+//! Table 1's columns are policies (`--policy NAME=DIR`: a `pushback experiment` directory whose
+//! sessions each hold an `eval.json`, a directory with one `eval.json`, or an eval JSON file),
+//! after the baseline's eval report; cells are steps per fall (see `table`). Curves: every
+//! experiment directory's sessions' `progress.csv`, steps per fall against timesteps with a 95%
+//! bootstrap band across sessions and, for the walking tasks, the baseline's band on the
+//! matching evaluation task. Robustness: `pushback eval --push-speeds` outputs, steps per fall
+//! against ball speed per task. Writes OUT/table1.{md,csv,json}, OUT/curve-<name>.{svg,png,json}
+//! and OUT/robustness.{md,json,svg}.
+
+pub mod curve;
+pub mod plot;
+pub mod table;
+
+use crate::eval::stats::MeanCi;
+use crate::eval::{EvalReport, Robustness, steps_per_fall_cell};
+use anyhow::Context;
+use curve::build_curve;
+use pushback_common::task::{EvalTask, Task};
+use std::path::{Path, PathBuf};
+use table::{Column, build_table, read_column, read_eval, write_table};
+
+/// What to report.
+#[derive(Clone, Debug)]
+pub struct ReportOptions {
+    /// Experiment directories whose learning curves to draw.
+    pub dirs: Vec<PathBuf>,
+    /// Table 1's policy columns, by name. Empty: every curve directory with eval results.
+    pub policies: Vec<(String, PathBuf)>,
+    /// Robustness curves: `pushback eval --push-speeds --out` files, by name.
+    pub robustness: Vec<(String, PathBuf)>,
+    /// Output directory.
+    pub out: PathBuf,
+    /// The baseline's `pushback eval --out` JSON.
+    pub baseline: Option<PathBuf>,
+    /// Bootstrap resamples for the bands and the across-session intervals.
+    pub resamples: usize,
+}
+
+fn dir_name(d: &Path) -> String {
+    d.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "experiment".into())
+}
+
+/// The evaluation task whose baseline band belongs behind a training task's curve (`None`:
+/// the task does not walk, so the walking baseline means nothing there).
+fn band_task(task: Option<Task>) -> Option<EvalTask> {
+    match task? {
+        Task::Rau => Some(EvalTask::Uniform),
+        Task::Ras | Task::Ranp | Task::Walk => Some(EvalTask::Sagittal),
+        _ => None,
+    }
+}
+
+pub fn write_report(a: &ReportOptions) -> anyhow::Result<()> {
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let baseline = a.baseline.as_deref().map(read_eval).transpose()?;
+    let mut columns: Vec<Column> = Vec::new();
+    if let Some(b) = &baseline {
+        columns.push(Column { name: "baseline".into(), sessions: vec![("baseline".into(), clone_report(b)?)] });
+    }
+    if a.policies.is_empty() {
+        for d in &a.dirs {
+            if let Ok(c) = read_column(&dir_name(d), d) {
+                columns.push(c);
+            }
+        }
+    } else {
+        for (name, path) in &a.policies {
+            columns.push(read_column(name, path)?);
+        }
+    }
+    if !columns.is_empty() {
+        write_table(&a.out, &build_table(&columns, a.resamples))?;
+    }
+    for d in &a.dirs {
+        let curve = build_curve(d, a.resamples)?;
+        let band = band_task(curve.task)
+            .and_then(|t| baseline.as_ref().and_then(|b| b.results.iter().find(|r| r.task == t)))
+            .map(|r| {
+                if curve.metric == "steps_per_fall" {
+                    let s = &r.steps_per_fall;
+                    let v = s.value.unwrap_or_else(|| s.floor());
+                    MeanCi { mean: v, low: s.low, high: s.high.unwrap_or(v) }
+                } else {
+                    r.mean_timesteps.unwrap_or(MeanCi { mean: 0.0, low: 0.0, high: 0.0 })
+                }
+            });
+        let stem = a.out.join(format!("curve-{}", curve.name));
+        let svg = plot::learning_curve(&curve, band, &stem.with_extension("png"))?;
+        std::fs::write(stem.with_extension("svg"), svg)?;
+        std::fs::write(stem.with_extension("json"), serde_json::to_string_pretty(&curve)? + "\n")?;
+    }
+    if !a.robustness.is_empty() {
+        write_robustness(a)?;
+    }
+    Ok(())
+}
+
+fn clone_report(r: &EvalReport) -> anyhow::Result<EvalReport> {
+    Ok(serde_json::from_value(serde_json::to_value(r)?)?)
+}
+
+/// Steps per fall against ball speed: a Markdown table per task and one SVG with a panel per
+/// task, a line per policy.
+fn write_robustness(a: &ReportOptions) -> anyhow::Result<()> {
+    let mut curves: Vec<(String, Robustness)> = Vec::new();
+    for (name, path) in &a.robustness {
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let r: Robustness = serde_json::from_str(&text)
+            .with_context(|| format!("{} is not a pushback eval --push-speeds result", path.display()))?;
+        curves.push((name.clone(), r));
+    }
+    let mut md = String::from("Steps per fall against ball speed (95% bootstrap intervals; \"≥\": lower bound).\n");
+    for task in EvalTask::ALL {
+        // Robustness runs often cover one task; print only the tasks that were measured.
+        if !curves.iter().any(|(_, c)| c.reports.iter().any(|r| r.results.iter().any(|x| x.task == task))) {
+            continue;
+        }
+        md += &format!(
+            "\n{}\n\n| speed (m/s) | {} |\n|{}\n",
+            task.label(),
+            curves.iter().map(|c| c.0.as_str()).collect::<Vec<_>>().join(" | "),
+            " --- |".repeat(curves.len() + 1)
+        );
+        let mut speeds: Vec<f64> = curves.iter().flat_map(|c| c.1.reports.iter().map(|r| r.push_speed)).collect();
+        speeds.sort_by(f64::total_cmp);
+        speeds.dedup();
+        for v in speeds {
+            let cells: Vec<String> = curves
+                .iter()
+                .map(|(_, c)| {
+                    c.reports
+                        .iter()
+                        .find(|r| r.push_speed == v)
+                        .and_then(|r| r.results.iter().find(|x| x.task == task))
+                        .map_or("—".into(), |x| steps_per_fall_cell(&x.steps_per_fall))
+                })
+                .collect();
+            md += &format!("| {v} | {} |\n", cells.join(" | "));
+        }
+    }
+    std::fs::write(a.out.join("robustness.md"), md)?;
+    let json: Vec<_> = curves.iter().map(|(n, r)| serde_json::json!({"name": n, "robustness": r})).collect();
+    std::fs::write(a.out.join("robustness.json"), serde_json::to_string_pretty(&json)? + "\n")?;
+    let svg = plot::robustness(&curves, &a.out.join("robustness.png"))?;
+    std::fs::write(a.out.join("robustness.svg"), svg)?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A synthetic experiment (3 sessions) and eval files: the report writes a parseable table
+    /// and valid SVG/PNG curves.
+    #[test]
+    fn report_renders_from_a_synthetic_experiment() {
+        let root = std::env::temp_dir().join(format!("pushback-report-{}", std::process::id()));
+        let exp = root.join("ras-exp");
+        for k in 0..3 {
+            let s = exp.join(format!("session-{k}"));
+            std::fs::create_dir_all(&s).unwrap();
+            let mut csv = "iteration,timesteps,policy_version,eplenmean,eprewmean\n".to_string();
+            for i in 1..=10 {
+                csv += &format!("{i},{},{i},{},0\n", i * 4096, 100.0 + 20.0 * i as f64 + 5.0 * k as f64);
+            }
+            std::fs::write(s.join("progress.csv"), csv).unwrap();
+            std::fs::write(s.join("config.toml"), "task = \"ras\"\n").unwrap();
+        }
+        let result = |spf: f64| {
+            format!(
+                "{{\"task\":\"sagittal\",\"label\":\"T_S\",\"mean_timesteps\":{{\"mean\":{spf},\"low\":1,\"high\":2}},\"steps_per_fall\":{{\"steps\":6000,\"falls\":3,\"value\":{spf},\"low\":{},\"high\":{},\"lower_bound\":null}},\"episodes\":3,\"impulse_per_hit\":2.5,\"walking_speed\":0.22,\"commanded_speed\":0.25,\"lengths\":[1,2,3],\"terminated\":3,\"truncated\":0,\"non_finite\":0,\"unfinished\":[],\"steps\":6000,\"hits\":1}}",
+                spf - 10.0,
+                spf + 10.0
+            )
+        };
+        let eval = |spf: f64| {
+            format!(
+                "{{\"policy\":\"p\",\"push_speed\":53.0,\"seed\":1,\"steps_per_task\":6000,\"streams\":1,\"results\":[{}]}}",
+                result(spf)
+            )
+        };
+        std::fs::write(exp.join("eval.json"), eval(500.0)).unwrap();
+        let base = root.join("baseline.json");
+        std::fs::write(&base, eval(300.0)).unwrap();
+        let out = root.join("report");
+        write_report(&ReportOptions {
+            dirs: vec![exp.clone()],
+            policies: vec![],
+            robustness: vec![],
+            out: out.clone(),
+            baseline: Some(base),
+            resamples: 200,
+        })
+        .unwrap();
+        let md = std::fs::read_to_string(out.join("table1.md")).unwrap();
+        assert!(md.contains("| T_S | 300.0 [290.0, 310.0] | 500.0 [490.0, 510.0] |"), "{md}");
+        assert!(md.contains("| T_R | — | — |"));
+        assert!(md.contains("0.220 (88%)"), "{md}");
+        let json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("table1.json")).unwrap()).unwrap();
+        assert_eq!(json["columns"][1], "ras-exp");
+        let csv = std::fs::read_to_string(out.join("table1.csv")).unwrap();
+        assert_eq!(csv.lines().count(), 5);
+        assert!(csv.lines().nth(1).unwrap().starts_with("T_S,300.000,290.000,310.000,0.220,500.000"), "{csv}");
+        let svg = std::fs::read_to_string(out.join("curve-ras-exp.svg")).unwrap();
+        assert!(svg.contains("<svg") && svg.contains("<polyline") && svg.trim_end().ends_with("</svg>"));
+        // A figure a reader can take in: title, labelled axes, legend.
+        for want in [
+            "ras-exp (RAS)",
+            "environment steps",
+            "mean episode length",
+            "mean of 3 sessions",
+            "band across 3 sessions",
+        ] {
+            assert!(svg.contains(want), "the curve's SVG lacks {want:?}");
+        }
+        let dec =
+            png::Decoder::new(std::io::BufReader::new(std::fs::File::open(out.join("curve-ras-exp.png")).unwrap()));
+        let reader = dec.read_info().unwrap();
+        assert_eq!((reader.info().width, reader.info().height), (800, 500));
+        let curve: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("curve-ras-exp.json")).unwrap()).unwrap();
+        assert_eq!(curve["sessions"], 3);
+        assert_eq!(curve["task"], "ras");
+        assert_eq!(curve["metric"], "episode_length_mean");
+        // Session means 100+20i, +5, +10: the mean is the middle one.
+        assert!((curve["points"][0][1]["mean"].as_f64().unwrap() - 125.0).abs() < 1e-9);
+        let _ = std::fs::remove_dir_all(&root);
+    }
+}
