@@ -3,6 +3,7 @@
 //! sessions. It knows nothing of evaluation, reports or plots (`pushback-lab`) or of the CLI
 //! (`pushback-cli`).
 
+pub mod admission;
 pub mod auth;
 pub mod checkpoint;
 pub mod core;

@@ -2,6 +2,7 @@
 //! batches become domain [`Batch`]es through `TryFrom`, and every refusal is one precise
 //! `Status`.
 
+use crate::admission::{Admission, admit};
 use crate::metrics::DropReason;
 use crate::shared::{Shared, TrainerMsg};
 use pushback_common::ids::ActorId;
@@ -23,61 +24,29 @@ pub struct TrainerSvc(pub Arc<Shared>);
 pub struct MonitorSvc(pub Arc<Shared>);
 
 impl TrainerSvc {
-    /// Checks what needs the learner's state; returns the batch when it may be queued.
+    /// Checks what needs the learner's state ([`admit`]); a refusal is counted and becomes
+    /// one precise `Status`.
     fn check(&self, batch: &Batch) -> Result<(), Status> {
         let s = &self.0;
-        if batch.spec_hash != s.spec_hash {
-            s.count_drop(DropReason::SpecMismatch);
-            return Err(Status::failed_precondition(format!(
-                "batch spec hash {:#018x} differs from the learner's {:#018x} (task {})",
-                batch.spec_hash, s.spec_hash, s.spec.task
-            )));
-        }
-        if batch.obs_dim != s.spec.obs_dim() || batch.act_dim != s.spec.act_dim() {
-            s.count_drop(DropReason::Invalid);
-            return Err(Status::invalid_argument(format!(
-                "batch has obs_dim {} and act_dim {}, the task {} has {} and {}",
-                batch.obs_dim,
-                batch.act_dim,
-                s.spec.task,
-                s.spec.obs_dim(),
-                s.spec.act_dim()
-            )));
-        }
-        let envs = {
+        let registered_envs = {
             let reg = s.registry.lock().expect("registry lock");
-            reg.actors.get(&batch.actor_id).map(|a| a.num_envs)
+            reg.actors.get(&batch.actor_id).map(|a| a.num_envs as usize)
         };
-        let Some(envs) = envs else {
-            s.count_drop(DropReason::UnknownActor);
-            return Err(Status::failed_precondition(format!(
-                "{} is not registered (the learner may have restarted); register again",
-                batch.actor_id
-            )));
+        let rules = Admission {
+            spec: &s.spec,
+            spec_hash: s.spec_hash,
+            n_steps: s.cfg.ppo.n_steps as usize,
+            current_version: s.current_version(),
+            registered_envs,
         };
-        if batch.num_envs != envs as usize {
-            s.count_drop(DropReason::Invalid);
-            return Err(Status::invalid_argument(format!(
-                "batch has num_envs {}, {} registered with {envs}",
-                batch.num_envs, batch.actor_id
-            )));
-        }
-        if batch.n_steps != s.cfg.ppo.n_steps as usize {
-            s.count_drop(DropReason::Invalid);
-            return Err(Status::invalid_argument(format!(
-                "batch has n_steps {}, the run uses {}",
-                batch.n_steps, s.cfg.ppo.n_steps
-            )));
-        }
-        let current = s.current_version();
-        if batch.policy_version.0 > current {
-            s.count_drop(DropReason::FutureVersion);
-            return Err(Status::failed_precondition(format!(
-                "batch claims policy version {} but the newest is {current}",
-                batch.policy_version.0
-            )));
-        }
-        Ok(())
+        admit(batch, &rules).map_err(|r| {
+            s.count_drop(r.reason());
+            if r.is_precondition() {
+                Status::failed_precondition(r.to_string())
+            } else {
+                Status::invalid_argument(r.to_string())
+            }
+        })
     }
 }
 

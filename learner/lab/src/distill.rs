@@ -167,13 +167,27 @@ fn fit(
             };
             let pos = Tensor::from_vec(rows(&data.pos, ad), (chunk.len(), ad), &candle_core::Device::Cpu)?;
             let neg = Tensor::from_vec(rows(&data.neg, ad), (chunk.len(), ad), &candle_core::Device::Cpu)?;
-            sum += student.fit_means(&rows(&data.obs, od), loss_fn(&a.cfg, pos, neg), a.cfg.learning_rate)?;
+            sum += fit_means(student, &rows(&data.obs, od), loss_fn(&a.cfg, pos, neg), a.cfg.learning_rate)?;
             count += 1;
             bar.inc(chunk.len() as u64);
         }
         losses.push(sum / f64::from(count.max(1)));
     }
     Ok(losses)
+}
+
+/// One supervised step on `loss(the student's action means of the raw observations)`,
+/// normalised with the student's statistics; returns the loss before the step.
+fn fit_means(
+    student: &mut Ppo,
+    raw_obs: &[f32],
+    loss: impl Fn(&Tensor) -> candle_core::Result<Tensor>,
+    lr: f64,
+) -> candle_core::Result<f64> {
+    let l = loss(&student.means(raw_obs)?)?;
+    let value = f64::from(l.to_scalar::<f32>()?);
+    student.descend(&l, lr)?;
+    Ok(value)
 }
 
 pub fn distill(a: &DistillOptions) -> anyhow::Result<PathBuf> {

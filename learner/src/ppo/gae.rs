@@ -41,6 +41,32 @@ pub fn gae(input: &GaeInput<'_>, gamma: f64, lambda: f64) -> Vec<f32> {
     adv
 }
 
+/// V(s_{t+1}) for every step of a time-major [T, E] batch: the next step's value of the same
+/// env, the value of the truncated episode's last observation (`trunc_values`, one per
+/// truncated step, in step order) where step t hit the time limit, and the value of the final
+/// observation (`final_values`, one per env) for the last step.
+pub fn next_values(
+    values: &[f32],
+    truncated: &[bool],
+    num_envs: usize,
+    final_values: &[f32],
+    trunc_values: &[f32],
+) -> Vec<f32> {
+    let n = values.len();
+    let mut trunc = trunc_values.iter();
+    (0..n)
+        .map(|i| {
+            if truncated[i] {
+                *trunc.next().expect("one truncated observation per truncated step")
+            } else if i + num_envs < n {
+                values[i + num_envs]
+            } else {
+                final_values[i % num_envs]
+            }
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -157,5 +183,14 @@ mod tests {
         assert_eq!(a[1], 0.0);
         assert_eq!(a[3], 0.0);
         assert!((a[0] - 1.5).abs() < 1e-6);
+    }
+
+    #[test]
+    fn next_values_take_the_next_step_the_truncation_or_the_final_observation() {
+        // T = 3, E = 2, time-major: rows are steps, columns envs. Env 1 is truncated at t = 1.
+        let values = [10.0, 20.0, 11.0, 21.0, 12.0, 22.0];
+        let truncated = [false, false, false, true, false, false];
+        let next = next_values(&values, &truncated, 2, &[13.0, 23.0], &[99.0]);
+        assert_eq!(next, vec![11.0, 21.0, 12.0, 99.0, 13.0, 23.0]);
     }
 }

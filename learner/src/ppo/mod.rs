@@ -11,7 +11,7 @@ pub mod subnormal;
 use adam::Adam;
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::VarBuilder;
-use gae::{GaeInput, gae};
+use gae::{GaeInput, gae, next_values};
 use loss::{LossCoefs, LossInput, ppo_loss};
 use pushback_common::config::PpoConfig;
 use pushback_common::policy::{ActorCritic, ObsNormalizer, PolicyParams, PolicySnapshot, PolicySpec};
@@ -143,10 +143,17 @@ impl Ppo {
         self.adam.t
     }
 
+    /// Raw observations [B × obs_dim] normalised with this policy's statistics, as a tensor.
     fn normalized(&self, raw: &[f32]) -> CandleResult<Tensor> {
         let mut out = vec![0.0f32; raw.len()];
         self.obs_norm.normalize(raw, &mut out);
         Tensor::from_vec(out, (raw.len() / self.spec.obs_dim, self.spec.obs_dim), &self.dev)
+    }
+
+    /// Action means [B, act_dim] of raw observations under the current network and
+    /// normalisation (what distillation fits).
+    pub fn means(&self, raw: &[f32]) -> CandleResult<Tensor> {
+        self.net.mean(&self.normalized(raw)?)
     }
 
     /// Values of raw observations under the current network and normalisation.
@@ -170,21 +177,9 @@ impl Ppo {
         };
         for b in batches {
             let e = b.num_envs;
-            let n = b.steps();
             let final_v = self.values(&b.final_observations)?;
             let trunc_v = self.values(&b.truncated_observations)?;
-            let mut next = vec![0.0f32; n];
-            let mut k = 0;
-            for i in 0..n {
-                next[i] = if b.truncated[i] {
-                    k += 1;
-                    trunc_v[k - 1]
-                } else if i + e < n {
-                    b.values[i + e]
-                } else {
-                    final_v[i % e]
-                };
-            }
+            let next = next_values(&b.values, &b.truncated, e, &final_v, &trunc_v);
             let scaled = self.reward_norm.as_mut().map(|n| n.scale(b));
             let adv = gae(
                 &GaeInput {
@@ -306,7 +301,7 @@ impl Ppo {
 impl Ppo {
     /// One Adam step down `loss`'s gradient, clipped to the global norm `max_grad_norm` (candle
     /// has no clipping). Returns the norm before clipping.
-    fn descend(&mut self, loss: &Tensor, lr: f64) -> CandleResult<f64> {
+    pub fn descend(&mut self, loss: &Tensor, lr: f64) -> CandleResult<f64> {
         let grads = loss.backward()?;
         let mut gs: Vec<Option<Tensor>> = self.vars.iter().map(|(_, v)| grads.get(v.as_tensor()).cloned()).collect();
         let mut sq = 0.0f64;
@@ -322,22 +317,6 @@ impl Ppo {
         }
         self.adam.step(&self.vars, &gs, lr)?;
         Ok(norm)
-    }
-
-    /// Supervised learning of the action means (distillation): one step on
-    /// `loss(means of the raw observations)`, normalised with this policy's statistics.
-    /// Returns the loss before the step.
-    pub fn fit_means(
-        &mut self,
-        raw_obs: &[f32],
-        loss: impl Fn(&Tensor) -> CandleResult<Tensor>,
-        lr: f64,
-    ) -> CandleResult<f64> {
-        let means = self.net.mean(&self.normalized(raw_obs)?)?;
-        let l = loss(&means)?;
-        let value = f64::from(l.to_scalar::<f32>()?);
-        self.descend(&l, lr)?;
-        Ok(value)
     }
 }
 
