@@ -14,9 +14,13 @@ step="checking that glibc is at least 2.34"
 require_glibc_234
 # With an explicit --target, RUSTFLAGS reach only the target's crates, not build scripts or
 # proc-macros, which must stay dynamic.
-step="building static release binaries (cargo build --target $target)"
+# Two builds, so that neither binary carries what only the other needs: the actor without
+# candle (common's `train` feature), the learner's `pushback` without the lab's plotting stack.
+step="building the static pushback-actor (cargo build --target $target)"
+RUSTFLAGS="-C target-feature=+crt-static" cargo build --release --target "$target" -p pushback-actor --bins
+step="building the static pushback without the lab (cargo build --target $target)"
 RUSTFLAGS="-C target-feature=+crt-static" cargo build --release --target "$target" \
-    -p pushback-cli -p pushback-actor --no-default-features --bins
+    -p pushback-cli --no-default-features --bins
 step="preparing the build context"
 ctx=target/docker-context
 rm -rf "$ctx"

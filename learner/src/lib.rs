@@ -4,6 +4,7 @@
 //! (`pushback-cli`).
 
 pub mod admission;
+pub mod alloc;
 pub mod auth;
 pub mod checkpoint;
 pub mod core;

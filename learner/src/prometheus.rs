@@ -40,6 +40,10 @@ pub struct PromMetrics {
     pub episode_length_mean: FloatGauge,
     pub steps_per_fall: FloatGauge,
     pub connected_actors: Gauge,
+    /// Threads each PPO update runs on (`learner.threads`).
+    pub learner_threads: Gauge,
+    /// The last update's samples·epoch per second of update time.
+    pub update_samples_per_second: FloatGauge,
     pub queue_depth: Gauge,
     pub dropped: Family<ReasonLabel, Counter>,
     pub update_seconds: Histogram,
@@ -62,6 +66,8 @@ impl PromMetrics {
             episode_length_mean: FloatGauge::default(),
             steps_per_fall: FloatGauge::default(),
             connected_actors: Gauge::default(),
+            learner_threads: Gauge::default(),
+            update_samples_per_second: FloatGauge::default(),
             queue_depth: Gauge::default(),
             dropped: Family::default(),
             // 10 ms .. 41 s: a cart-pole update to a large humanoid batch.
@@ -97,6 +103,12 @@ impl PromMetrics {
             m.steps_per_fall.clone(),
         );
         registry.register("connected_actors", "Actors with an open weight subscription", m.connected_actors.clone());
+        registry.register("learner_threads", "Threads each PPO update runs on", m.learner_threads.clone());
+        registry.register(
+            "update_samples_per_second",
+            "The last PPO update's samples x epochs per second of update time",
+            m.update_samples_per_second.clone(),
+        );
         registry.register("queue_depth", "Batches waiting in the trainer queue", m.queue_depth.clone());
         registry.register("batches_dropped", "Batches dropped instead of trained on, by reason", m.dropped.clone());
         registry.register("update_duration_seconds", "Wall time of one PPO update", m.update_seconds.clone());

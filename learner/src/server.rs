@@ -31,6 +31,9 @@ pub struct LearnerOptions {
     pub listen: SocketAddr,
     /// Sync mode does not update before this many actors are live (unless the timeout fires).
     pub min_actors: usize,
+    /// Actor processes on this machine (a local session's); an unset `learner.threads` leaves
+    /// them a core each.
+    pub local_actors: u32,
     pub resume: ResumePolicy,
     /// Token and TLS of the listener (none: open, plain; fine on loopback).
     pub security: Security,
@@ -88,6 +91,8 @@ pub enum Ended {
 
 pub struct Learner {
     pub addr: SocketAddr,
+    /// Threads each PPO update runs on.
+    threads: usize,
     tls: bool,
     pub shared: Arc<Shared>,
     /// Where `/metrics` is served, if it is.
@@ -100,7 +105,17 @@ pub struct Learner {
 
 impl Learner {
     pub async fn start(opts: LearnerOptions) -> anyhow::Result<Learner> {
-        let LearnerOptions { mut cfg, run_dir, listen, min_actors, resume, security, init_from, metrics_listen } = opts;
+        let LearnerOptions {
+            mut cfg,
+            run_dir,
+            listen,
+            min_actors,
+            local_actors,
+            resume,
+            security,
+            init_from,
+            metrics_listen,
+        } = opts;
         cfg.validate().context("invalid config")?;
         let ckpt_dir = run_dir.checkpoints();
         std::fs::create_dir_all(&ckpt_dir)
@@ -154,6 +169,11 @@ impl Learner {
                 None => LearnerCore::new(cfg.clone(), pspec).context("initialising the policy")?,
             },
         };
+        let mut core = core;
+        let threads = cfg.learner.resolved_threads(local_actors);
+        core.ppo.set_threads(threads);
+        crate::alloc::cap_malloc_arenas(threads + 1);
+        tracing::info!(threads, explicit = cfg.learner.threads.is_some(), "PPO update threads");
         // Events past the checkpoint (all of them on a fresh start) go, as the CSV rows did.
         let (tb, tb_dropped) = crate::tensorboard::EventLog::open(&run_dir.tensorboard(), core.timesteps)
             .context("opening the TensorBoard event file")?;
@@ -201,8 +221,10 @@ impl Learner {
             }
             None => (None, None),
         };
+        shared.prom.learner_threads.set(threads as i64);
         Ok(Learner {
             addr,
+            threads,
             tls,
             shared,
             metrics_addr,
@@ -211,6 +233,10 @@ impl Learner {
             trainer: Some(trainer),
             shutdown: Some(shutdown_tx),
         })
+    }
+
+    pub fn threads(&self) -> usize {
+        self.threads
     }
 
     pub fn url(&self) -> String {

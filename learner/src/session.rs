@@ -63,6 +63,7 @@ pub async fn train(cfg: Config, opts: SessionOptions) -> anyhow::Result<LocalOut
         run_dir: run_dir.clone(),
         listen: "127.0.0.1:0".parse().expect("a literal address"),
         min_actors: cfg.actors as usize,
+        local_actors: cfg.actors,
         resume,
         // Loopback only, children of this process: no token, no TLS.
         security: Default::default(),
@@ -73,10 +74,11 @@ pub async fn train(cfg: Config, opts: SessionOptions) -> anyhow::Result<LocalOut
     let url = learner.url();
     if show_progress {
         eprintln!(
-            "pushback local: task {} · {} actors × {} envs · {} steps · run {} · learner {url}",
+            "pushback local: task {} · {} actors × {} envs · {} learner threads · {} steps · run {} · learner {url}",
             cfg.task,
             cfg.actors,
             cfg.envs_per_actor,
+            learner.threads(),
             cfg.total_timesteps,
             run_dir.path().display()
         );

@@ -153,6 +153,8 @@ impl Trainer {
         };
         record.log();
         self.shared.prom.update(&record);
+        let sampled = r.steps as f64 * f64::from(r.stats.epochs);
+        self.shared.prom.update_samples_per_second.set(sampled / update_seconds.max(1e-9));
         self.progress.row(&record.csv_row()).context("writing progress.csv")?;
         let scalars =
             crate::metrics::COLUMNS.iter().filter(|c| c.key != "timesteps").map(|c| (c.csv, (c.get)(&record)));

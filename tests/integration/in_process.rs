@@ -25,6 +25,7 @@ async fn start(cfg: Config, name: &str) -> (Learner, std::path::PathBuf) {
         run_dir: pushback_learner::run_dir::RunDir::new(&run),
         listen: "127.0.0.1:0".parse().expect("a literal address"),
         min_actors: 1,
+        local_actors: 0,
         resume: ResumePolicy::Refuse,
         security: Default::default(),
         init_from: None,

@@ -36,6 +36,10 @@ pub struct LearnerConfig {
     /// Largest gRPC message the learner decodes, in bytes (at most the build's 64 MiB cap); a
     /// larger batch gets RESOURCE_EXHAUSTED.
     pub max_message_bytes: usize,
+    /// Threads a PPO update shards each minibatch over (data-parallel, gradients summed in a
+    /// fixed order, so a run is deterministic for a given count). Unset: the cores the learner
+    /// may use (`pushback local` leaves one per local actor). At most the machine's cores.
+    pub threads: Option<u32>,
 }
 
 impl Default for LearnerConfig {
@@ -50,6 +54,23 @@ impl Default for LearnerConfig {
             queue_wait_s: 5.0,
             sync_quorum: 1.0,
             max_message_bytes: MAX_MESSAGE_BYTES,
+            threads: None,
+        }
+    }
+}
+
+/// The cores this machine offers this process (1 when unknown).
+pub fn machine_cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+impl LearnerConfig {
+    /// The update's thread count: `threads` when set, else the machine's cores less one per
+    /// actor process running on this machine (at least 1).
+    pub fn resolved_threads(&self, local_actors: u32) -> usize {
+        match self.threads {
+            Some(t) => t as usize,
+            None => machine_cores().saturating_sub(local_actors as usize).max(1),
         }
     }
 }

@@ -274,6 +274,17 @@ impl Config {
         if self.learner.max_message_bytes < 1024 || self.learner.max_message_bytes > MAX_MESSAGE_BYTES {
             return err("learner.max_message_bytes", "must be in 1024..=67108864 (the build's cap)");
         }
+        if let Some(t) = self.learner.threads {
+            if t == 0 {
+                return err("learner.threads", "must be at least 1 (leave it unset to use the machine's cores)");
+            }
+            if t as usize > machine_cores() {
+                return Err(ConfigError {
+                    field: "learner.threads",
+                    reason: format!("is {t}, more than the {} cores this machine has", machine_cores()),
+                });
+            }
+        }
         if self.learner.max_actors == 0 {
             return err("learner.max_actors", "must be at least 1");
         }
@@ -329,5 +340,22 @@ mod tests {
         let mut c = Config::default();
         c.ppo.gamma = 1.5;
         assert_eq!(c.validate().unwrap_err().field, "ppo.gamma");
+    }
+
+    #[test]
+    fn learner_threads_must_be_between_one_and_the_machines_cores() {
+        let mut c = Config::from_toml_layered("[learner]\nthreads = 0\n", Task::Ras).unwrap();
+        let e = c.validate().unwrap_err();
+        assert_eq!(e.field, "learner.threads");
+        assert!(e.reason.contains("at least 1"), "{}", e.reason);
+        c.learner.threads = Some(machine_cores() as u32 + 1);
+        let e = c.validate().unwrap_err();
+        assert!(e.reason.contains("more than the"), "{}", e.reason);
+        c.learner.threads = Some(1);
+        c.validate().unwrap();
+        assert_eq!(c.learner.resolved_threads(0), 1);
+        c.learner.threads = None;
+        assert_eq!(c.learner.resolved_threads(0), machine_cores());
+        assert_eq!(c.learner.resolved_threads(u32::MAX), 1, "local actors never leave the learner without a thread");
     }
 }

@@ -59,14 +59,11 @@ fn main() -> ExitCode {
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
         unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
     }
-    // One malloc arena: with glibc's default of one per thread, an overloaded async learner's
-    // RSS climbs for minutes to a high-water mark (docs/soak.md: 152 → 209 MiB); with one it
-    // stays at 123 MiB from the first minute, at the same training speed.
-    // SAFETY: no other thread exists yet; mallopt only tunes the allocator.
-    #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    unsafe {
-        libc::mallopt(libc::M_ARENA_MAX, 1);
-    }
+    // One malloc arena to start with: with glibc's default of one per thread, an overloaded
+    // async learner's RSS climbs for minutes to a high-water mark (docs/soak.md: 152 → 209 MiB);
+    // with one it stays at 123 MiB from the first minute. A learner that shards its PPO update
+    // over more threads raises the cap to its thread count (`pushback_learner::alloc`).
+    pushback_learner::alloc::cap_malloc_arenas(1);
     let args = Cli::parse();
     // Docker reads a healthcheck's 1 as unhealthy and reserves 2.
     let failure_code = if matches!(args.command, Command::Health(_)) { 1 } else { 2 };

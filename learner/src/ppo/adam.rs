@@ -29,8 +29,9 @@ impl Adam {
         })
     }
 
-    /// One step with step size `lr`; `grads[i]` belongs to `vars[i]` (None: no gradient).
-    pub fn step(&mut self, vars: &[(String, Var)], grads: &[Option<Tensor>], lr: f64) -> Result<()> {
+    /// One step with step size `lr`; `grads[i]` (host values, flattened) belongs to `vars[i]`;
+    /// an empty one means no gradient, and that variable and its moments are left alone.
+    pub fn step(&mut self, vars: &[(String, Var)], grads: &[Vec<f32>], lr: f64) -> Result<()> {
         self.t += 1;
         let t = self.t as i32;
         let (b1, b2) = (self.beta1 as f32, self.beta2 as f32);
@@ -38,8 +39,9 @@ impl Adam {
         let c2 = (1.0 / (1.0 - self.beta2.powi(t))) as f32;
         let (lr, eps) = (lr as f32, self.eps as f32);
         for (i, ((_, var), g)) in vars.iter().zip(grads).enumerate() {
-            let Some(g) = g else { continue };
-            let g: Vec<f32> = g.flatten_all()?.to_vec1()?;
+            if g.is_empty() {
+                continue;
+            }
             let mut w: Vec<f32> = var.as_tensor().flatten_all()?.to_vec1()?;
             let (m, v) = (&mut self.m[i], &mut self.v[i]);
             for k in 0..w.len() {
@@ -84,8 +86,7 @@ mod tests {
         let var = Var::from_tensor(&Tensor::new(&[1.0f32, -2.0], &Device::Cpu).unwrap()).unwrap();
         let vars = vec![("w".to_string(), var.clone())];
         let mut adam = Adam::new(&vars, 1e-8).unwrap();
-        let g = Tensor::new(&[0.5f32, -3.0], &Device::Cpu).unwrap();
-        adam.step(&vars, &[Some(g)], 0.1).unwrap();
+        adam.step(&vars, &[vec![0.5, -3.0]], 0.1).unwrap();
         let w: Vec<f32> = var.as_tensor().to_vec1().unwrap();
         assert!((w[0] - 0.9).abs() < 1e-5 && (w[1] + 1.9).abs() < 1e-5, "{w:?}");
     }
@@ -95,8 +96,7 @@ mod tests {
         let var = Var::from_tensor(&Tensor::new(&[1.0f32, 2.0, 3.0], &Device::Cpu).unwrap()).unwrap();
         let vars = vec![("w".to_string(), var)];
         let mut a = Adam::new(&vars, 1e-5).unwrap();
-        let g = Tensor::new(&[0.1f32, 0.2, 0.3], &Device::Cpu).unwrap();
-        a.step(&vars, &[Some(g.clone())], 0.01).unwrap();
+        a.step(&vars, &[vec![0.1, 0.2, 0.3]], 0.01).unwrap();
         let mut bag = TensorBag::default();
         a.write_to(&vars, &mut bag).unwrap();
         let mut b = Adam::new(&vars, 1e-5).unwrap();

@@ -6,13 +6,14 @@ pub mod adam;
 pub mod gae;
 pub mod loss;
 pub mod reward_norm;
+pub mod shard;
 pub mod subnormal;
 
 use adam::Adam;
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::VarBuilder;
 use gae::{GaeInput, gae, next_values};
-use loss::{LossCoefs, LossInput, ppo_loss};
+use loss::LossCoefs;
 use pushback_common::config::PpoConfig;
 use pushback_common::policy::{ActorCritic, ObsNormalizer, PolicyParams, PolicySnapshot, PolicySpec};
 use pushback_common::tensors::{TensorBag, TensorError};
@@ -21,6 +22,7 @@ use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use reward_norm::RewardNormalizer;
+use shard::{ShardFault, ShardJob, ShardOut, UpdateData, cut, with_workers};
 
 pub type CandleResult<T> = candle_core::Result<T>;
 
@@ -71,6 +73,10 @@ pub struct Ppo {
     /// `norm_reward`: the running return statistics rewards are scaled by.
     pub reward_norm: Option<RewardNormalizer>,
     dev: Device,
+    /// Threads an update's minibatches are sharded over (`learner.threads`).
+    threads: usize,
+    /// Test hook: a shard that fails.
+    fault: Option<ShardFault>,
 }
 
 impl Ppo {
@@ -93,7 +99,7 @@ impl Ppo {
         let net = ActorCritic::new(params.spec, VarBuilder::from_tensors(map, DType::F32, &dev))?;
         let adam = Adam::new(&vars, cfg.adam_eps)?;
         let reward_norm = cfg.norm_reward.then(|| RewardNormalizer::new(cfg.gamma, cfg.reward_clip));
-        Ok(Ppo { cfg, spec: params.spec, vars, net, adam, obs_norm, reward_norm, dev })
+        Ok(Ppo { cfg, spec: params.spec, vars, net, adam, obs_norm, reward_norm, dev, threads: 1, fault: None })
     }
 
     /// Current weights and normalisation, as broadcast to actors.
@@ -137,6 +143,22 @@ impl Ppo {
     /// weights and observation statistics: the warm start of transfer learning.
     pub fn warm_start(params: &PolicyParams, obs_norm: ObsNormalizer, cfg: PpoConfig) -> CandleResult<Self> {
         Self::from_params(params, obs_norm, cfg)
+    }
+
+    /// Shards every minibatch over `threads` threads (at least 1); results depend on the
+    /// count only through the order gradients are summed in.
+    pub fn set_threads(&mut self, threads: usize) {
+        self.threads = threads.max(1);
+    }
+
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
+    /// Makes one shard of every minibatch fail (tests of the failure path).
+    #[doc(hidden)]
+    pub fn inject_shard_fault(&mut self, fault: Option<ShardFault>) {
+        self.fault = fault;
     }
 
     pub fn adam_steps(&self) -> u64 {
@@ -218,75 +240,73 @@ impl Ppo {
         if n == 0 {
             return Ok(stats);
         }
-        let (od, ad) = (self.spec.obs_dim, self.spec.act_dim);
+        let ad = self.spec.act_dim;
         let obs = self.normalized(&r.observations)?;
-        let act = Tensor::from_slice(&r.actions, (n, ad), &self.dev)?;
-        let old_lp = Tensor::from_slice(&r.old_log_probs, n, &self.dev)?;
-        let old_v = Tensor::from_slice(&r.old_values, n, &self.dev)?;
-        let adv = Tensor::from_slice(&r.advantages, n, &self.dev)?;
-        let ret = Tensor::from_slice(&r.returns, n, &self.dev)?;
-        debug_assert_eq!(obs.dims(), &[n, od]);
-        let mb_size = (n / self.cfg.num_minibatches as usize).max(1);
-        let coefs = LossCoefs {
-            clip_coef: self.cfg.clip_coef,
-            clip_vloss: self.cfg.clip_vloss,
-            vf_coef: self.cfg.vf_coef,
-            ent_coef: self.cfg.ent_coef,
+        let data = UpdateData {
+            net: &self.net,
+            vars: &self.vars,
+            obs: &obs,
+            act: &Tensor::from_slice(&r.actions, (n, ad), &self.dev)?,
+            old_lp: &Tensor::from_slice(&r.old_log_probs, n, &self.dev)?,
+            old_v: &Tensor::from_slice(&r.old_values, n, &self.dev)?,
+            adv: &Tensor::from_slice(&r.advantages, n, &self.dev)?,
+            ret: &Tensor::from_slice(&r.returns, n, &self.dev)?,
+            coefs: LossCoefs {
+                clip_coef: self.cfg.clip_coef,
+                clip_vloss: self.cfg.clip_vloss,
+                vf_coef: self.cfg.vf_coef,
+                ent_coef: self.cfg.ent_coef,
+            },
+            dev: &self.dev,
         };
+        let mb_size = (n / self.cfg.num_minibatches as usize).max(1);
+        let (cfg, threads) = (&self.cfg, self.threads);
+        let adam = &mut self.adam;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut order: Vec<u32> = (0..n as u32).collect();
         let mut sums = UpdateStats::default();
-        'epochs: for _ in 0..self.cfg.update_epochs {
-            order.shuffle(&mut rng);
-            stats.epochs += 1;
-            let mut epoch_kl = 0.0;
-            let mut epoch_mbs = 0u32;
-            for chunk in order.chunks(mb_size) {
-                if chunk.len() < mb_size && epoch_mbs > 0 {
-                    break; // drop a ragged tail, as Baselines does with exact divisions
+        with_workers(&data, threads, self.fault, |shards| {
+            'epochs: for _ in 0..cfg.update_epochs {
+                order.shuffle(&mut rng);
+                stats.epochs += 1;
+                let mut epoch_kl = 0.0;
+                let mut epoch_mbs = 0u32;
+                for chunk in order.chunks(mb_size) {
+                    if chunk.len() < mb_size && epoch_mbs > 0 {
+                        break; // drop a ragged tail, as Baselines does with exact divisions
+                    }
+                    let adv_norm = (cfg.norm_adv && chunk.len() > 1).then(|| mean_std(&r.advantages, chunk));
+                    let jobs = cut(chunk, threads)
+                        .into_iter()
+                        .map(|rows| ShardJob {
+                            rows: rows.to_vec(),
+                            share: rows.len() as f64 / chunk.len() as f64,
+                            adv_norm,
+                        })
+                        .collect();
+                    let mut mb = ShardOut::default();
+                    for o in shards(jobs)? {
+                        mb.accumulate(o);
+                    }
+                    let norm = clip_and_step(adam, data.vars, &mut mb.grads, cfg.max_grad_norm, lr)?;
+                    sums.policy_loss += mb.policy_loss;
+                    sums.value_loss += mb.value_loss;
+                    sums.entropy += mb.entropy;
+                    sums.approx_kl += mb.approx_kl;
+                    sums.clip_fraction += mb.clip_fraction;
+                    sums.grad_norm += norm;
+                    stats.minibatches += 1;
+                    epoch_kl += mb.approx_kl;
+                    epoch_mbs += 1;
                 }
-                let idx = Tensor::from_slice(chunk, chunk.len(), &self.dev)?;
-                let mb_obs = obs.index_select(&idx, 0)?;
-                let mut mb_adv = adv.index_select(&idx, 0)?;
-                if self.cfg.norm_adv && chunk.len() > 1 {
-                    let mean = mb_adv.mean_all()?;
-                    let centred = mb_adv.broadcast_sub(&mean)?;
-                    let std = centred.sqr()?.mean_all()?.sqrt()?;
-                    mb_adv = centred.broadcast_div(&std.affine(1.0, 1e-8)?)?;
+                if let Some(target) = cfg.target_kl
+                    && epoch_kl / f64::from(epoch_mbs.max(1)) > target
+                {
+                    break 'epochs;
                 }
-                let mean = self.net.mean(&mb_obs)?;
-                let new_lp = self.net.log_prob(&mean, &act.index_select(&idx, 0)?)?;
-                let new_v = self.net.value(&mb_obs)?;
-                let ent = self.net.entropy()?;
-                let parts = ppo_loss(
-                    &LossInput {
-                        new_log_prob: &new_lp,
-                        old_log_prob: &old_lp.index_select(&idx, 0)?,
-                        advantages: &mb_adv,
-                        new_value: &new_v,
-                        old_value: &old_v.index_select(&idx, 0)?,
-                        returns: &ret.index_select(&idx, 0)?,
-                        entropy: &ent,
-                    },
-                    coefs,
-                )?;
-                let norm = self.descend(&parts.total, lr)?;
-                sums.policy_loss += parts.policy_loss;
-                sums.value_loss += parts.value_loss;
-                sums.entropy += parts.entropy;
-                sums.approx_kl += parts.approx_kl;
-                sums.clip_fraction += parts.clip_fraction;
-                sums.grad_norm += norm;
-                stats.minibatches += 1;
-                epoch_kl += parts.approx_kl;
-                epoch_mbs += 1;
             }
-            if let Some(target) = self.cfg.target_kl
-                && epoch_kl / f64::from(epoch_mbs.max(1)) > target
-            {
-                break 'epochs;
-            }
-        }
+            Ok(())
+        })?;
         let k = f64::from(stats.minibatches.max(1));
         stats.policy_loss = sums.policy_loss / k;
         stats.value_loss = sums.value_loss / k;
@@ -298,25 +318,48 @@ impl Ppo {
     }
 }
 
+/// The mean and (population) deviation of `values` at `rows`, accumulated in f64.
+fn mean_std(values: &[f32], rows: &[u32]) -> (f32, f32) {
+    let n = rows.len() as f64;
+    let mean = rows.iter().map(|&i| f64::from(values[i as usize])).sum::<f64>() / n;
+    let var = rows.iter().map(|&i| (f64::from(values[i as usize]) - mean).powi(2)).sum::<f64>() / n;
+    (mean as f32, var.sqrt() as f32)
+}
+
+/// Clips `grads` to the global norm `max_norm` (candle has no clipping) and takes one Adam
+/// step; returns the norm before clipping.
+fn clip_and_step(
+    adam: &mut Adam,
+    vars: &[(String, Var)],
+    grads: &mut [Vec<f32>],
+    max_norm: f64,
+    lr: f64,
+) -> CandleResult<f64> {
+    let sq: f64 = grads.iter().flatten().map(|&g| f64::from(g) * f64::from(g)).sum();
+    let norm = sq.sqrt();
+    let scale = (max_norm / (norm + 1e-6)).min(1.0);
+    if scale < 1.0 {
+        let s = scale as f32;
+        grads.iter_mut().flatten().for_each(|g| *g *= s);
+    }
+    adam.step(vars, grads, lr)?;
+    Ok(norm)
+}
+
 impl Ppo {
     /// One Adam step down `loss`'s gradient, clipped to the global norm `max_grad_norm` (candle
     /// has no clipping). Returns the norm before clipping.
     pub fn descend(&mut self, loss: &Tensor, lr: f64) -> CandleResult<f64> {
-        let grads = loss.backward()?;
-        let mut gs: Vec<Option<Tensor>> = self.vars.iter().map(|(_, v)| grads.get(v.as_tensor()).cloned()).collect();
-        let mut sq = 0.0f64;
-        for g in gs.iter().flatten() {
-            sq += f64::from(g.sqr()?.sum_all()?.to_scalar::<f32>()?);
-        }
-        let norm = sq.sqrt();
-        let scale = (self.cfg.max_grad_norm / (norm + 1e-6)).min(1.0);
-        if scale < 1.0 {
-            for g in gs.iter_mut().flatten() {
-                *g = g.affine(scale, 0.0)?;
-            }
-        }
-        self.adam.step(&self.vars, &gs, lr)?;
-        Ok(norm)
+        let store = loss.backward()?;
+        let mut grads = self
+            .vars
+            .iter()
+            .map(|(_, v)| match store.get(v.as_tensor()) {
+                Some(g) => g.flatten_all()?.to_vec1::<f32>(),
+                None => Ok(Vec::new()),
+            })
+            .collect::<CandleResult<Vec<_>>>()?;
+        clip_and_step(&mut self.adam, &self.vars, &mut grads, self.cfg.max_grad_norm, lr)
     }
 }
 
@@ -396,5 +439,74 @@ mod tests {
         assert_eq!(explained_variance(&[1.0, 2.0], &[1.0, 2.0]), 1.0);
         assert_eq!(explained_variance(&[0.0, 0.0], &[3.0, 3.0]), 0.0);
         assert!((explained_variance(&[0.0, 0.0], &[1.0, -1.0])).abs() < 1e-12);
+    }
+
+    /// A RAS-sized net on a batch whose minibatches split unevenly over the threads.
+    fn sharded_update(threads: usize, fault: Option<ShardFault>) -> CandleResult<(Ppo, UpdateStats)> {
+        let spec = PolicySpec { obs_dim: 39, act_dim: 10, hidden: 64 };
+        let cfg = PpoConfig { num_minibatches: 4, update_epochs: 3, ..PpoConfig::default() };
+        let mut p = Ppo::new(spec, cfg, 3)?;
+        p.set_threads(threads);
+        p.inject_shard_fault(fault);
+        let r = p.prepare(&[toy_batch(spec, 37, 3)])?;
+        let stats = p.update(&r, 3e-4, 5)?;
+        Ok((p, stats))
+    }
+
+    fn params(p: &Ppo) -> Vec<(String, Vec<f32>)> {
+        p.vars.iter().map(|(n, v)| (n.clone(), v.as_tensor().flatten_all().unwrap().to_vec1().unwrap())).collect()
+    }
+
+    #[test]
+    fn one_and_two_threads_agree_on_every_parameter() {
+        let (one, s1) = sharded_update(1, None).unwrap();
+        let (two, s2) = sharded_update(2, None).unwrap();
+        assert_eq!(two.threads(), 2);
+        let before = params(&Ppo::new(one.spec, one.cfg.clone(), 3).unwrap());
+        let mut moved = 0;
+        for (((name, a), (_, b)), (_, w0)) in params(&one).iter().zip(params(&two)).zip(&before) {
+            for ((x, y), w) in a.iter().zip(&b).zip(w0) {
+                let scale = x.abs().max(y.abs()).max(1e-3);
+                assert!((x - y).abs() <= 1e-5 * scale, "{name}: {x} with 1 thread, {y} with 2");
+                moved += usize::from(x != w);
+            }
+        }
+        assert!(moved > 1000, "the update moved only {moved} weights");
+        assert_eq!((s1.epochs, s1.minibatches), (s2.epochs, s2.minibatches));
+        for (a, b) in [(s1.policy_loss, s2.policy_loss), (s1.value_loss, s2.value_loss), (s1.approx_kl, s2.approx_kl)] {
+            assert!((a - b).abs() <= 1e-5 * a.abs().max(1e-3), "diagnostics {a} vs {b}");
+        }
+    }
+
+    #[test]
+    fn the_same_thread_count_repeats_bit_for_bit() {
+        for threads in [1, 2] {
+            let (a, sa) = sharded_update(threads, None).unwrap();
+            let (b, sb) = sharded_update(threads, None).unwrap();
+            assert_eq!(sa, sb);
+            let bits = |p: &Ppo| params(p).into_iter().flat_map(|(_, v)| v).map(f32::to_bits).collect::<Vec<_>>();
+            assert_eq!(bits(&a), bits(&b), "{threads} threads");
+        }
+    }
+
+    #[test]
+    fn a_failing_or_panicking_shard_fails_the_update_and_applies_nothing() {
+        for (fault, says) in [(ShardFault::Error(1), "injected failure"), (ShardFault::Panic(1), "panicked")] {
+            let spec = PolicySpec { obs_dim: 39, act_dim: 10, hidden: 64 };
+            let fresh = params(
+                &Ppo::new(spec, PpoConfig { num_minibatches: 4, update_epochs: 3, ..PpoConfig::default() }, 3).unwrap(),
+            );
+            let Err(e) = sharded_update(2, Some(fault)) else { panic!("{fault:?}: the update succeeded") };
+            assert!(e.to_string().contains(says), "{fault:?}: {e}");
+            // The error comes before the first step: nothing partial was applied.
+            let spec_cfg = PpoConfig { num_minibatches: 4, update_epochs: 3, ..PpoConfig::default() };
+            let mut p = Ppo::new(spec, spec_cfg, 3).unwrap();
+            p.set_threads(2);
+            p.inject_shard_fault(Some(fault));
+            let r = p.prepare(&[toy_batch(spec, 37, 3)]).unwrap();
+            assert!(p.update(&r, 3e-4, 5).is_err());
+            assert_eq!(params(&p), fresh, "{fault:?}: weights changed by a failed update");
+            assert_eq!(p.adam_steps(), 0);
+        }
     }
 }

@@ -12,10 +12,14 @@ pub struct BenchArgs {
 
 #[derive(Subcommand, Debug)]
 pub enum Bench {
-    /// PPO update throughput (samples·epoch/s).
+    /// PPO update throughput (samples·epoch/s) with 1 and 2 learner threads, then with candle's
+    /// own per-op threads (RAYON_NUM_THREADS=2) for comparison.
     Ppo {
-        /// Measure in this process with its RAYON_NUM_THREADS (else once per thread count,
-        /// each in a child process, since candle fixes its thread count at start).
+        /// Learner thread counts to measure, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "1,2")]
+        threads: Vec<usize>,
+        /// Only measure in this process, with its RAYON_NUM_THREADS (candle fixes its per-op
+        /// thread count at start, so the comparison runs in a child process).
         #[arg(long, hide = true)]
         this_process: bool,
     },
@@ -87,8 +91,15 @@ pub enum Bench {
 
 pub async fn run(a: BenchArgs) -> anyhow::Result<()> {
     match a.what {
-        Bench::Ppo { this_process: true } => bench::bench_ppo().map(|_| ()),
-        Bench::Ppo { this_process: false } => ppo_with_threads(),
+        Bench::Ppo { threads, this_process } => {
+            if threads.is_empty() || threads.contains(&0) {
+                anyhow::bail!("bench ppo needs thread counts ≥ 1");
+            }
+            for &t in &threads {
+                bench::bench_ppo(t)?;
+            }
+            if this_process { Ok(()) } else { ppo_with_rayon_threads() }
+        }
         Bench::Inference { policy } => bench::bench_inference(policy.as_deref()),
         Bench::Ingest { seconds, actors } => bench::bench_ingest(seconds, actors).await,
         Bench::Soak { seconds, sample_seconds, rss_slack_mib, actors, env_rate } => {
@@ -112,18 +123,17 @@ pub async fn run(a: BenchArgs) -> anyhow::Result<()> {
     }
 }
 
-/// `bench ppo` with 1 and 2 rayon threads, each in a child process of this binary.
-fn ppo_with_threads() -> anyhow::Result<()> {
+/// `bench ppo` with one learner thread and candle's per-op parallelism on 2 threads, in a child
+/// process of this binary (candle reads RAYON_NUM_THREADS once).
+fn ppo_with_rayon_threads() -> anyhow::Result<()> {
     let exe = std::env::current_exe()?;
-    for threads in [1, 2] {
-        let out = std::process::Command::new(&exe)
-            .args(["bench", "ppo", "--this-process"])
-            .env("RAYON_NUM_THREADS", threads.to_string())
-            .output()?;
-        if !out.status.success() {
-            anyhow::bail!("bench ppo with {threads} threads failed: {}", String::from_utf8_lossy(&out.stderr).trim());
-        }
-        print!("{}", String::from_utf8_lossy(&out.stdout));
+    let out = std::process::Command::new(&exe)
+        .args(["bench", "ppo", "--this-process", "--threads", "1"])
+        .env("RAYON_NUM_THREADS", "2")
+        .output()?;
+    if !out.status.success() {
+        anyhow::bail!("bench ppo with RAYON_NUM_THREADS=2 failed: {}", String::from_utf8_lossy(&out.stderr).trim());
     }
+    print!("{}", String::from_utf8_lossy(&out.stdout));
     Ok(())
 }

@@ -74,6 +74,7 @@ pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
         run_dir: run.clone(),
         listen: a.listen,
         min_actors: a.min_actors,
+        local_actors: 0,
         resume: ResumePolicy::Auto,
         security,
         init_from: a.config.init_from.clone(),

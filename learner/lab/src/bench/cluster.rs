@@ -105,6 +105,7 @@ async fn run_one(mode: Mode, n: usize, env_rate: f64, updates: u64) -> anyhow::R
         run_dir: pushback_learner::run_dir::RunDir::new(&dir),
         listen: "127.0.0.1:0".parse().expect("a literal address"),
         min_actors: n,
+        local_actors: 0,
         resume: ResumePolicy::Refuse,
         security: Default::default(),
         init_from: None,

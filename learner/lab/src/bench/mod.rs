@@ -25,7 +25,9 @@ use std::time::{Duration, Instant};
 /// PPO updates of the `ras` preset's shape (64 units, obs 39, act 10, a 4096-step batch of
 /// 2 actors × 4 envs × 512 steps, minibatch 256, 10 epochs) on this process's rayon threads:
 /// the median samples·epoch/s and the fresh env steps/s one learner can train on (÷ epochs).
-pub fn bench_ppo() -> anyhow::Result<f64> {
+/// One PPO update's throughput at the RAS preset's shape with `threads` learner threads (and
+/// this process's candle per-op threads, `RAYON_NUM_THREADS`).
+pub fn bench_ppo(threads: usize) -> anyhow::Result<f64> {
     pushback_learner::ppo::subnormal::flush_subnormals_on_this_thread(); // as the trainer thread runs
     let preset = Config::preset(Task::Ras);
     let spec = PolicySpec { obs_dim: 39, act_dim: 10, hidden: preset.ppo.hidden as usize };
@@ -33,6 +35,8 @@ pub fn bench_ppo() -> anyhow::Result<f64> {
     let epochs = preset.ppo.update_epochs;
     let cfg = PpoConfig { update_epochs: epochs, ..preset.ppo.clone() };
     let mut ppo = Ppo::new(spec, cfg, 1)?;
+    ppo.set_threads(threads);
+    pushback_learner::alloc::cap_malloc_arenas(threads + 1);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
     let mut draw = |k: usize| -> Vec<f32> { (0..k).map(|_| rng.random_range(-1.0..1.0)).collect() };
     let rollout = TrainingSet {
@@ -52,7 +56,7 @@ pub fn bench_ppo() -> anyhow::Result<f64> {
     }
     rates.sort_by(f64::total_cmp);
     println!(
-        "bench ppo: ras preset shape (64 units, batch {n}, minibatch {}, {epochs} epochs), RAYON_NUM_THREADS={}: samples·epoch/s median {:.0} (min {:.0}, max {:.0}, 5 updates) = {:.0} fresh env steps/s",
+        "bench ppo: ras preset shape (64 units, batch {n}, minibatch {}, {epochs} epochs), learner threads {threads}, RAYON_NUM_THREADS={}: samples·epoch/s median {:.0} (min {:.0}, max {:.0}, 5 updates) = {:.0} fresh env steps/s",
         n / preset.ppo.num_minibatches as usize,
         std::env::var("RAYON_NUM_THREADS").unwrap_or_default(),
         rates[2],

@@ -1,0 +1,226 @@
+//! The data-parallel part of a PPO update: a minibatch is cut into fixed shards, each shard's
+//! loss and gradients are computed by its own thread with its own candle graph against the same
+//! weights, and the results are summed in shard order, so an update is deterministic for a given
+//! thread count. Coarse on purpose: candle's own per-op parallelism is slower at these sizes
+//! (docs/scaling.md).
+//!
+//! A shard's loss is its share of the minibatch's: every mean over the minibatch becomes the
+//! shard's mean times `rows_in_shard / rows_in_minibatch`, so the shards' gradients sum to the
+//! minibatch's. Advantages are normalised with the whole minibatch's mean and deviation.
+
+use super::loss::{LossCoefs, LossInput, ppo_loss};
+use candle_core::{Device, Result, Tensor, Var};
+use pushback_common::policy::ActorCritic;
+use std::sync::mpsc;
+
+/// What every shard of an update reads: the network, its variables and the update's data as
+/// tensors (rows in the training set's order; shards select theirs).
+pub struct UpdateData<'a> {
+    pub net: &'a ActorCritic,
+    pub vars: &'a [(String, Var)],
+    pub obs: &'a Tensor,
+    pub act: &'a Tensor,
+    pub old_lp: &'a Tensor,
+    pub old_v: &'a Tensor,
+    pub adv: &'a Tensor,
+    pub ret: &'a Tensor,
+    pub coefs: LossCoefs,
+    pub dev: &'a Device,
+}
+
+/// One shard of one minibatch.
+#[derive(Clone, Debug)]
+pub struct ShardJob {
+    /// Rows of the training set.
+    pub rows: Vec<u32>,
+    /// This shard's rows ÷ the minibatch's.
+    pub share: f64,
+    /// The minibatch's advantage mean and deviation (`None`: no normalisation).
+    pub adv_norm: Option<(f32, f32)>,
+}
+
+/// A shard's gradients (one host vector per variable, empty where it has none) and its share
+/// of the minibatch's diagnostics.
+#[derive(Clone, Debug, Default)]
+pub struct ShardOut {
+    pub grads: Vec<Vec<f32>>,
+    pub policy_loss: f64,
+    pub value_loss: f64,
+    pub entropy: f64,
+    pub approx_kl: f64,
+    pub clip_fraction: f64,
+}
+
+impl ShardOut {
+    /// Adds `o` into `self` (gradients element by element; the caller keeps the shard order).
+    pub fn accumulate(&mut self, o: ShardOut) {
+        if self.grads.is_empty() {
+            self.grads = o.grads;
+        } else {
+            for (a, b) in self.grads.iter_mut().zip(&o.grads) {
+                for (x, y) in a.iter_mut().zip(b) {
+                    *x += y;
+                }
+            }
+        }
+        self.policy_loss += o.policy_loss;
+        self.value_loss += o.value_loss;
+        self.entropy += o.entropy;
+        self.approx_kl += o.approx_kl;
+        self.clip_fraction += o.clip_fraction;
+    }
+}
+
+/// Loss and gradients of one shard.
+pub fn run_shard(d: &UpdateData, job: &ShardJob) -> Result<ShardOut> {
+    let idx = Tensor::from_slice(&job.rows, job.rows.len(), d.dev)?;
+    let mb_obs = d.obs.index_select(&idx, 0)?;
+    let mut mb_adv = d.adv.index_select(&idx, 0)?;
+    if let Some((mean, std)) = job.adv_norm {
+        mb_adv = mb_adv.affine(1.0 / f64::from(std + 1e-8), -f64::from(mean) / f64::from(std + 1e-8))?;
+    }
+    let mean = d.net.mean(&mb_obs)?;
+    let new_lp = d.net.log_prob(&mean, &d.act.index_select(&idx, 0)?)?;
+    let new_v = d.net.value(&mb_obs)?;
+    let ent = d.net.entropy()?;
+    let parts = ppo_loss(
+        &LossInput {
+            new_log_prob: &new_lp,
+            old_log_prob: &d.old_lp.index_select(&idx, 0)?,
+            advantages: &mb_adv,
+            new_value: &new_v,
+            old_value: &d.old_v.index_select(&idx, 0)?,
+            returns: &d.ret.index_select(&idx, 0)?,
+            entropy: &ent,
+        },
+        d.coefs,
+    )?;
+    let total = if job.share == 1.0 { parts.total } else { parts.total.affine(job.share, 0.0)? };
+    let store = total.backward()?;
+    let grads = d
+        .vars
+        .iter()
+        .map(|(_, v)| match store.get(v.as_tensor()) {
+            Some(g) => g.flatten_all()?.to_vec1::<f32>(),
+            None => Ok(Vec::new()),
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok(ShardOut {
+        grads,
+        policy_loss: parts.policy_loss * job.share,
+        value_loss: parts.value_loss * job.share,
+        entropy: parts.entropy * job.share,
+        approx_kl: parts.approx_kl * job.share,
+        clip_fraction: parts.clip_fraction * job.share,
+    })
+}
+
+/// Cuts a minibatch's rows into `shards` contiguous shards of nearly equal size (the first ones
+/// one row longer), the same cut for the same sizes.
+pub fn cut(rows: &[u32], shards: usize) -> Vec<&[u32]> {
+    let shards = shards.clamp(1, rows.len().max(1));
+    let (base, extra) = (rows.len() / shards, rows.len() % shards);
+    let mut out = Vec::with_capacity(shards);
+    let mut at = 0;
+    for k in 0..shards {
+        let len = base + usize::from(k < extra);
+        out.push(&rows[at..at + len]);
+        at += len;
+    }
+    out
+}
+
+/// A test hook: make shard `k` fail (an error) or panic, to prove a broken worker fails the
+/// update instead of leaving a partial gradient.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ShardFault {
+    Error(usize),
+    Panic(usize),
+}
+
+/// Runs `body` with `threads − 1` worker threads beside the calling one. `body` gets a
+/// function that computes a minibatch's shards (the caller's thread takes shard 0, worker k
+/// shard k) and returns their results in shard order, or the first failure.
+pub fn with_workers<R>(
+    d: &UpdateData,
+    threads: usize,
+    fault: Option<ShardFault>,
+    body: impl FnOnce(&mut dyn FnMut(Vec<ShardJob>) -> Result<Vec<ShardOut>>) -> Result<R>,
+) -> Result<R> {
+    let compute = |k: usize, job: &ShardJob| -> Result<ShardOut> {
+        match fault {
+            Some(ShardFault::Error(f)) if f == k => candle_core::bail!("shard {k}: injected failure"),
+            Some(ShardFault::Panic(f)) if f == k => panic!("shard {k}: injected panic"),
+            _ => run_shard(d, job),
+        }
+    };
+    if threads <= 1 {
+        let mut run = |jobs: Vec<ShardJob>| jobs.iter().enumerate().map(|(k, j)| compute(k, j)).collect();
+        return body(&mut run);
+    }
+    std::thread::scope(|scope| {
+        let mut senders = Vec::new();
+        let mut receivers = Vec::new();
+        for k in 1..threads {
+            let (job_tx, job_rx) = mpsc::channel::<ShardJob>();
+            let (out_tx, out_rx) = mpsc::channel::<Result<ShardOut>>();
+            let compute = &compute;
+            std::thread::Builder::new()
+                .name(format!("ppo-shard-{k}"))
+                .spawn_scoped(scope, move || {
+                    super::subnormal::flush_subnormals_on_this_thread();
+                    for job in job_rx {
+                        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| compute(k, &job)))
+                            .unwrap_or_else(|p| {
+                                let why = p
+                                    .downcast_ref::<&str>()
+                                    .map(|s| s.to_string())
+                                    .or_else(|| p.downcast_ref::<String>().cloned())
+                                    .unwrap_or_else(|| "a panic".into());
+                                Err(candle_core::Error::Msg(format!("PPO shard thread {k} panicked: {why}")))
+                            });
+                        if out_tx.send(r).is_err() {
+                            break;
+                        }
+                    }
+                })
+                .map_err(|e| candle_core::Error::Msg(format!("starting PPO shard thread {k}: {e}")))?;
+            senders.push(job_tx);
+            receivers.push(out_rx);
+        }
+        let mut run = |mut jobs: Vec<ShardJob>| -> Result<Vec<ShardOut>> {
+            if jobs.is_empty() || jobs.len() > threads {
+                candle_core::bail!("{} shards for {threads} PPO threads", jobs.len());
+            }
+            let first = jobs.remove(0);
+            let sent = jobs.len();
+            for (tx, job) in senders.iter().zip(jobs) {
+                tx.send(job).map_err(|_| candle_core::Error::Msg("a PPO shard thread has stopped".into()))?;
+            }
+            let mut outs = vec![compute(0, &first)];
+            for (k, rx) in receivers.iter().take(sent).enumerate() {
+                outs.push(rx.recv().unwrap_or_else(|_| {
+                    Err(candle_core::Error::Msg(format!("PPO shard thread {} stopped without a result", k + 1)))
+                }));
+            }
+            outs.into_iter().collect()
+        };
+        let r = body(&mut run);
+        drop(senders);
+        r
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cuts_are_contiguous_cover_every_row_and_differ_by_at_most_one() {
+        let rows: Vec<u32> = (0..10).collect();
+        let c = cut(&rows, 3);
+        assert_eq!(c, vec![&rows[0..4], &rows[4..7], &rows[7..10]]);
+        assert_eq!(cut(&rows, 1), vec![&rows[..]]);
+        assert_eq!(cut(&rows[..2], 4).len(), 2, "never an empty shard");
+    }
+}
