@@ -441,14 +441,14 @@ mod tests {
         assert!((explained_variance(&[0.0, 0.0], &[1.0, -1.0])).abs() < 1e-12);
     }
 
-    /// A RAS-sized net on a batch whose minibatches split unevenly over the threads.
+    /// A RAS-sized net on a batch whose minibatches (2 × 691 rows) split into two shards.
     fn sharded_update(threads: usize, fault: Option<ShardFault>) -> CandleResult<(Ppo, UpdateStats)> {
         let spec = PolicySpec { obs_dim: 39, act_dim: 10, hidden: 64 };
-        let cfg = PpoConfig { num_minibatches: 4, update_epochs: 3, ..PpoConfig::default() };
+        let cfg = PpoConfig { num_minibatches: 2, update_epochs: 3, ..PpoConfig::default() };
         let mut p = Ppo::new(spec, cfg, 3)?;
         p.set_threads(threads);
         p.inject_shard_fault(fault);
-        let r = p.prepare(&[toy_batch(spec, 37, 3)])?;
+        let r = p.prepare(&[toy_batch(spec, 461, 3)])?;
         let stats = p.update(&r, 3e-4, 5)?;
         Ok((p, stats))
     }
@@ -472,6 +472,9 @@ mod tests {
             }
         }
         assert!(moved > 1000, "the update moved only {moved} weights");
+        // Two shards sum their gradients in another order than one: some bit differs, which
+        // shows the two-thread update really was sharded.
+        assert_ne!(params(&one), params(&two), "two threads gave the one-thread result bit for bit");
         assert_eq!((s1.epochs, s1.minibatches), (s2.epochs, s2.minibatches));
         for (a, b) in [(s1.policy_loss, s2.policy_loss), (s1.value_loss, s2.value_loss), (s1.approx_kl, s2.approx_kl)] {
             assert!((a - b).abs() <= 1e-5 * a.abs().max(1e-3), "diagnostics {a} vs {b}");
@@ -493,17 +496,15 @@ mod tests {
     fn a_failing_or_panicking_shard_fails_the_update_and_applies_nothing() {
         for (fault, says) in [(ShardFault::Error(1), "injected failure"), (ShardFault::Panic(1), "panicked")] {
             let spec = PolicySpec { obs_dim: 39, act_dim: 10, hidden: 64 };
-            let fresh = params(
-                &Ppo::new(spec, PpoConfig { num_minibatches: 4, update_epochs: 3, ..PpoConfig::default() }, 3).unwrap(),
-            );
+            let cfg = PpoConfig { num_minibatches: 2, update_epochs: 3, ..PpoConfig::default() };
+            let fresh = params(&Ppo::new(spec, cfg.clone(), 3).unwrap());
             let Err(e) = sharded_update(2, Some(fault)) else { panic!("{fault:?}: the update succeeded") };
             assert!(e.to_string().contains(says), "{fault:?}: {e}");
             // The error comes before the first step: nothing partial was applied.
-            let spec_cfg = PpoConfig { num_minibatches: 4, update_epochs: 3, ..PpoConfig::default() };
-            let mut p = Ppo::new(spec, spec_cfg, 3).unwrap();
+            let mut p = Ppo::new(spec, cfg, 3).unwrap();
             p.set_threads(2);
             p.inject_shard_fault(Some(fault));
-            let r = p.prepare(&[toy_batch(spec, 37, 3)]).unwrap();
+            let r = p.prepare(&[toy_batch(spec, 461, 3)]).unwrap();
             assert!(p.update(&r, 3e-4, 5).is_err());
             assert_eq!(params(&p), fresh, "{fault:?}: weights changed by a failed update");
             assert_eq!(p.adam_steps(), 0);

@@ -115,10 +115,17 @@ pub fn run_shard(d: &UpdateData, job: &ShardJob) -> Result<ShardOut> {
     })
 }
 
-/// Cuts a minibatch's rows into `shards` contiguous shards of nearly equal size (the first ones
-/// one row longer), the same cut for the same sizes.
-pub fn cut(rows: &[u32], shards: usize) -> Vec<&[u32]> {
-    let shards = shards.clamp(1, rows.len().max(1));
+/// Rows a shard needs before splitting pays: below it, candle's fixed cost per op (dispatch,
+/// a fresh buffer per result) outweighs what a second thread saves. Measured on 2 cores at the
+/// RAS shape: a 256-row minibatch in one shard trains as fast as or faster than in two 128-row
+/// shards (docs/scaling.md).
+pub const MIN_SHARD_ROWS: usize = 256;
+
+/// Cuts a minibatch's rows into at most `threads` contiguous shards of at least
+/// [`MIN_SHARD_ROWS`] rows (one shard for a smaller minibatch) and of nearly equal size (the
+/// first ones one row longer): the same cut for the same sizes.
+pub fn cut(rows: &[u32], threads: usize) -> Vec<&[u32]> {
+    let shards = threads.min(rows.len() / MIN_SHARD_ROWS).max(1);
     let (base, extra) = (rows.len() / shards, rows.len() % shards);
     let mut out = Vec::with_capacity(shards);
     let mut at = 0;
@@ -217,10 +224,13 @@ mod tests {
 
     #[test]
     fn cuts_are_contiguous_cover_every_row_and_differ_by_at_most_one() {
-        let rows: Vec<u32> = (0..10).collect();
+        let m = MIN_SHARD_ROWS as u32;
+        let rows: Vec<u32> = (0..3 * m + 1).collect();
         let c = cut(&rows, 3);
-        assert_eq!(c, vec![&rows[0..4], &rows[4..7], &rows[7..10]]);
+        let m = m as usize;
+        assert_eq!(c, vec![&rows[..m + 1], &rows[m + 1..2 * m + 1], &rows[2 * m + 1..]]);
         assert_eq!(cut(&rows, 1), vec![&rows[..]]);
-        assert_eq!(cut(&rows[..2], 4).len(), 2, "never an empty shard");
+        assert_eq!(cut(&rows, 8).len(), 3, "no shard below MIN_SHARD_ROWS");
+        assert_eq!(cut(&rows[..m - 1], 4), vec![&rows[..m - 1]], "a small minibatch stays whole");
     }
 }

@@ -18,6 +18,9 @@ pub enum Bench {
         /// Learner thread counts to measure, comma-separated.
         #[arg(long, value_delimiter = ',', default_value = "1,2")]
         threads: Vec<usize>,
+        /// Rows per minibatch (default: the RAS preset's 4096 / 16 = 256).
+        #[arg(long)]
+        minibatch: Option<usize>,
         /// Only measure in this process, with its RAYON_NUM_THREADS (candle fixes its per-op
         /// thread count at start, so the comparison runs in a child process).
         #[arg(long, hide = true)]
@@ -91,12 +94,12 @@ pub enum Bench {
 
 pub async fn run(a: BenchArgs) -> anyhow::Result<()> {
     match a.what {
-        Bench::Ppo { threads, this_process } => {
+        Bench::Ppo { threads, minibatch, this_process } => {
             if threads.is_empty() || threads.contains(&0) {
                 anyhow::bail!("bench ppo needs thread counts ≥ 1");
             }
             for &t in &threads {
-                bench::bench_ppo(t)?;
+                bench::bench_ppo(t, minibatch)?;
             }
             if this_process { Ok(()) } else { ppo_with_rayon_threads() }
         }

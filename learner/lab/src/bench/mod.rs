@@ -27,13 +27,15 @@ use std::time::{Duration, Instant};
 /// the median samples·epoch/s and the fresh env steps/s one learner can train on (÷ epochs).
 /// One PPO update's throughput at the RAS preset's shape with `threads` learner threads (and
 /// this process's candle per-op threads, `RAYON_NUM_THREADS`).
-pub fn bench_ppo(threads: usize) -> anyhow::Result<f64> {
+/// `minibatch`: rows per minibatch (`None`: the preset's 4096 / 16 = 256).
+pub fn bench_ppo(threads: usize, minibatch: Option<usize>) -> anyhow::Result<f64> {
     pushback_learner::ppo::subnormal::flush_subnormals_on_this_thread(); // as the trainer thread runs
     let preset = Config::preset(Task::Ras);
     let spec = PolicySpec { obs_dim: 39, act_dim: 10, hidden: preset.ppo.hidden as usize };
     let n = (preset.ppo.n_steps * preset.actors * preset.envs_per_actor) as usize;
     let epochs = preset.ppo.update_epochs;
-    let cfg = PpoConfig { update_epochs: epochs, ..preset.ppo.clone() };
+    let num_minibatches = minibatch.map_or(preset.ppo.num_minibatches, |m| (n / m.clamp(1, n)) as u32);
+    let cfg = PpoConfig { update_epochs: epochs, num_minibatches, ..preset.ppo.clone() };
     let mut ppo = Ppo::new(spec, cfg, 1)?;
     ppo.set_threads(threads);
     pushback_learner::alloc::cap_malloc_arenas(threads + 1);
@@ -57,7 +59,7 @@ pub fn bench_ppo(threads: usize) -> anyhow::Result<f64> {
     rates.sort_by(f64::total_cmp);
     println!(
         "bench ppo: ras preset shape (64 units, batch {n}, minibatch {}, {epochs} epochs), learner threads {threads}, RAYON_NUM_THREADS={}: samples·epoch/s median {:.0} (min {:.0}, max {:.0}, 5 updates) = {:.0} fresh env steps/s",
-        n / preset.ppo.num_minibatches as usize,
+        n / num_minibatches as usize,
         std::env::var("RAYON_NUM_THREADS").unwrap_or_default(),
         rates[2],
         rates[0],
