@@ -22,7 +22,7 @@ use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use reward_norm::RewardNormalizer;
-use shard::{ShardFault, ShardJob, ShardOut, UpdateData, cut, with_workers};
+use shard::{ShardFault, ShardJob, ShardOut, UpdateData, cut, host_grads, with_workers};
 
 pub type CandleResult<T> = candle_core::Result<T>;
 
@@ -350,15 +350,7 @@ impl Ppo {
     /// One Adam step down `loss`'s gradient, clipped to the global norm `max_grad_norm` (candle
     /// has no clipping). Returns the norm before clipping.
     pub fn descend(&mut self, loss: &Tensor, lr: f64) -> CandleResult<f64> {
-        let store = loss.backward()?;
-        let mut grads = self
-            .vars
-            .iter()
-            .map(|(_, v)| match store.get(v.as_tensor()) {
-                Some(g) => g.flatten_all()?.to_vec1::<f32>(),
-                None => Ok(Vec::new()),
-            })
-            .collect::<CandleResult<Vec<_>>>()?;
+        let mut grads = host_grads(loss, &self.vars)?;
         clip_and_step(&mut self.adam, &self.vars, &mut grads, self.cfg.max_grad_norm, lr)
     }
 }

@@ -96,17 +96,8 @@ pub fn run_shard(d: &UpdateData, job: &ShardJob) -> Result<ShardOut> {
         d.coefs,
     )?;
     let total = if job.share == 1.0 { parts.total } else { parts.total.affine(job.share, 0.0)? };
-    let store = total.backward()?;
-    let grads = d
-        .vars
-        .iter()
-        .map(|(_, v)| match store.get(v.as_tensor()) {
-            Some(g) => g.flatten_all()?.to_vec1::<f32>(),
-            None => Ok(Vec::new()),
-        })
-        .collect::<Result<Vec<_>>>()?;
     Ok(ShardOut {
-        grads,
+        grads: host_grads(&total, d.vars)?,
         policy_loss: parts.policy_loss * job.share,
         value_loss: parts.value_loss * job.share,
         entropy: parts.entropy * job.share,
@@ -120,6 +111,17 @@ pub fn run_shard(d: &UpdateData, job: &ShardJob) -> Result<ShardOut> {
 /// RAS shape: a 256-row minibatch in one shard trains as fast as or faster than in two 128-row
 /// shards (docs/scaling.md).
 pub const MIN_SHARD_ROWS: usize = 256;
+
+/// The gradients of `loss` for each of `vars`, as host vectors (empty: no gradient).
+pub fn host_grads(loss: &Tensor, vars: &[(String, Var)]) -> Result<Vec<Vec<f32>>> {
+    let store = loss.backward()?;
+    vars.iter()
+        .map(|(_, v)| match store.get(v.as_tensor()) {
+            Some(g) => g.flatten_all()?.to_vec1::<f32>(),
+            None => Ok(Vec::new()),
+        })
+        .collect()
+}
 
 /// Cuts a minibatch's rows into at most `threads` contiguous shards of at least
 /// [`MIN_SHARD_ROWS`] rows (one shard for a smaller minibatch) and of nearly equal size (the
