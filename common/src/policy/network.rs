@@ -2,7 +2,7 @@
 //! the actor does not). A test proves it agrees with the actor's forward pass.
 
 use super::{PolicySpec, fast_tanh, layers};
-use candle_core::{Module, Result as CandleResult, Tensor};
+use candle_core::{Result as CandleResult, Tensor};
 use candle_nn::{Linear, VarBuilder};
 
 /// [`fast_tanh`] as a candle op with its gradient (1 − tanh²).
@@ -34,8 +34,103 @@ impl candle_core::CustomOp1 for FastTanh {
     }
 }
 
+/// `x + b` for `x` [B, n] and `b` [n], row by row. candle's `broadcast_add` is the same sum,
+/// but its gradient for `b` is a `sum_keepdim` over the batch, whose CPU kernel walks a strided
+/// index per element: a quarter of a PPO update's time at the RAS shape (docs/scaling.md).
+/// This op's gradient for `b` is [`ColumnSums`], one contiguous pass.
+struct BiasAdd;
+
+fn f32_rows<'a>(
+    storage: &'a candle_core::CpuStorage,
+    layout: &candle_core::Layout,
+    what: &str,
+) -> CandleResult<&'a [f32]> {
+    let candle_core::CpuStorage::F32(data) = storage else {
+        candle_core::bail!("{what} supports f32 only");
+    };
+    let Some((start, end)) = layout.contiguous_offsets() else {
+        candle_core::bail!("{what} needs a contiguous input");
+    };
+    Ok(&data[start..end])
+}
+
+impl candle_core::CustomOp2 for BiasAdd {
+    fn name(&self) -> &'static str {
+        "bias-add"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &candle_core::CpuStorage,
+        l1: &candle_core::Layout,
+        s2: &candle_core::CpuStorage,
+        l2: &candle_core::Layout,
+    ) -> CandleResult<(candle_core::CpuStorage, candle_core::Shape)> {
+        let (x, b) = (f32_rows(s1, l1, "bias-add")?, f32_rows(s2, l2, "bias-add")?);
+        let n = b.len();
+        if l1.shape().dims().last() != Some(&n) {
+            candle_core::bail!("bias-add: input {:?} and bias {:?} disagree", l1.shape(), l2.shape());
+        }
+        let mut out = x.to_vec();
+        for row in out.chunks_exact_mut(n) {
+            for (o, b) in row.iter_mut().zip(b) {
+                *o += b;
+            }
+        }
+        Ok((candle_core::CpuStorage::F32(out), l1.shape().clone()))
+    }
+
+    fn bwd(
+        &self,
+        _x: &Tensor,
+        _b: &Tensor,
+        _res: &Tensor,
+        grad_res: &Tensor,
+    ) -> CandleResult<(Option<Tensor>, Option<Tensor>)> {
+        let g = grad_res.contiguous()?;
+        let gb = g.apply_op1_no_bwd(&ColumnSums)?;
+        Ok((Some(g), Some(gb)))
+    }
+}
+
+/// Column sums of a [B, n] matrix, in row order (the bias gradient of [`BiasAdd`]).
+struct ColumnSums;
+
+impl candle_core::CustomOp1 for ColumnSums {
+    fn name(&self) -> &'static str {
+        "column-sums"
+    }
+
+    fn cpu_fwd(
+        &self,
+        storage: &candle_core::CpuStorage,
+        layout: &candle_core::Layout,
+    ) -> CandleResult<(candle_core::CpuStorage, candle_core::Shape)> {
+        let g = f32_rows(storage, layout, "column-sums")?;
+        let &[_, n] = layout.shape().dims() else {
+            candle_core::bail!("column-sums needs a matrix, got {:?}", layout.shape());
+        };
+        let mut out = vec![0.0f32; n];
+        for row in g.chunks_exact(n) {
+            for (o, v) in out.iter_mut().zip(row) {
+                *o += v;
+            }
+        }
+        Ok((candle_core::CpuStorage::F32(out), candle_core::Shape::from(n)))
+    }
+}
+
+/// `x Wᵀ + b`, as candle's `Linear` computes it but with [`BiasAdd`] for the bias.
+fn dense(l: &Linear, x: &Tensor) -> CandleResult<Tensor> {
+    let y = x.matmul(&l.weight().t()?)?;
+    match l.bias() {
+        Some(b) => y.apply_op2(b, BiasAdd),
+        None => Ok(y),
+    }
+}
+
 fn tanh_layer(l: &Linear, x: &Tensor) -> CandleResult<Tensor> {
-    l.forward(x)?.contiguous()?.apply_op1(FastTanh)
+    dense(l, x)?.contiguous()?.apply_op1(FastTanh)
 }
 
 /// The network in candle, for training. Built from a `VarBuilder` whose variables carry the
@@ -66,14 +161,14 @@ impl ActorCritic {
     pub fn mean(&self, obs: &Tensor) -> CandleResult<Tensor> {
         let h = tanh_layer(&self.pi[0], obs)?;
         let h = tanh_layer(&self.pi[1], &h)?;
-        self.pi[2].forward(&h)
+        dense(&self.pi[2], &h)
     }
 
     /// Values [B] of normalised observations [B, obs_dim].
     pub fn value(&self, obs: &Tensor) -> CandleResult<Tensor> {
         let h = tanh_layer(&self.vf[0], obs)?;
         let h = tanh_layer(&self.vf[1], &h)?;
-        self.vf[2].forward(&h)?.squeeze(1)
+        dense(&self.vf[2], &h)?.squeeze(1)
     }
 
     /// Log-probabilities [B] of `actions` [B, act_dim] under N(mean, exp(log_std)²).
@@ -155,6 +250,35 @@ mod tests {
         let gx: Vec<f32> = g.get(x.as_tensor()).unwrap().to_vec1().unwrap();
         for (gx, x) in gx.iter().zip([-1.5f32, 0.0, 0.7]) {
             assert!((gx - (1.0 - x.tanh().powi(2))).abs() < 1e-5);
+        }
+    }
+
+    #[test]
+    fn bias_add_matches_broadcast_add_in_value_and_gradients() {
+        let dev = Device::Cpu;
+        let x = candle_core::Var::from_tensor(
+            &Tensor::from_vec((0..5 * 3).map(|i| (i as f32 * 0.7).sin()).collect(), (5, 3), &dev).unwrap(),
+        )
+        .unwrap();
+        let w = candle_core::Var::from_tensor(
+            &Tensor::from_vec((0..4 * 3).map(|i| (i as f32 * 0.3).cos()).collect(), (4, 3), &dev).unwrap(),
+        )
+        .unwrap();
+        let b = candle_core::Var::from_tensor(&Tensor::new(&[0.1f32, -0.2, 0.3, 0.5], &dev).unwrap()).unwrap();
+        let lin = Linear::new(w.as_tensor().clone(), Some(b.as_tensor().clone()));
+        // Weight the outputs so each gradient entry differs.
+        let k = Tensor::from_vec((0..20).map(|i| 1.0 + i as f32 * 0.1).collect(), (5, 4), &dev).unwrap();
+        let ours = dense(&lin, x.as_tensor()).unwrap();
+        let theirs = x.as_tensor().matmul(&w.as_tensor().t().unwrap()).unwrap().broadcast_add(b.as_tensor()).unwrap();
+        let flat = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        assert_eq!(flat(&ours), flat(&theirs));
+        let g1 = ours.mul(&k).unwrap().sum_all().unwrap().backward().unwrap();
+        let g2 = theirs.mul(&k).unwrap().sum_all().unwrap().backward().unwrap();
+        for v in [&x, &w, &b] {
+            let (a, e) = (flat(g1.get(v.as_tensor()).unwrap()), flat(g2.get(v.as_tensor()).unwrap()));
+            for (a, e) in a.iter().zip(&e) {
+                assert!((a - e).abs() <= 1e-5 * e.abs().max(1.0), "{a} vs {e}");
+            }
         }
     }
 }
