@@ -53,3 +53,41 @@ impl Side {
         }
     }
 }
+
+/// One value per foot: what the walking engine and its measurements hold twice.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PerFoot<T> {
+    pub left: T,
+    pub right: T,
+}
+
+impl<T> PerFoot<T> {
+    pub fn new(left: T, right: T) -> PerFoot<T> {
+        PerFoot { left, right }
+    }
+
+    /// Left, then right.
+    pub fn sides() -> [Side; 2] {
+        [Side::Left, Side::Right]
+    }
+}
+
+impl<T> std::ops::Index<Side> for PerFoot<T> {
+    type Output = T;
+
+    fn index(&self, side: Side) -> &T {
+        match side {
+            Side::Left => &self.left,
+            Side::Right => &self.right,
+        }
+    }
+}
+
+impl<T> std::ops::IndexMut<Side> for PerFoot<T> {
+    fn index_mut(&mut self, side: Side) -> &mut T {
+        match side {
+            Side::Left => &mut self.left,
+            Side::Right => &mut self.right,
+        }
+    }
+}

@@ -37,7 +37,7 @@ pub mod preview;
 
 use crate::config::{WalkCommand, WalkConfig};
 use crate::robot::{self, JointVec, N_JOINTS, joint_index};
-pub use geometry::{Pose2, Side};
+pub use geometry::{PerFoot, Pose2, Side};
 use plan::{FootstepPlan, Phase, Request, is_zero};
 use preview::Preview;
 use rapier3d::prelude::Pose;
@@ -175,8 +175,9 @@ impl WalkEngine {
     }
 
     /// Landed foot poses in the odometry frame (left, right).
-    pub fn feet(&self) -> [Pose2; 2] {
-        self.plan.feet
+    pub fn feet(&self) -> PerFoot<Pose2> {
+        let [left, right] = self.plan.feet;
+        PerFoot::new(left, right)
     }
 
     /// The pendulum CoM (x, y) in the odometry frame.

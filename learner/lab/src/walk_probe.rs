@@ -7,6 +7,7 @@ use pushback_common::env::humanoid::Humanoid;
 use pushback_common::env::{Env, EpisodeEnd};
 use pushback_common::ids::Seed;
 use pushback_common::robot::{L_FOOT, R_FOOT, TORSO};
+use pushback_common::walk::{PerFoot, Side};
 use rapier3d::prelude::Vector;
 
 /// What a walk did: steps survived, displacement along and across the initial heading (m), the
@@ -65,7 +66,7 @@ pub struct TraceRow {
     /// The engine's planned CoM (odometry frame), m.
     pub engine_com: [f64; 2],
     /// Vertical foot forces (left, right), N.
-    pub force_z: [f32; 2],
+    pub force_z: PerFoot<f32>,
     pub ended: bool,
 }
 
@@ -92,7 +93,7 @@ pub fn trace(cfg: &EnvConfig, cmd: WalkCommand, steps: usize, seed: u64) -> Vec<
             roll: imu.roll,
             pitch: imu.pitch,
             engine_com,
-            force_z: [o[11], o[17]],
+            force_z: PerFoot::new(o[11], o[17]),
             ended,
         });
         if ended {
@@ -106,10 +107,10 @@ pub fn trace(cfg: &EnvConfig, cmd: WalkCommand, steps: usize, seed: u64) -> Vec<
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Slip {
     /// Horizontal distance a foot travelled while loaded (> 30 N), m: slipping.
-    pub loaded_travel: [f32; 2],
+    pub loaded_travel: PerFoot<f32>,
     /// Forward travel while touching (> 5 N) and while in the air, m.
-    pub touching_x: [f32; 2],
-    pub airborne_x: [f32; 2],
+    pub touching_x: PerFoot<f32>,
+    pub airborne_x: PerFoot<f32>,
     /// Mean distance between where a foot landed and where the engine planned it, m.
     pub landing_error: f32,
     pub landings: usize,
@@ -128,23 +129,23 @@ pub fn slip(cfg: &EnvConfig, cmd: WalkCommand, steps: usize, seed: u64) -> Slip 
     for _ in 0..steps {
         let out = e.step(&[0.0; 4]);
         e.observe(&mut o);
-        for (i, (f, fz)) in [(L_FOOT, o[11]), (R_FOOT, o[17])].into_iter().enumerate() {
+        for (i, (side, f, fz)) in [(Side::Left, L_FOOT, o[11]), (Side::Right, R_FOOT, o[17])].into_iter().enumerate() {
             let c = e.robot.sole_points(f);
             let p = (c[0] + c[1] + c[2] + c[3]) * 0.25;
             let loaded = fz > 30.0;
             if let Some(q) = last[i] {
                 let dx = p.x - q.x;
-                if fz > 5.0 { s.touching_x[i] += dx } else { s.airborne_x[i] += dx }
+                if fz > 5.0 { s.touching_x[side] += dx } else { s.airborne_x[side] += dx }
             }
             last[i] = Some(p);
             if loaded {
                 if let Some(q) = prev[i] {
                     let d: Vector = p - q;
-                    s.loaded_travel[i] += (d.x * d.x + d.y * d.y).sqrt();
+                    s.loaded_travel[side] += (d.x * d.x + d.y * d.y).sqrt();
                 }
                 prev[i] = Some(p);
                 if !was_loaded[i] {
-                    let planned = e.engine().expect("the walk task walks").feet()[i];
+                    let planned = e.engine().expect("the walk task walks").feet()[side];
                     land_err += ((p.x - planned.x as f32).powi(2) + (p.y - planned.y as f32).powi(2)).sqrt();
                     s.landings += 1;
                 }

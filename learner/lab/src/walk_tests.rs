@@ -6,6 +6,7 @@ use pushback_common::env::Env;
 use pushback_common::env::humanoid::Humanoid;
 use pushback_common::ids::Seed;
 use pushback_common::robot::{self, TORSO};
+use pushback_common::walk::PerFoot;
 
 /// The default command (0.25 m/s straight ahead) for 15,000 steps (5 minutes).
 #[test]
@@ -65,7 +66,7 @@ fn starts_from_and_stops_to_the_walk_ready_pose() {
     }
     let eng = e.engine().unwrap();
     assert!(eng.standing(), "the engine should have stopped stepping");
-    let [l, r] = eng.feet();
+    let PerFoot { left: l, right: r } = eng.feet();
     let apart = ((l.x - r.x).powi(2) + (l.y - r.y).powi(2)).sqrt();
     assert!((apart - cfg.walk.engine.foot_separation as f64).abs() < 1e-6, "planned feet {l:?} {r:?}");
     let moved = (torso(&e) - settled).length();

@@ -98,8 +98,8 @@ pub fn run(a: DiagnoseArgs) -> anyhow::Result<()> {
                         r.pitch,
                         r.engine_com[0],
                         r.engine_com[1],
-                        r.force_z[0],
-                        r.force_z[1],
+                        r.force_z.left,
+                        r.force_z.right,
                         if r.ended { " · ended" } else { "" }
                     );
                 }
@@ -113,12 +113,12 @@ pub fn run(a: DiagnoseArgs) -> anyhow::Result<()> {
                     cmd.vx,
                     cmd.vy,
                     cmd.omega,
-                    s.loaded_travel[0],
-                    s.loaded_travel[1],
-                    s.touching_x[0],
-                    s.touching_x[1],
-                    s.airborne_x[0],
-                    s.airborne_x[1],
+                    s.loaded_travel.left,
+                    s.loaded_travel.right,
+                    s.touching_x.left,
+                    s.touching_x.right,
+                    s.airborne_x.left,
+                    s.airborne_x.right,
                     s.landing_error,
                     s.landings
                 );
