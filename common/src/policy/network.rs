@@ -18,13 +18,7 @@ impl candle_core::CustomOp1 for FastTanh {
         storage: &candle_core::CpuStorage,
         layout: &candle_core::Layout,
     ) -> CandleResult<(candle_core::CpuStorage, candle_core::Shape)> {
-        let candle_core::CpuStorage::F32(data) = storage else {
-            candle_core::bail!("fast-tanh supports f32 only");
-        };
-        let Some((start, end)) = layout.contiguous_offsets() else {
-            candle_core::bail!("fast-tanh needs a contiguous input");
-        };
-        let out: Vec<f32> = data[start..end].iter().map(|&x| fast_tanh(x)).collect();
+        let out: Vec<f32> = f32_rows(storage, layout, "fast-tanh")?.iter().map(|&x| fast_tanh(x)).collect();
         Ok((candle_core::CpuStorage::F32(out), layout.shape().clone()))
     }
 
