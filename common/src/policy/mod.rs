@@ -10,6 +10,8 @@
 //! normalisation travels beside them as `obs_rms.mean`, `obs_rms.var` [obs_dim] and
 //! `obs_rms.count` [1] (f64).
 
+#[cfg(feature = "train")]
+mod fused;
 mod inference;
 #[cfg(feature = "train")]
 mod network;
@@ -55,9 +57,6 @@ pub const LOG_STD: &str = "pi.log_std";
 pub fn fast_tanh(x: f32) -> f32 {
     const CLAMP: f32 = 7.905_311;
     let x = x.clamp(-CLAMP, CLAMP);
-    if x.abs() < 0.0004 {
-        return x;
-    }
     let x2 = x * x;
     let mut p = -2.760_768_5e-16f32;
     p = p * x2 + 2.000_188e-13;
@@ -70,7 +69,9 @@ pub fn fast_tanh(x: f32) -> f32 {
     q = q * x2 + 1.185_347_1e-4;
     q = q * x2 + 2.268_434_6e-3;
     q = q * x2 + 4.893_525e-3;
-    x * p / q
+    // Near 0 tanh x = x to f32 precision. A select, not an early return, so a loop over a
+    // slice vectorises (same values either way).
+    if x.abs() < 0.0004 { x } else { x * p / q }
 }
 
 #[cfg(test)]

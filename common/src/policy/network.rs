@@ -1,130 +1,23 @@
 //! The network in candle, for training (cargo feature `train`, which the learner enables and
 //! the actor does not). A test proves it agrees with the actor's forward pass.
 
-use super::{PolicySpec, fast_tanh, layers};
+use super::fused::{Dense, GaussianLogProb};
+use super::{PolicySpec, layers};
 use candle_core::{Result as CandleResult, Tensor};
 use candle_nn::{Linear, VarBuilder};
 
-/// [`fast_tanh`] as a candle op with its gradient (1 − tanh²).
-struct FastTanh;
-
-impl candle_core::CustomOp1 for FastTanh {
-    fn name(&self) -> &'static str {
-        "fast-tanh"
-    }
-
-    fn cpu_fwd(
-        &self,
-        storage: &candle_core::CpuStorage,
-        layout: &candle_core::Layout,
-    ) -> CandleResult<(candle_core::CpuStorage, candle_core::Shape)> {
-        let out: Vec<f32> = f32_rows(storage, layout, "fast-tanh")?.iter().map(|&x| fast_tanh(x)).collect();
-        Ok((candle_core::CpuStorage::F32(out), layout.shape().clone()))
-    }
-
-    fn bwd(&self, _arg: &Tensor, res: &Tensor, grad_res: &Tensor) -> CandleResult<Option<Tensor>> {
-        let d = res.sqr()?.affine(-1.0, 1.0)?;
-        Ok(Some(grad_res.mul(&d)?))
-    }
+/// One layer: `x Wᵀ + b`, through tanh for hidden layers, as one fused op. `input_grad` is false
+/// for the first layer, whose input (observations) is data.
+fn layer(l: &Linear, x: &Tensor, tanh: bool, input_grad: bool) -> CandleResult<Tensor> {
+    let Some(b) = l.bias() else { candle_core::bail!("every layer has a bias") };
+    x.apply_op3(l.weight(), b, Dense { tanh, input_grad })
 }
 
-/// `x + b` for `x` [B, n] and `b` [n], row by row. candle's `broadcast_add` is the same sum,
-/// but its gradient for `b` is a `sum_keepdim` over the batch, whose CPU kernel walks a strided
-/// index per element: a quarter of a PPO update's time at the RAS shape (docs/scaling.md).
-/// This op's gradient for `b` is [`ColumnSums`], one contiguous pass.
-struct BiasAdd;
-
-fn f32_rows<'a>(
-    storage: &'a candle_core::CpuStorage,
-    layout: &candle_core::Layout,
-    what: &str,
-) -> CandleResult<&'a [f32]> {
-    let candle_core::CpuStorage::F32(data) = storage else {
-        candle_core::bail!("{what} supports f32 only");
-    };
-    let Some((start, end)) = layout.contiguous_offsets() else {
-        candle_core::bail!("{what} needs a contiguous input");
-    };
-    Ok(&data[start..end])
-}
-
-impl candle_core::CustomOp2 for BiasAdd {
-    fn name(&self) -> &'static str {
-        "bias-add"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &candle_core::CpuStorage,
-        l1: &candle_core::Layout,
-        s2: &candle_core::CpuStorage,
-        l2: &candle_core::Layout,
-    ) -> CandleResult<(candle_core::CpuStorage, candle_core::Shape)> {
-        let (x, b) = (f32_rows(s1, l1, "bias-add")?, f32_rows(s2, l2, "bias-add")?);
-        let n = b.len();
-        if l1.shape().dims().last() != Some(&n) {
-            candle_core::bail!("bias-add: input {:?} and bias {:?} disagree", l1.shape(), l2.shape());
-        }
-        let mut out = x.to_vec();
-        for row in out.chunks_exact_mut(n) {
-            for (o, b) in row.iter_mut().zip(b) {
-                *o += b;
-            }
-        }
-        Ok((candle_core::CpuStorage::F32(out), l1.shape().clone()))
-    }
-
-    fn bwd(
-        &self,
-        _x: &Tensor,
-        _b: &Tensor,
-        _res: &Tensor,
-        grad_res: &Tensor,
-    ) -> CandleResult<(Option<Tensor>, Option<Tensor>)> {
-        let g = grad_res.contiguous()?;
-        let gb = g.apply_op1_no_bwd(&ColumnSums)?;
-        Ok((Some(g), Some(gb)))
-    }
-}
-
-/// Column sums of a [B, n] matrix, in row order (the bias gradient of [`BiasAdd`]).
-struct ColumnSums;
-
-impl candle_core::CustomOp1 for ColumnSums {
-    fn name(&self) -> &'static str {
-        "column-sums"
-    }
-
-    fn cpu_fwd(
-        &self,
-        storage: &candle_core::CpuStorage,
-        layout: &candle_core::Layout,
-    ) -> CandleResult<(candle_core::CpuStorage, candle_core::Shape)> {
-        let g = f32_rows(storage, layout, "column-sums")?;
-        let &[_, n] = layout.shape().dims() else {
-            candle_core::bail!("column-sums needs a matrix, got {:?}", layout.shape());
-        };
-        let mut out = vec![0.0f32; n];
-        for row in g.chunks_exact(n) {
-            for (o, v) in out.iter_mut().zip(row) {
-                *o += v;
-            }
-        }
-        Ok((candle_core::CpuStorage::F32(out), candle_core::Shape::from(n)))
-    }
-}
-
-/// `x Wᵀ + b`, as candle's `Linear` computes it but with [`BiasAdd`] for the bias.
-fn dense(l: &Linear, x: &Tensor) -> CandleResult<Tensor> {
-    let y = x.matmul(&l.weight().t()?)?;
-    match l.bias() {
-        Some(b) => y.apply_op2(b, BiasAdd),
-        None => Ok(y),
-    }
-}
-
-fn tanh_layer(l: &Linear, x: &Tensor) -> CandleResult<Tensor> {
-    dense(l, x)?.contiguous()?.apply_op1(FastTanh)
+/// Actor or critic: two tanh layers and a linear head.
+fn mlp(l: &[Linear; 3], obs: &Tensor) -> CandleResult<Tensor> {
+    let h = layer(&l[0], obs, true, false)?;
+    let h = layer(&l[1], &h, true, true)?;
+    layer(&l[2], &h, false, true)
 }
 
 /// The network in candle, for training. Built from a `VarBuilder` whose variables carry the
@@ -153,26 +46,17 @@ impl ActorCritic {
 
     /// Action means [B, act_dim] of normalised observations [B, obs_dim].
     pub fn mean(&self, obs: &Tensor) -> CandleResult<Tensor> {
-        let h = tanh_layer(&self.pi[0], obs)?;
-        let h = tanh_layer(&self.pi[1], &h)?;
-        dense(&self.pi[2], &h)
+        mlp(&self.pi, obs)
     }
 
     /// Values [B] of normalised observations [B, obs_dim].
     pub fn value(&self, obs: &Tensor) -> CandleResult<Tensor> {
-        let h = tanh_layer(&self.vf[0], obs)?;
-        let h = tanh_layer(&self.vf[1], &h)?;
-        dense(&self.vf[2], &h)?.squeeze(1)
+        mlp(&self.vf, obs)?.squeeze(1)
     }
 
     /// Log-probabilities [B] of `actions` [B, act_dim] under N(mean, exp(log_std)²).
     pub fn log_prob(&self, mean: &Tensor, actions: &Tensor) -> CandleResult<Tensor> {
-        let act_dim = actions.dim(1)? as f64;
-        let std = self.log_std.exp()?;
-        let z = actions.sub(mean)?.broadcast_div(&std)?;
-        let quad = z.sqr()?.sum(1)?.affine(-0.5, 0.0)?;
-        let norm = self.log_std.sum_all()?.affine(-1.0, -0.5 * act_dim * (2.0 * std::f64::consts::PI).ln())?;
-        quad.broadcast_add(&norm)
+        mean.apply_op3(actions, &self.log_std, GaussianLogProb)
     }
 
     /// Entropy of the diagonal Gaussian (a scalar: it does not depend on the state).
@@ -236,43 +120,72 @@ mod tests {
         }
     }
 
+    fn var(rows: usize, cols: usize, k: f32) -> candle_core::Var {
+        let v: Vec<f32> = (0..rows * cols).map(|i| (i as f32 * k).sin()).collect();
+        candle_core::Var::from_tensor(&Tensor::from_vec(v, (rows, cols), &Device::Cpu).unwrap()).unwrap()
+    }
+
+    fn flat(t: &Tensor) -> Vec<f32> {
+        t.flatten_all().unwrap().to_vec1::<f32>().unwrap()
+    }
+
+    fn assert_close(what: &str, a: &[f32], e: &[f32]) {
+        assert_eq!(a.len(), e.len(), "{what}");
+        for (a, e) in a.iter().zip(e) {
+            assert!((a - e).abs() <= 2e-5 * e.abs().max(1.0), "{what}: {a} vs {e}");
+        }
+    }
+
+    /// Output weights that make every gradient entry different.
+    fn weighting(rows: usize, cols: usize) -> Tensor {
+        Tensor::from_vec((0..rows * cols).map(|i| 1.0 + i as f32 * 0.1).collect(), (rows, cols), &Device::Cpu).unwrap()
+    }
+
     #[test]
-    fn fast_tanh_gradient_is_one_minus_square() {
-        let x = candle_core::Var::new(&[-1.5f32, 0.0, 0.7], &Device::Cpu).unwrap();
-        let y = x.as_tensor().apply_op1(FastTanh).unwrap();
-        let g = y.sum_all().unwrap().backward().unwrap();
-        let gx: Vec<f32> = g.get(x.as_tensor()).unwrap().to_vec1().unwrap();
-        for (gx, x) in gx.iter().zip([-1.5f32, 0.0, 0.7]) {
-            assert!((gx - (1.0 - x.tanh().powi(2))).abs() < 1e-5);
+    fn fused_dense_matches_candle_ops_in_value_and_gradients() {
+        for (tanh, input_grad) in [(true, true), (true, false), (false, true)] {
+            let (x, w) = (var(5, 3, 0.7), var(4, 3, 0.3));
+            let b =
+                candle_core::Var::from_tensor(&Tensor::new(&[0.1f32, -0.2, 0.3, 0.5], &Device::Cpu).unwrap()).unwrap();
+            let lin = Linear::new(w.as_tensor().clone(), Some(b.as_tensor().clone()));
+            let ours = layer(&lin, x.as_tensor(), tanh, input_grad).unwrap();
+            let pre = x.as_tensor().matmul(&w.as_tensor().t().unwrap()).unwrap().broadcast_add(b.as_tensor()).unwrap();
+            let theirs = if tanh { pre.tanh().unwrap() } else { pre };
+            assert_close("value", &flat(&ours), &flat(&theirs));
+            let k = weighting(5, 4);
+            let g1 = ours.mul(&k).unwrap().sum_all().unwrap().backward().unwrap();
+            let g2 = theirs.mul(&k).unwrap().sum_all().unwrap().backward().unwrap();
+            for (name, v) in [("w", &w), ("b", &b)] {
+                assert_close(name, &flat(g1.get(v.as_tensor()).unwrap()), &flat(g2.get(v.as_tensor()).unwrap()));
+            }
+            match g1.get(x.as_tensor()) {
+                Some(g) => {
+                    assert!(input_grad, "the input got a gradient it should not have");
+                    assert_close("x", &flat(g), &flat(g2.get(x.as_tensor()).unwrap()));
+                }
+                None => assert!(!input_grad, "the input lost its gradient"),
+            }
         }
     }
 
     #[test]
-    fn bias_add_matches_broadcast_add_in_value_and_gradients() {
+    fn fused_log_prob_matches_candle_ops_in_value_and_gradients() {
         let dev = Device::Cpu;
-        let x = candle_core::Var::from_tensor(
-            &Tensor::from_vec((0..5 * 3).map(|i| (i as f32 * 0.7).sin()).collect(), (5, 3), &dev).unwrap(),
-        )
-        .unwrap();
-        let w = candle_core::Var::from_tensor(
-            &Tensor::from_vec((0..4 * 3).map(|i| (i as f32 * 0.3).cos()).collect(), (4, 3), &dev).unwrap(),
-        )
-        .unwrap();
-        let b = candle_core::Var::from_tensor(&Tensor::new(&[0.1f32, -0.2, 0.3, 0.5], &dev).unwrap()).unwrap();
-        let lin = Linear::new(w.as_tensor().clone(), Some(b.as_tensor().clone()));
-        // Weight the outputs so each gradient entry differs.
-        let k = Tensor::from_vec((0..20).map(|i| 1.0 + i as f32 * 0.1).collect(), (5, 4), &dev).unwrap();
-        let ours = dense(&lin, x.as_tensor()).unwrap();
-        let theirs = x.as_tensor().matmul(&w.as_tensor().t().unwrap()).unwrap().broadcast_add(b.as_tensor()).unwrap();
-        let flat = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-        assert_eq!(flat(&ours), flat(&theirs));
+        let (mean, log_std) = (var(6, 4, 0.37), var(1, 4, 1.3));
+        let log_std_1d = log_std.as_tensor().squeeze(0).unwrap();
+        let acts = Tensor::from_vec((0..24).map(|i| (i as f32 * 0.11).cos()).collect(), (6, 4), &dev).unwrap();
+        let ours = mean.as_tensor().apply_op3(&acts, &log_std_1d, GaussianLogProb).unwrap();
+        let std = log_std_1d.exp().unwrap();
+        let z = acts.sub(mean.as_tensor()).unwrap().broadcast_div(&std).unwrap();
+        let quad = z.sqr().unwrap().sum(1).unwrap().affine(-0.5, 0.0).unwrap();
+        let norm = log_std_1d.sum_all().unwrap().affine(-1.0, -2.0 * (2.0 * std::f64::consts::PI).ln()).unwrap();
+        let theirs = quad.broadcast_add(&norm).unwrap();
+        assert_close("value", &flat(&ours), &flat(&theirs));
+        let k = Tensor::from_vec((0..6).map(|i| 1.0 - i as f32 * 0.3).collect(), 6, &dev).unwrap();
         let g1 = ours.mul(&k).unwrap().sum_all().unwrap().backward().unwrap();
         let g2 = theirs.mul(&k).unwrap().sum_all().unwrap().backward().unwrap();
-        for v in [&x, &w, &b] {
-            let (a, e) = (flat(g1.get(v.as_tensor()).unwrap()), flat(g2.get(v.as_tensor()).unwrap()));
-            for (a, e) in a.iter().zip(&e) {
-                assert!((a - e).abs() <= 1e-5 * e.abs().max(1.0), "{a} vs {e}");
-            }
+        for (name, v) in [("mean", &mean), ("log_std", &log_std)] {
+            assert_close(name, &flat(g1.get(v.as_tensor()).unwrap()), &flat(g2.get(v.as_tensor()).unwrap()));
         }
     }
 }

@@ -44,10 +44,14 @@ impl Adam {
             }
             let mut w: Vec<f32> = var.as_tensor().flatten_all()?.to_vec1()?;
             let (m, v) = (&mut self.m[i], &mut self.v[i]);
-            for k in 0..w.len() {
-                m[k] = b1 * m[k] + (1.0 - b1) * g[k];
-                v[k] = b2 * v[k] + (1.0 - b2) * g[k] * g[k];
-                w[k] -= lr * (m[k] * c1) / ((v[k] * c2).sqrt() + eps);
+            if w.len() != g.len() || m.len() != g.len() {
+                candle_core::bail!("adam: gradient of {} values for a variable of {}", g.len(), w.len());
+            }
+            // Zipped slices (no index checks), so the loop vectorises.
+            for (((w, m), v), &g) in w.iter_mut().zip(m.iter_mut()).zip(v.iter_mut()).zip(g) {
+                *m = b1 * *m + (1.0 - b1) * g;
+                *v = b2 * *v + (1.0 - b2) * g * g;
+                *w -= lr * (*m * c1) / ((*v * c2).sqrt() + eps);
             }
             var.set(&Tensor::from_vec(w, var.as_tensor().shape(), var.as_tensor().device())?)?;
         }

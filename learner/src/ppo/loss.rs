@@ -1,26 +1,18 @@
 //! PPO's clipped surrogate, value loss and diagnostics (Schulman et al. 2017; CleanRL's names).
+//! The surrogate and value loss of a minibatch are one fused candle op over the new
+//! log-probabilities and values: written as tensor expressions they were about 25 ops forward
+//! and more backward, each a fresh buffer, for a few hundred rows (docs/scaling.md).
 
-use candle_core::{Result, Tensor};
+use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor, bail};
+use std::sync::Arc;
 
-/// One minibatch's losses as tensors (`total` carries the graph) and diagnostics as scalars.
-pub struct LossParts {
-    pub total: Tensor,
-    pub policy_loss: f64,
-    pub value_loss: f64,
-    pub entropy: f64,
-    pub approx_kl: f64,
-    pub clip_fraction: f64,
-}
-
-/// What the loss needs from a minibatch, each `[B]` (`entropy` is a scalar tensor).
-pub struct LossInput<'a> {
-    pub new_log_prob: &'a Tensor,
-    pub old_log_prob: &'a Tensor,
-    pub advantages: &'a Tensor,
-    pub new_value: &'a Tensor,
-    pub old_value: &'a Tensor,
-    pub returns: &'a Tensor,
-    pub entropy: &'a Tensor,
+/// What a minibatch's loss compares against, one entry per row; advantages already normalised.
+#[derive(Clone, Debug, Default)]
+pub struct Targets {
+    pub old_log_prob: Vec<f32>,
+    pub advantages: Vec<f32>,
+    pub old_value: Vec<f32>,
+    pub returns: Vec<f32>,
 }
 
 /// Coefficients of the loss.
@@ -32,50 +24,139 @@ pub struct LossCoefs {
     pub ent_coef: f64,
 }
 
-/// total = max(−A·r, −A·clip(r, 1±ε)).mean() + vf_coef · ½ max((v−R)², (v_clip−R)²).mean()
-///         − ent_coef · H,  with r = exp(logπ − logπ_old).
-pub fn ppo_loss(x: &LossInput<'_>, c: LossCoefs) -> Result<LossParts> {
-    let log_ratio = x.new_log_prob.sub(x.old_log_prob)?;
-    let ratio = log_ratio.exp()?;
-    let unclipped = x.advantages.neg()?.mul(&ratio)?;
-    let clipped = x.advantages.neg()?.mul(&ratio.clamp(1.0 - c.clip_coef, 1.0 + c.clip_coef)?)?;
-    let pg = unclipped.maximum(&clipped)?.mean_all()?;
+/// Means over a minibatch's rows.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Terms {
+    /// max(−A·r, −A·clip(r, 1±ε)), r = exp(logπ − logπ_old).
+    pub policy_loss: f64,
+    /// ½ max((v−R)², (v_clip−R)²) (without `clip_vloss`: ½ (v−R)²).
+    pub value_loss: f64,
+    /// k3 estimator (Schulman's "approximating KL"): (r − 1) − log r.
+    pub approx_kl: f64,
+    /// Share of rows with |r − 1| > ε.
+    pub clip_fraction: f64,
+}
 
-    let v_err = x.new_value.sub(x.returns)?.sqr()?;
-    let v_loss = if c.clip_vloss {
-        let delta = x.new_value.sub(x.old_value)?.clamp(-c.clip_coef, c.clip_coef)?;
-        let v_clipped = x.old_value.add(&delta)?;
-        v_err.maximum(&v_clipped.sub(x.returns)?.sqr()?)?.mean_all()?.affine(0.5, 0.0)?
-    } else {
-        v_err.mean_all()?.affine(0.5, 0.0)?
-    };
-    let total = pg.add(&v_loss.affine(c.vf_coef, 0.0)?)?.sub(&x.entropy.affine(c.ent_coef, 0.0)?)?;
+impl Targets {
+    pub fn len(&self) -> usize {
+        self.old_log_prob.len()
+    }
 
-    // Diagnostics without gradients: k3 KL estimator (Schulman's "approximating KL"), clip share.
-    let lr = log_ratio.detach();
-    let r = ratio.detach();
-    let approx_kl = r.affine(1.0, -1.0)?.sub(&lr)?.mean_all()?.to_scalar::<f32>()?;
-    let clip_fraction = r
-        .affine(1.0, -1.0)?
-        .abs()?
-        .gt(c.clip_coef)?
-        .to_dtype(candle_core::DType::F32)?
-        .mean_all()?
-        .to_scalar::<f32>()?;
-    Ok(LossParts {
-        policy_loss: f64::from(pg.to_scalar::<f32>()?),
-        value_loss: f64::from(v_loss.to_scalar::<f32>()?),
-        entropy: f64::from(x.entropy.to_scalar::<f32>()?),
-        approx_kl: f64::from(approx_kl),
-        clip_fraction: f64::from(clip_fraction),
-        total,
-    })
+    pub fn is_empty(&self) -> bool {
+        self.old_log_prob.is_empty()
+    }
+
+    /// The loss terms at new log-probabilities `lp` and values `v`. With `grads`, also writes
+    /// ∂(policy_loss + vf_coef · value_loss)/∂lp and ∂/∂v, times `scale`.
+    pub fn evaluate(&self, c: LossCoefs, lp: &[f32], v: &[f32], grads: Option<(&mut [f32], &mut [f32], f32)>) -> Terms {
+        let n = self.len();
+        let (lo, hi) = ((1.0 - c.clip_coef) as f32, (1.0 + c.clip_coef) as f32);
+        let eps = c.clip_coef as f32;
+        let (mut pg, mut vl, mut kl, mut clipped) = (0.0f64, 0.0f64, 0.0f64, 0usize);
+        let mut grads = grads;
+        let per_row = 1.0 / n as f32;
+        for i in 0..n {
+            let (a, old_v, ret) = (self.advantages[i], self.old_value[i], self.returns[i]);
+            let log_ratio = lp[i] - self.old_log_prob[i];
+            let r = log_ratio.exp();
+            let (unclipped, clip) = (-a * r, -a * r.clamp(lo, hi));
+            pg += f64::from(unclipped.max(clip));
+            kl += f64::from((r - 1.0) - log_ratio);
+            clipped += usize::from((r - 1.0).abs() > eps);
+            let err = v[i] - ret;
+            let (v_term, d_v) = if c.clip_vloss {
+                let delta = v[i] - old_v;
+                let clip_err = old_v + delta.clamp(-eps, eps) - ret;
+                if err * err >= clip_err * clip_err {
+                    (err * err, err)
+                } else {
+                    (clip_err * clip_err, if delta.abs() < eps { clip_err } else { 0.0 })
+                }
+            } else {
+                (err * err, err)
+            };
+            vl += f64::from(v_term);
+            if let Some((g_lp, g_v, scale)) = grads.as_mut() {
+                // The surrogate's gradient flows through the unclipped branch when it is the
+                // larger (inside the clip range both branches are equal and it is that one).
+                g_lp[i] = if unclipped >= clip { unclipped * per_row * *scale } else { 0.0 };
+                g_v[i] = c.vf_coef as f32 * d_v * per_row * *scale;
+            }
+        }
+        let n = n as f64;
+        Terms { policy_loss: pg / n, value_loss: 0.5 * vl / n, approx_kl: kl / n, clip_fraction: clipped as f64 / n }
+    }
+}
+
+/// `scale · (policy_loss + vf_coef · value_loss)` of new log-probabilities [B] and values [B],
+/// as a scalar with gradients for both.
+struct SurrogateLoss {
+    targets: Arc<Targets>,
+    coefs: LossCoefs,
+    scale: f64,
+}
+
+fn values<'a>(s: &'a CpuStorage, l: &Layout, n: usize) -> Result<&'a [f32]> {
+    let CpuStorage::F32(data) = s else { bail!("ppo-loss supports f32 only") };
+    match l.contiguous_offsets() {
+        Some((a, b)) if b - a == n && l.dims().len() == 1 => Ok(&data[a..b]),
+        _ => bail!("ppo-loss needs contiguous [{n}] inputs, got {:?}", l.shape()),
+    }
+}
+
+impl CustomOp2 for SurrogateLoss {
+    fn name(&self) -> &'static str {
+        "ppo-loss"
+    }
+
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+        let n = self.targets.len();
+        let t = self.targets.evaluate(self.coefs, values(s1, l1, n)?, values(s2, l2, n)?, None);
+        let total = self.scale * (t.policy_loss + self.coefs.vf_coef * t.value_loss);
+        Ok((CpuStorage::F32(vec![total as f32]), Shape::from(())))
+    }
+
+    fn bwd(&self, lp: &Tensor, v: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let n = self.targets.len();
+        let (lp_h, v_h) = (lp.to_vec1::<f32>()?, v.to_vec1::<f32>()?);
+        let scale = (self.scale * f64::from(grad.to_scalar::<f32>()?)) as f32;
+        let (mut g_lp, mut g_v) = (vec![0.0f32; n], vec![0.0f32; n]);
+        self.targets.evaluate(self.coefs, &lp_h, &v_h, Some((&mut g_lp, &mut g_v, scale)));
+        Ok((Some(Tensor::from_vec(g_lp, n, lp.device())?), Some(Tensor::from_vec(g_v, n, v.device())?)))
+    }
+}
+
+/// One minibatch's loss as a tensor (`total` carries the graph) and its diagnostics.
+pub struct LossParts {
+    pub total: Tensor,
+    pub terms: Terms,
+    pub entropy: f64,
+}
+
+/// total = scale · (policy_loss + vf_coef · value_loss − ent_coef · H), where `new_log_prob`
+/// and `new_value` are [B] and `entropy` a scalar tensor; `terms` are unscaled means.
+pub fn ppo_loss(
+    new_log_prob: &Tensor,
+    new_value: &Tensor,
+    entropy: &Tensor,
+    targets: Arc<Targets>,
+    c: LossCoefs,
+    scale: f64,
+) -> Result<LossParts> {
+    let (lp, v) = (new_log_prob.to_vec1::<f32>()?, new_value.to_vec1::<f32>()?);
+    if lp.len() != targets.len() || v.len() != targets.len() {
+        bail!("ppo-loss: {} log-probs and {} values for {} rows", lp.len(), v.len(), targets.len());
+    }
+    let terms = targets.evaluate(c, &lp, &v, None);
+    let surrogate = new_log_prob.apply_op2(new_value, SurrogateLoss { targets, coefs: c, scale })?;
+    let total = surrogate.sub(&entropy.affine(c.ent_coef * scale, 0.0)?)?;
+    Ok(LossParts { total, terms, entropy: f64::from(entropy.to_scalar::<f32>()?) })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use candle_core::Device;
+    use candle_core::{Device, Var};
     use proptest::prelude::*;
 
     fn t(v: &[f32]) -> Tensor {
@@ -86,71 +167,108 @@ mod tests {
         LossCoefs { clip_coef: clip, clip_vloss: true, vf_coef: 0.5, ent_coef: 0.0 }
     }
 
+    fn targets(old_lp: &[f32], adv: &[f32], old_v: &[f32], ret: &[f32]) -> Arc<Targets> {
+        Arc::new(Targets {
+            old_log_prob: old_lp.to_vec(),
+            advantages: adv.to_vec(),
+            old_value: old_v.to_vec(),
+            returns: ret.to_vec(),
+        })
+    }
+
+    /// The loss written as candle tensor expressions (what the fused op replaced).
+    fn reference(lp: &Tensor, v: &Tensor, x: &Targets, c: LossCoefs) -> Tensor {
+        let (old_lp, adv, old_v, ret) = (t(&x.old_log_prob), t(&x.advantages), t(&x.old_value), t(&x.returns));
+        let ratio = lp.sub(&old_lp).unwrap().exp().unwrap();
+        let unclipped = adv.neg().unwrap().mul(&ratio).unwrap();
+        let clipped = adv.neg().unwrap().mul(&ratio.clamp(1.0 - c.clip_coef, 1.0 + c.clip_coef).unwrap()).unwrap();
+        let pg = unclipped.maximum(&clipped).unwrap().mean_all().unwrap();
+        let v_err = v.sub(&ret).unwrap().sqr().unwrap();
+        let v_loss = if c.clip_vloss {
+            let delta = v.sub(&old_v).unwrap().clamp(-c.clip_coef, c.clip_coef).unwrap();
+            let v_clipped_err = old_v.add(&delta).unwrap().sub(&ret).unwrap().sqr().unwrap();
+            v_err.maximum(&v_clipped_err).unwrap().mean_all().unwrap().affine(0.5, 0.0).unwrap()
+        } else {
+            v_err.mean_all().unwrap().affine(0.5, 0.0).unwrap()
+        };
+        pg.add(&v_loss.affine(c.vf_coef, 0.0).unwrap()).unwrap()
+    }
+
+    fn zero() -> Tensor {
+        Tensor::new(0.0f32, &Device::Cpu).unwrap()
+    }
+
+    fn rows(n: usize) -> impl Strategy<Value = Vec<f32>> {
+        prop::collection::vec(-2.0f32..2.0, n)
+    }
+
     proptest! {
         #[test]
         fn ratio_one_clipped_equals_unclipped(adv in prop::collection::vec(-5.0f32..5.0, 1..64), clip in 0.05f64..0.5) {
             let n = adv.len();
             let lp: Vec<f32> = (0..n).map(|i| -(i as f32) * 0.1).collect();
             let zeros = vec![0.0f32; n];
-            let (lp, a, z) = (t(&lp), t(&adv), t(&zeros));
-            let ent = Tensor::new(0.0f32, &Device::Cpu).unwrap();
-            let parts = ppo_loss(&LossInput { new_log_prob: &lp, old_log_prob: &lp, advantages: &a, new_value: &z, old_value: &z, returns: &z, entropy: &ent }, coefs(clip)).unwrap();
+            let p = ppo_loss(&t(&lp), &t(&zeros), &zero(), targets(&lp, &adv, &zeros, &zeros), coefs(clip), 1.0).unwrap();
             let unclipped = -adv.iter().map(|&x| f64::from(x)).sum::<f64>() / n as f64;
-            prop_assert!((parts.policy_loss - unclipped).abs() < 1e-5);
-            prop_assert_eq!(parts.clip_fraction, 0.0);
-            prop_assert!(parts.approx_kl.abs() < 1e-7);
+            prop_assert!((p.terms.policy_loss - unclipped).abs() < 1e-5);
+            prop_assert_eq!(p.terms.clip_fraction, 0.0);
+            prop_assert!(p.terms.approx_kl.abs() < 1e-7);
         }
 
         #[test]
         fn clip_fraction_in_unit_interval(d in prop::collection::vec(-2.0f32..2.0, 1..64), clip in 0.05f64..0.5) {
             let n = d.len();
-            let old = vec![0.0f32; n];
-            let ones = vec![1.0f32; n];
-            let ent = Tensor::new(0.0f32, &Device::Cpu).unwrap();
-            let (nl, ol, a) = (t(&d), t(&old), t(&ones));
-            let parts = ppo_loss(&LossInput { new_log_prob: &nl, old_log_prob: &ol, advantages: &a, new_value: &ol, old_value: &ol, returns: &ol, entropy: &ent }, coefs(clip)).unwrap();
-            prop_assert!((0.0..=1.0).contains(&parts.clip_fraction));
+            let (old, ones) = (vec![0.0f32; n], vec![1.0f32; n]);
+            let p = ppo_loss(&t(&d), &t(&old), &zero(), targets(&old, &ones, &old, &old), coefs(clip), 1.0).unwrap();
+            prop_assert!((0.0..=1.0).contains(&p.terms.clip_fraction));
             let want = d.iter().filter(|&&x| (f64::from(x).exp() - 1.0).abs() > clip).count() as f64 / n as f64;
-            prop_assert!((parts.clip_fraction - want).abs() < 1e-6);
-            prop_assert!(parts.approx_kl >= -1e-6, "k3 estimator is non-negative");
+            prop_assert!((p.terms.clip_fraction - want).abs() < 1e-6);
+            prop_assert!(p.terms.approx_kl >= -1e-6, "k3 estimator is non-negative");
+        }
+
+        /// The fused op agrees with the tensor expressions in value and in both gradients.
+        #[test]
+        fn fused_loss_matches_the_tensor_expressions(
+            (lp, old_lp, adv, v, old_v, ret) in (1usize..40).prop_flat_map(|n| (rows(n), rows(n), rows(n), rows(n), rows(n), rows(n))),
+            clip in 0.05f64..0.5,
+            clip_vloss: bool,
+            scale in 0.1f64..1.0,
+        ) {
+            let c = LossCoefs { clip_coef: clip, clip_vloss, vf_coef: 0.7, ent_coef: 0.0 };
+            let x = targets(&old_lp, &adv, &old_v, &ret);
+            let (lp_var, v_var) = (Var::new(lp.as_slice(), &Device::Cpu).unwrap(), Var::new(v.as_slice(), &Device::Cpu).unwrap());
+            let ours = ppo_loss(lp_var.as_tensor(), v_var.as_tensor(), &zero(), x.clone(), c, scale).unwrap().total;
+            let theirs = reference(lp_var.as_tensor(), v_var.as_tensor(), &x, c).affine(scale, 0.0).unwrap();
+            let (a, e) = (ours.to_scalar::<f32>().unwrap(), theirs.to_scalar::<f32>().unwrap());
+            prop_assert!((a - e).abs() <= 1e-5 * e.abs().max(1.0), "loss {a} vs {e}");
+            let (g1, g2) = (ours.backward().unwrap(), theirs.backward().unwrap());
+            for var in [&lp_var, &v_var] {
+                let a: Vec<f32> = g1.get(var.as_tensor()).unwrap().to_vec1().unwrap();
+                let e: Vec<f32> = g2.get(var.as_tensor()).unwrap().to_vec1().unwrap();
+                for (a, e) in a.iter().zip(&e) {
+                    prop_assert!((a - e).abs() <= 1e-5 * e.abs().max(0.1), "gradient {a} vs {e}");
+                }
+            }
         }
     }
 
     #[test]
     fn clipping_caps_the_gain_of_a_large_ratio() {
         // Positive advantage, ratio e^1 ≈ 2.72 > 1.2: the surrogate stops at 1.2·A.
-        let ent = Tensor::new(0.0f32, &Device::Cpu).unwrap();
-        let (nl, ol, a, z) = (t(&[1.0]), t(&[0.0]), t(&[2.0]), t(&[0.0]));
-        let p = ppo_loss(
-            &LossInput {
-                new_log_prob: &nl,
-                old_log_prob: &ol,
-                advantages: &a,
-                new_value: &z,
-                old_value: &z,
-                returns: &z,
-                entropy: &ent,
-            },
-            coefs(0.2),
-        )
-        .unwrap();
-        assert!((p.policy_loss + 2.4).abs() < 1e-5, "{}", p.policy_loss);
-        assert_eq!(p.clip_fraction, 1.0);
+        let p = ppo_loss(&t(&[1.0]), &t(&[0.0]), &zero(), targets(&[0.0], &[2.0], &[0.0], &[0.0]), coefs(0.2), 1.0)
+            .unwrap();
+        assert!((p.terms.policy_loss + 2.4).abs() < 1e-5, "{}", p.terms.policy_loss);
+        assert_eq!(p.terms.clip_fraction, 1.0);
         // Value clipping: new value far from old, the clipped error is the larger one here.
-        let (nv, ov, ret) = (t(&[3.0]), t(&[0.0]), t(&[3.0]));
-        let p = ppo_loss(
-            &LossInput {
-                new_log_prob: &ol,
-                old_log_prob: &ol,
-                advantages: &a,
-                new_value: &nv,
-                old_value: &ov,
-                returns: &ret,
-                entropy: &ent,
-            },
-            coefs(0.2),
-        )
-        .unwrap();
-        assert!((p.value_loss - 0.5 * 2.8f64.powi(2)).abs() < 1e-4, "{}", p.value_loss);
+        let p = ppo_loss(&t(&[0.0]), &t(&[3.0]), &zero(), targets(&[0.0], &[2.0], &[0.0], &[3.0]), coefs(0.2), 1.0)
+            .unwrap();
+        assert!((p.terms.value_loss - 0.5 * 2.8f64.powi(2)).abs() < 1e-4, "{}", p.terms.value_loss);
+    }
+
+    #[test]
+    fn mismatched_rows_are_an_error() {
+        let e =
+            ppo_loss(&t(&[0.0, 1.0]), &t(&[0.0]), &zero(), targets(&[0.0], &[1.0], &[0.0], &[0.0]), coefs(0.2), 1.0);
+        assert!(e.is_err());
     }
 }

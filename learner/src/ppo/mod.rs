@@ -240,17 +240,19 @@ impl Ppo {
         if n == 0 {
             return Ok(stats);
         }
-        let ad = self.spec.act_dim;
-        let obs = self.normalized(&r.observations)?;
+        let mut obs = vec![0.0f32; r.observations.len()];
+        self.obs_norm.normalize(&r.observations, &mut obs);
         let data = UpdateData {
             net: &self.net,
             vars: &self.vars,
             obs: &obs,
-            act: &Tensor::from_slice(&r.actions, (n, ad), &self.dev)?,
-            old_lp: &Tensor::from_slice(&r.old_log_probs, n, &self.dev)?,
-            old_v: &Tensor::from_slice(&r.old_values, n, &self.dev)?,
-            adv: &Tensor::from_slice(&r.advantages, n, &self.dev)?,
-            ret: &Tensor::from_slice(&r.returns, n, &self.dev)?,
+            obs_dim: self.spec.obs_dim,
+            act: &r.actions,
+            act_dim: self.spec.act_dim,
+            old_lp: &r.old_log_probs,
+            old_v: &r.old_values,
+            adv: &r.advantages,
+            ret: &r.returns,
             coefs: LossCoefs {
                 clip_coef: self.cfg.clip_coef,
                 clip_vloss: self.cfg.clip_vloss,
@@ -260,7 +262,9 @@ impl Ppo {
             dev: &self.dev,
         };
         let mb_size = (n / self.cfg.num_minibatches as usize).max(1);
-        let (cfg, threads) = (&self.cfg, self.threads);
+        // No more threads than the largest cut of a minibatch uses (a worker that never gets
+        // a shard would only spin).
+        let (cfg, threads) = (&self.cfg, self.threads.min(mb_size / shard::MIN_SHARD_ROWS).max(1));
         let adam = &mut self.adam;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut order: Vec<u32> = (0..n as u32).collect();

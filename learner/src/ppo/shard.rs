@@ -8,22 +8,25 @@
 //! shard's mean times `rows_in_shard / rows_in_minibatch`, so the shards' gradients sum to the
 //! minibatch's. Advantages are normalised with the whole minibatch's mean and deviation.
 
-use super::loss::{LossCoefs, LossInput, ppo_loss};
+use super::loss::{LossCoefs, Targets, ppo_loss};
 use candle_core::{Device, Result, Tensor, Var};
 use pushback_common::policy::ActorCritic;
-use std::sync::mpsc;
+use std::sync::{Arc, mpsc};
 
-/// What every shard of an update reads: the network, its variables and the update's data as
-/// tensors (rows in the training set's order; shards select theirs).
+/// What every shard of an update reads: the network, its variables and the update's rows as
+/// host arrays in the training set's order (observations already normalised); shards gather
+/// theirs.
 pub struct UpdateData<'a> {
     pub net: &'a ActorCritic,
     pub vars: &'a [(String, Var)],
-    pub obs: &'a Tensor,
-    pub act: &'a Tensor,
-    pub old_lp: &'a Tensor,
-    pub old_v: &'a Tensor,
-    pub adv: &'a Tensor,
-    pub ret: &'a Tensor,
+    pub obs: &'a [f32],
+    pub obs_dim: usize,
+    pub act: &'a [f32],
+    pub act_dim: usize,
+    pub old_lp: &'a [f32],
+    pub old_v: &'a [f32],
+    pub adv: &'a [f32],
+    pub ret: &'a [f32],
     pub coefs: LossCoefs,
     pub dev: &'a Device,
 }
@@ -71,38 +74,42 @@ impl ShardOut {
     }
 }
 
+/// `width` values per row of `src`, for each of `rows`.
+fn gather(src: &[f32], width: usize, rows: &[u32]) -> Vec<f32> {
+    let mut out = Vec::with_capacity(rows.len() * width);
+    for &r in rows {
+        out.extend(src[r as usize * width..][..width].iter().copied());
+    }
+    out
+}
+
 /// Loss and gradients of one shard.
 pub fn run_shard(d: &UpdateData, job: &ShardJob) -> Result<ShardOut> {
-    let idx = Tensor::from_slice(&job.rows, job.rows.len(), d.dev)?;
-    let mb_obs = d.obs.index_select(&idx, 0)?;
-    let mut mb_adv = d.adv.index_select(&idx, 0)?;
+    let n = job.rows.len();
+    let obs = Tensor::from_vec(gather(d.obs, d.obs_dim, &job.rows), (n, d.obs_dim), d.dev)?;
+    let act = Tensor::from_vec(gather(d.act, d.act_dim, &job.rows), (n, d.act_dim), d.dev)?;
+    let mut advantages = gather(d.adv, 1, &job.rows);
     if let Some((mean, std)) = job.adv_norm {
-        mb_adv = mb_adv.affine(1.0 / f64::from(std + 1e-8), -f64::from(mean) / f64::from(std + 1e-8))?;
+        let (mul, add) = ((1.0 / f64::from(std + 1e-8)) as f32, (-f64::from(mean) / f64::from(std + 1e-8)) as f32);
+        advantages.iter_mut().for_each(|a| *a = *a * mul + add);
     }
-    let mean = d.net.mean(&mb_obs)?;
-    let new_lp = d.net.log_prob(&mean, &d.act.index_select(&idx, 0)?)?;
-    let new_v = d.net.value(&mb_obs)?;
-    let ent = d.net.entropy()?;
-    let parts = ppo_loss(
-        &LossInput {
-            new_log_prob: &new_lp,
-            old_log_prob: &d.old_lp.index_select(&idx, 0)?,
-            advantages: &mb_adv,
-            new_value: &new_v,
-            old_value: &d.old_v.index_select(&idx, 0)?,
-            returns: &d.ret.index_select(&idx, 0)?,
-            entropy: &ent,
-        },
-        d.coefs,
-    )?;
-    let total = if job.share == 1.0 { parts.total } else { parts.total.affine(job.share, 0.0)? };
+    let targets = Arc::new(Targets {
+        old_log_prob: gather(d.old_lp, 1, &job.rows),
+        advantages,
+        old_value: gather(d.old_v, 1, &job.rows),
+        returns: gather(d.ret, 1, &job.rows),
+    });
+    let mean = d.net.mean(&obs)?;
+    let new_lp = d.net.log_prob(&mean, &act)?;
+    let new_v = d.net.value(&obs)?;
+    let parts = ppo_loss(&new_lp, &new_v, &d.net.entropy()?, targets, d.coefs, job.share)?;
     Ok(ShardOut {
-        grads: host_grads(&total, d.vars)?,
-        policy_loss: parts.policy_loss * job.share,
-        value_loss: parts.value_loss * job.share,
+        grads: host_grads(&parts.total, d.vars)?,
+        policy_loss: parts.terms.policy_loss * job.share,
+        value_loss: parts.terms.value_loss * job.share,
         entropy: parts.entropy * job.share,
-        approx_kl: parts.approx_kl * job.share,
-        clip_fraction: parts.clip_fraction * job.share,
+        approx_kl: parts.terms.approx_kl * job.share,
+        clip_fraction: parts.terms.clip_fraction * job.share,
     })
 }
 
