@@ -238,7 +238,8 @@ impl Actor {
         let mut upload = tokio::spawn(async move { up_client.upload_trajectories(ReceiverStream::new(brx)).await });
         let _upload_guard = AbortOnDropRef(upload.abort_handle());
 
-        let mut policy: Option<(PolicyVersion, InferencePolicy)> = None;
+        // The newest weights and the rollout length published with them.
+        let mut policy: Option<(PolicyVersion, InferencePolicy, usize)> = None;
         let mut last_sent: Option<PolicyVersion> = None;
         loop {
             // Hot-swap to the newest weights; in sync mode wait for a version newer than the
@@ -246,7 +247,7 @@ impl Actor {
             loop {
                 let must_wait = match (&policy, last_sent) {
                     (None, _) => true,
-                    (Some((v, _)), Some(sent)) if rc.sync => *v <= sent,
+                    (Some((v, _, _)), Some(sent)) if rc.sync => *v <= sent,
                     _ => false,
                 };
                 let item = if must_wait {
@@ -276,16 +277,17 @@ impl Actor {
                     )));
                 }
                 let v = PolicyVersion(w.policy_version);
-                if policy.as_ref().is_none_or(|(cur, _)| v > *cur) {
-                    tracing::info!(version = v.0, "weights swapped");
-                    policy = Some((v, InferencePolicy::new(snap)));
+                if policy.as_ref().is_none_or(|(cur, _, _)| v > *cur) {
+                    let n_steps = if w.n_steps == 0 { rc.n_steps } else { w.n_steps } as usize;
+                    tracing::info!(version = v.0, n_steps, "weights swapped");
+                    policy = Some((v, InferencePolicy::new(snap), n_steps));
                 }
             }
-            let (version, net) = policy.as_mut().expect("the wait above ends only with weights");
-            let version = *version;
+            let (version, net, n_steps) = policy.as_mut().expect("the wait above ends only with weights");
+            let (version, n_steps) = (*version, *n_steps);
             let kept = self.kept.as_mut().expect("rollouts exist after registration");
             let t0 = std::time::Instant::now();
-            let batch = tokio::task::block_in_place(|| kept.rollouts.collect(net, rc.n_steps as usize, actor, version));
+            let batch = tokio::task::block_in_place(|| kept.rollouts.collect(net, n_steps, actor, version));
             let mut msg = proto::TrajectoryBatch::from(batch);
             msg.env_steps_per_second = msg.rewards.len() as f64 / t0.elapsed().as_secs_f64().max(1e-9);
             tokio::select! {

@@ -12,8 +12,9 @@ use pushback_common::trajectory::Batch;
 pub struct Admission<'a> {
     pub spec: &'a EnvSpec,
     pub spec_hash: u64,
-    /// The run's rollout length per batch.
-    pub n_steps: usize,
+    /// The rollout length this batch must have (`None`: any: a sync batch of an older version,
+    /// which the trainer drops as stale whatever its length).
+    pub rollout_steps: Option<usize>,
     /// The newest published policy version.
     pub current_version: u64,
     /// The envs the batch's actor registered with (`None`: not registered).
@@ -35,9 +36,9 @@ pub enum Refusal {
     /// The batch's env count differs from the registration's.
     #[error("batch has num_envs {got}, {actor} registered with {want}")]
     Envs { got: usize, actor: ActorId, want: usize },
-    /// The rollout length differs from the run's.
-    #[error("batch has n_steps {got}, the run uses {want}")]
-    Steps { got: usize, want: usize },
+    /// The rollout length differs from the one published with the batch's policy version.
+    #[error("batch has n_steps {got}, batches of policy version {version} have {want}")]
+    Steps { got: usize, version: u64, want: usize },
     /// It claims a version the learner never published.
     #[error("batch claims policy version {got} but the newest is {newest}")]
     FutureVersion { got: u64, newest: u64 },
@@ -83,8 +84,10 @@ pub fn admit(batch: &Batch, a: &Admission) -> Result<(), Refusal> {
     if batch.num_envs != envs {
         return Err(Refusal::Envs { got: batch.num_envs, actor: batch.actor_id, want: envs });
     }
-    if batch.n_steps != a.n_steps {
-        return Err(Refusal::Steps { got: batch.n_steps, want: a.n_steps });
+    if let Some(want) = a.rollout_steps
+        && batch.n_steps != want
+    {
+        return Err(Refusal::Steps { got: batch.n_steps, version: batch.policy_version.0, want });
     }
     if batch.policy_version.0 > a.current_version {
         return Err(Refusal::FutureVersion { got: batch.policy_version.0, newest: a.current_version });
@@ -109,7 +112,13 @@ mod tests {
     }
 
     fn admission(spec: &EnvSpec) -> Admission<'_> {
-        Admission { spec, spec_hash: spec.hash(), n_steps: 16, current_version: 3, registered_envs: Some(2) }
+        Admission {
+            spec,
+            spec_hash: spec.hash(),
+            rollout_steps: Some(16),
+            current_version: 3,
+            registered_envs: Some(2),
+        }
     }
 
     #[test]
@@ -143,8 +152,10 @@ mod tests {
         assert_eq!(r, Refusal::Envs { got: 2, actor: ActorId(7), want: 3 });
         assert_eq!(r.reason(), DropReason::Invalid);
 
-        let r = refuse(&b, &Admission { n_steps: 32, ..admission(&spec) });
-        assert_eq!(r, Refusal::Steps { got: 16, want: 32 });
+        let r = refuse(&b, &Admission { rollout_steps: Some(32), ..admission(&spec) });
+        assert_eq!(r, Refusal::Steps { got: 16, version: 3, want: 32 });
+        assert!(r.to_string().contains("policy version 3 have 32"), "{r}");
+        assert_eq!(admit(&b, &Admission { rollout_steps: None, ..admission(&spec) }), Ok(()));
 
         let r = refuse(&b, &Admission { current_version: 2, ..admission(&spec) });
         assert_eq!((r.reason(), r.is_precondition()), (DropReason::FutureVersion, true));

@@ -80,6 +80,8 @@ pub struct LearnerCore {
     total_episodes: u64,
     /// (steps, falls) of the last [`FALL_WINDOW_UPDATES`] updates.
     falls: VecDeque<(u64, u64)>,
+    /// Steps per env of batches of the current version (published with the weights).
+    rollout_steps: usize,
 }
 
 impl LearnerCore {
@@ -88,8 +90,10 @@ impl LearnerCore {
         Ok(Self::resumed(cfg, ppo, PolicyVersion(0), 0, 0))
     }
 
-    pub fn resumed(cfg: Config, ppo: Ppo, version: PolicyVersion, timesteps: u64, iteration: u64) -> Self {
+    pub fn resumed(cfg: Config, mut ppo: Ppo, version: PolicyVersion, timesteps: u64, iteration: u64) -> Self {
+        ppo.set_minibatch_rows(Some(cfg.minibatch_rows()));
         LearnerCore {
+            rollout_steps: cfg.ppo.n_steps as usize,
             cfg,
             ppo,
             version,
@@ -104,6 +108,22 @@ impl LearnerCore {
 
     pub fn done(&self) -> bool {
         self.timesteps >= self.cfg.total_timesteps
+    }
+
+    /// Steps per env that batches of the current version must have.
+    pub fn rollout_steps(&self) -> usize {
+        self.rollout_steps
+    }
+
+    /// Sync mode: splits `batch_steps` among the live actors' envs for the next version's
+    /// batches (down to `ppo.min_rollout_steps`), so one batch from each live actor makes an
+    /// update and no actor's steps are thrown away. With no live actor the length stays.
+    /// Async mode keeps `ppo.n_steps`: its updates take whatever the lag bound admits.
+    pub fn plan_rollout(&mut self, live: &[LiveActor]) {
+        let envs: usize = live.iter().map(|a| a.num_envs).sum();
+        if self.cfg.mode == Mode::Sync && envs > 0 {
+            self.rollout_steps = self.cfg.sync_rollout_steps(envs);
+        }
     }
 
     pub fn pending_batches(&self) -> usize {
@@ -146,8 +166,8 @@ impl LearnerCore {
 
     /// Whether to update now, and if so whether the update is partial (sync timeout or quorum).
     /// Sync: every live actor (or `sync_quorum` of them) has delivered a batch of the current
-    /// version, and at least `min_actors` are live. Async: the pending steps reach `n_steps` ×
-    /// live envs.
+    /// version, and at least `min_actors` are live. Async: the pending steps reach
+    /// `batch_steps`.
     pub fn ready(&self, live: &[LiveActor], min_actors: usize, timed_out: bool) -> Option<bool> {
         if self.pending.is_empty() {
             return None;
@@ -170,8 +190,7 @@ impl LearnerCore {
                 }
             }
             Mode::Async => {
-                let want = self.cfg.ppo.n_steps as usize * live.iter().map(|a| a.num_envs).sum::<usize>().max(1);
-                if self.pending.iter().map(Batch::steps).sum::<usize>() >= want {
+                if self.pending.iter().map(Batch::steps).sum::<usize>() >= self.cfg.batch_steps() {
                     return Some(false);
                 }
             }
@@ -270,6 +289,9 @@ mod tests {
         cfg.ppo.n_steps = 8;
         cfg.ppo.num_minibatches = 2;
         cfg.ppo.update_epochs = 1;
+        cfg.ppo.min_rollout_steps = 2;
+        // Two actors' batches of the tests' shape (8 steps × 2 envs).
+        cfg.ppo.batch_steps = Some(32);
         LearnerCore::new(cfg, PolicySpec { obs_dim: 4, act_dim: 1, hidden: 8 }).unwrap()
     }
 
@@ -350,9 +372,41 @@ mod tests {
         assert_eq!(c.ingest(stale).0, Ingest::Stale { lag: 2 });
         let ok = batch(1, 4, &c.cfg);
         assert_eq!(c.ingest(ok).0, Ingest::Queued);
-        assert_eq!(c.ready(&live, 1, false), Some(false), "8 steps × 2 envs reached");
+        assert_eq!(c.ready(&live, 1, false), None, "16 of the 32 steps of an update");
+        assert_eq!(c.ingest(batch(1, 5, &c.cfg)).0, Ingest::Queued);
+        assert_eq!(c.ready(&live, 1, false), Some(false), "32 steps reached");
         let r = c.update(false).unwrap();
-        assert_eq!((r.lag_min, r.lag_max), (1.0, 1.0));
+        assert_eq!((r.lag_min, r.lag_max), (0.0, 1.0));
+        c.plan_rollout(&[LiveActor { id: ActorId(1), num_envs: 64 }]);
+        assert_eq!(c.rollout_steps(), 8, "async rollouts keep n_steps");
+    }
+
+    #[test]
+    fn sync_splits_the_update_among_the_live_envs_down_to_the_floor() {
+        let mut c = core(Mode::Sync);
+        let fleet = |actors: u64| -> Vec<LiveActor> {
+            (1..=actors).map(|i| LiveActor { id: ActorId(i), num_envs: 2 }).collect()
+        };
+        assert_eq!(c.rollout_steps(), 8, "before any actor: n_steps");
+        c.plan_rollout(&fleet(4));
+        assert_eq!(c.rollout_steps(), 4, "32 steps over 8 envs");
+        c.plan_rollout(&fleet(16));
+        assert_eq!(c.rollout_steps(), 2, "32 envs would get 1 step each: the floor is 2");
+        c.plan_rollout(&[]);
+        assert_eq!(c.rollout_steps(), 2, "no live actor: unchanged");
+    }
+
+    #[test]
+    fn a_larger_update_runs_more_minibatches_of_the_same_size() {
+        for (actors, minibatches) in [(2u64, 2u32), (4, 4), (8, 8)] {
+            let mut c = core(Mode::Sync);
+            for a in 1..=actors {
+                c.ingest(batch(a, 0, &c.cfg));
+            }
+            let r = c.update(false).unwrap();
+            assert_eq!(r.steps, 16 * actors as usize);
+            assert_eq!(r.stats.minibatches, minibatches, "{actors} batches of 16 rows, 16-row minibatches");
+        }
     }
 
     #[test]

@@ -5,6 +5,7 @@
 use crate::admission::{Admission, admit};
 use crate::metrics::DropReason;
 use crate::shared::{Shared, TrainerMsg};
+use pushback_common::config::Mode;
 use pushback_common::ids::ActorId;
 use pushback_common::proto::{self, monitor_server::Monitor, trainer_server::Trainer};
 use pushback_common::trajectory::Batch;
@@ -32,13 +33,21 @@ impl TrainerSvc {
             let reg = s.registry.lock().expect("registry lock");
             reg.actors.get(&batch.actor_id).map(|a| a.num_envs as usize)
         };
-        let rules = Admission {
-            spec: &s.spec,
-            spec_hash: s.spec_hash,
-            n_steps: s.cfg.ppo.n_steps as usize,
-            current_version: s.current_version(),
-            registered_envs,
+        // The newest version and its rollout length from one snapshot (the trainer publishes
+        // both together).
+        let (current_version, current_rollout) = {
+            let w = s.weights.borrow();
+            let n = if w.n_steps == 0 { s.cfg.ppo.n_steps as usize } else { w.n_steps };
+            (w.version.0.max(s.current_version()), n)
         };
+        let rollout_steps = match s.cfg.mode {
+            // Async rollouts keep the run's length.
+            Mode::Async => Some(s.cfg.ppo.n_steps as usize),
+            // Sync: the current version's length; an older batch is stale whatever its length.
+            Mode::Sync => (batch.policy_version.0 == current_version).then_some(current_rollout),
+        };
+        let rules =
+            Admission { spec: &s.spec, spec_hash: s.spec_hash, rollout_steps, current_version, registered_envs };
         admit(batch, &rules).map_err(|r| {
             s.count_drop(r.reason());
             if r.is_precondition() {

@@ -76,6 +76,8 @@ pub struct Weights {
     pub safetensors: bytes::Bytes,
     /// The run reached its step budget; actors should stop.
     pub training_done: bool,
+    /// Steps per env of every batch of this version.
+    pub n_steps: usize,
 }
 
 /// Where training stands, as the trainer last left it.

@@ -96,6 +96,7 @@ impl Trainer {
                 let dt = last_update.elapsed().as_secs_f64().max(1e-9);
                 last_update = Instant::now();
                 let sps = report.steps as f64 / dt;
+                self.core.plan_rollout(&self.shared.live_actors());
                 self.publish_weights()?;
                 self.publish_metrics(&report, sps, live.len(), started.elapsed().as_secs_f64(), update_seconds)?;
                 let every = self.core.cfg.learner.checkpoint_every.max(1);
@@ -113,6 +114,7 @@ impl Trainer {
             spec_hash: self.shared.spec_hash,
             safetensors: snap.to_bytes().into(),
             training_done: self.core.done(),
+            n_steps: self.core.rollout_steps(),
         };
         self.shared.version.store(self.core.version.0, Ordering::Release);
         self.shared.weights.send_replace(Arc::new(update));

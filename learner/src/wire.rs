@@ -52,6 +52,7 @@ impl From<&Weights> for proto::WeightsUpdate {
             // A refcount, not a copy: every subscriber shares the one buffer.
             safetensors: w.safetensors.clone(),
             training_done: w.training_done,
+            n_steps: w.n_steps as u32,
         }
     }
 }

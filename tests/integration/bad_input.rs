@@ -139,3 +139,30 @@ fn malformed_rpcs_get_precise_statuses_and_training_goes_on() {
         assert_eq!(h.status, tonic_health::pb::health_check_response::ServingStatus::Serving as i32);
     });
 }
+
+/// Learner settings that cannot work are refused before anything starts: a sentence naming the
+/// setting, exit code 2, no run directory contents.
+#[test]
+fn impossible_learner_settings_exit_2_naming_the_setting() {
+    let dir = temp_dir("bad-settings");
+    for (toml, field) in [
+        ("[learner]\nthreads = 0\n", "learner.threads"),
+        ("[learner]\nthreads = 100000\n", "learner.threads"),
+        ("[ppo]\nbatch_steps = 1000\n", "ppo.batch_steps"),
+        ("[ppo]\nmin_rollout_steps = 0\n", "ppo.min_rollout_steps"),
+    ] {
+        let cfg = write_config(&dir, toml);
+        let run = dir.join(field);
+        let out = std::process::Command::new(bin("pushback"))
+            .args(["local", "--task", "ras", "--steps", "10000", "--no-progress", "--run"])
+            .arg(&run)
+            .arg("--config")
+            .arg(&cfg)
+            .output()
+            .expect("running pushback local");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{toml}: {err}");
+        assert!(err.contains(field), "{toml}: {err}");
+        assert!(!run.join("checkpoints").exists(), "{toml}: a run was started");
+    }
+}

@@ -19,12 +19,17 @@ fn cartpole(steps: u64) -> Config {
 }
 
 async fn start(cfg: Config, name: &str) -> (Learner, std::path::PathBuf) {
+    start_for(cfg, name, 1).await
+}
+
+/// A learner whose first update waits for `min_actors`.
+async fn start_for(cfg: Config, name: &str, min_actors: usize) -> (Learner, std::path::PathBuf) {
     let run = temp_dir(name);
     let learner = Learner::start(LearnerOptions {
         cfg,
         run_dir: pushback_learner::run_dir::RunDir::new(&run),
         listen: "127.0.0.1:0".parse().expect("a literal address"),
-        min_actors: 1,
+        min_actors,
         local_actors: 0,
         resume: ResumePolicy::Refuse,
         security: Default::default(),
@@ -96,6 +101,51 @@ fn in_process_actors_train_to_the_budget() {
                 assert!((f64::from(v) - cell).abs() <= 1e-6 * cell.abs().max(1.0), "{tag}: {v} vs {cell}");
             }
         }
+    });
+}
+
+/// Sync mode splits `ppo.batch_steps` among the live actors: after the first update (the
+/// run's `n_steps`), three actors of two envs each get 768 / 6 = 128 steps per env with the
+/// weights, so every later round is exactly 768 steps, one batch from each actor, none dropped.
+#[test]
+fn sync_rounds_split_the_update_size_among_the_live_actors() {
+    rt().block_on(async {
+        let mut cfg = cartpole(6 * 256 + 4 * 768);
+        cfg.ppo.batch_steps = Some(768);
+        cfg.ppo.min_rollout_steps = 32;
+        cfg.validate().expect("a valid config");
+        let (learner, run) = start_for(cfg, "inproc-split", 3).await;
+        let url = learner.url();
+        let (_stop_tx, stop) = watch::channel(false);
+        let actors = spawn_actors(3, &url, &stop);
+        tokio::time::timeout(Duration::from_secs(120), learner.wait_done()).await.expect("training finishes");
+        for a in actors {
+            let exit = tokio::task::spawn_blocking(move || a.join().expect("the actor thread does not panic"));
+            let exit = tokio::time::timeout(Duration::from_secs(20), exit).await.expect("the actor ends").unwrap();
+            assert_eq!(exit.expect("no fatal error"), Exit::TrainingDone);
+        }
+        // Batches refused or dropped for their content or age (an upload stream cut as the
+        // actors exit at the end is not a batch thrown away).
+        let drops = learner.shared.drops();
+        let dropped: u64 = [metrics::DropReason::Stale, metrics::DropReason::Invalid, metrics::DropReason::QueueFull]
+            .iter()
+            .filter_map(|r| drops.get(r))
+            .sum();
+        learner.stop().await.expect("a clean stop");
+        let (header, rows) = read_csv(&run.join("progress.csv"));
+        let ts = header.iter().position(|h| h == "timesteps").unwrap();
+        let mut at = 0u64;
+        let steps: Vec<u64> = rows
+            .iter()
+            .map(|r| {
+                let now: u64 = r[ts].parse().unwrap();
+                let d = now - at;
+                at = now;
+                d
+            })
+            .collect();
+        assert_eq!(steps, vec![6 * 256, 768, 768, 768, 768], "steps per update");
+        assert_eq!(dropped, 0, "no batch was thrown away: {drops:?}");
     });
 }
 

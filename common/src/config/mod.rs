@@ -211,6 +211,26 @@ impl Config {
         toml::to_string_pretty(self).expect("config is plain data and always serialises")
     }
 
+    /// Env steps per update: `ppo.batch_steps`, or one batch from each configured actor.
+    pub fn batch_steps(&self) -> usize {
+        match self.ppo.batch_steps {
+            Some(b) => b as usize,
+            None => self.ppo.n_steps as usize * self.actors as usize * self.envs_per_actor as usize,
+        }
+    }
+
+    /// Rows per minibatch, the same in every update (at least 1).
+    pub fn minibatch_rows(&self) -> usize {
+        (self.batch_steps() / self.ppo.num_minibatches.max(1) as usize).max(1)
+    }
+
+    /// Sync mode: the rollout per env that makes `live_envs` envs deliver at least
+    /// [`Config::batch_steps`] between them, never below `ppo.min_rollout_steps` (nor below 1).
+    pub fn sync_rollout_steps(&self, live_envs: usize) -> usize {
+        let split = self.batch_steps().div_ceil(live_envs.max(1));
+        split.max(self.ppo.min_rollout_steps as usize).max(1)
+    }
+
     pub fn validate(&self) -> Result<(), ConfigError> {
         let err = |field, reason: &str| Err(ConfigError { field, reason: reason.into() });
         let p = &self.ppo;
@@ -219,6 +239,30 @@ impl Config {
         }
         if p.num_minibatches == 0 {
             return err("ppo.num_minibatches", "must be at least 1");
+        }
+        if p.min_rollout_steps == 0 || p.min_rollout_steps > p.n_steps {
+            return Err(ConfigError {
+                field: "ppo.min_rollout_steps",
+                reason: format!("is {}, it must be in 1..=ppo.n_steps ({})", p.min_rollout_steps, p.n_steps),
+            });
+        }
+        let actor_batch = u64::from(p.n_steps) * u64::from(self.envs_per_actor);
+        if let Some(b) = p.batch_steps
+            && u64::from(b) < actor_batch
+        {
+            return Err(ConfigError {
+                field: "ppo.batch_steps",
+                reason: format!(
+                    "is {b}, smaller than one actor's batch (ppo.n_steps {} × envs_per_actor {} = {actor_batch})",
+                    p.n_steps, self.envs_per_actor
+                ),
+            });
+        }
+        if u64::from(p.num_minibatches) > self.batch_steps() as u64 {
+            return Err(ConfigError {
+                field: "ppo.num_minibatches",
+                reason: format!("is {}, more than the {} steps of an update", p.num_minibatches, self.batch_steps()),
+            });
         }
         if p.update_epochs == 0 {
             return err("ppo.update_epochs", "must be at least 1");
@@ -357,5 +401,32 @@ mod tests {
         c.learner.threads = None;
         assert_eq!(c.learner.resolved_threads(0), machine_cores());
         assert_eq!(c.learner.resolved_threads(u32::MAX), 1, "local actors never leave the learner without a thread");
+    }
+    #[test]
+    fn the_update_size_defaults_to_one_batch_per_configured_actor_and_is_split_in_sync_mode() {
+        let c = Config::preset(Task::Ras);
+        assert_eq!(c.batch_steps(), 512 * 2 * 4, "the preset's size: 2 actors × 4 envs × 512 steps");
+        assert_eq!(c.minibatch_rows(), 256);
+        assert_eq!(c.sync_rollout_steps(8), 512, "the preset's own fleet keeps n_steps");
+        assert_eq!(c.sync_rollout_steps(12), 342, "rounded up: the round never falls short");
+        assert_eq!(c.sync_rollout_steps(32 * 4), 64, "32 actors: 32 steps each would be below the floor");
+        assert_eq!(c.sync_rollout_steps(0), 4096, "no live envs: one env's share is everything");
+        let big = Config::from_toml_layered("[ppo]\nbatch_steps = 65536\nmin_rollout_steps = 16\n", Task::Ras).unwrap();
+        big.validate().unwrap();
+        assert_eq!((big.minibatch_rows(), big.sync_rollout_steps(256 * 4)), (4096, 64));
+    }
+
+    #[test]
+    fn bad_update_sizes_are_refused_naming_the_setting() {
+        let c = Config::from_toml_layered("[ppo]\nbatch_steps = 1000\n", Task::Ras).unwrap();
+        let e = c.validate().unwrap_err();
+        assert_eq!(e.field, "ppo.batch_steps");
+        assert!(e.reason.contains("smaller than one actor's batch") && e.reason.contains("2048"), "{}", e.reason);
+        for floor in [0, 513] {
+            let c = Config::from_toml_layered(&format!("[ppo]\nmin_rollout_steps = {floor}\n"), Task::Ras).unwrap();
+            assert_eq!(c.validate().unwrap_err().field, "ppo.min_rollout_steps", "floor {floor}");
+        }
+        let c = Config::from_toml_layered("[ppo]\nnum_minibatches = 5000\n", Task::Ras).unwrap();
+        assert_eq!(c.validate().unwrap_err().field, "ppo.num_minibatches");
     }
 }

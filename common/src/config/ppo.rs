@@ -8,8 +8,20 @@ use serde::{Deserialize, Serialize};
 pub struct PpoConfig {
     /// Steps per env per batch (Baselines `nsteps` = 2048).
     pub n_steps: u32,
-    /// Minibatches per epoch (Baselines `nminibatches` = 32).
+    /// Minibatches per epoch of an update of `batch_steps` (Baselines `nminibatches` = 32). The
+    /// minibatch *size*, `batch_steps / num_minibatches`, is what stays fixed: a larger update
+    /// (a sync round past the rollout floor, an async backlog) has more minibatches, not larger
+    /// ones, so the cost per sample does not grow with the cluster.
     pub num_minibatches: u32,
+    /// Env steps per update. Unset: `n_steps` × `actors` × `envs_per_actor`, one batch from each
+    /// actor of the configured fleet (the presets' sizes). Sync mode splits it among the live
+    /// actors' envs; async mode updates once this many steps are pending.
+    pub batch_steps: Option<u32>,
+    /// Sync mode: the shortest rollout per env a split of `batch_steps` may ask for. Shorter
+    /// rollouts bootstrap GAE from the value estimate sooner (more of each advantage is the
+    /// critic's guess); with more envs than `batch_steps / min_rollout_steps` the update grows
+    /// past `batch_steps` instead.
+    pub min_rollout_steps: u32,
     /// Passes over each batch (Baselines `noptepochs` = 10).
     pub update_epochs: u32,
     /// Discount (Baselines `gamma` = 0.99).
@@ -59,6 +71,8 @@ impl Default for PpoConfig {
         PpoConfig {
             n_steps: 2048,
             num_minibatches: 32,
+            batch_steps: None,
+            min_rollout_steps: 64,
             update_epochs: 10,
             gamma: 0.99,
             gae_lambda: 0.95,

@@ -77,6 +77,8 @@ pub struct Ppo {
     threads: usize,
     /// Test hook: a shard that fails.
     fault: Option<ShardFault>,
+    /// Rows per minibatch (`None`: the update's rows ÷ `num_minibatches`).
+    minibatch_rows: Option<usize>,
 }
 
 impl Ppo {
@@ -99,7 +101,19 @@ impl Ppo {
         let net = ActorCritic::new(params.spec, VarBuilder::from_tensors(map, DType::F32, &dev))?;
         let adam = Adam::new(&vars, cfg.adam_eps)?;
         let reward_norm = cfg.norm_reward.then(|| RewardNormalizer::new(cfg.gamma, cfg.reward_clip));
-        Ok(Ppo { cfg, spec: params.spec, vars, net, adam, obs_norm, reward_norm, dev, threads: 1, fault: None })
+        Ok(Ppo {
+            cfg,
+            spec: params.spec,
+            vars,
+            net,
+            adam,
+            obs_norm,
+            reward_norm,
+            dev,
+            threads: 1,
+            fault: None,
+            minibatch_rows: None,
+        })
     }
 
     /// Current weights and normalisation, as broadcast to actors.
@@ -153,6 +167,13 @@ impl Ppo {
 
     pub fn threads(&self) -> usize {
         self.threads
+    }
+
+    /// Fixes the minibatch size (the learner's `batch_steps / num_minibatches`), so an update
+    /// with more rows runs more minibatches of the same size; `None`: the update's rows are
+    /// cut into `num_minibatches`.
+    pub fn set_minibatch_rows(&mut self, rows: Option<usize>) {
+        self.minibatch_rows = rows.map(|r| r.max(1));
     }
 
     /// Makes one shard of every minibatch fail (tests of the failure path).
@@ -261,7 +282,7 @@ impl Ppo {
             },
             dev: &self.dev,
         };
-        let mb_size = (n / self.cfg.num_minibatches as usize).max(1);
+        let mb_size = self.minibatch_rows.unwrap_or(n / self.cfg.num_minibatches as usize).max(1);
         // No more threads than the largest cut of a minibatch uses (a worker that never gets
         // a shard would only spin).
         let (cfg, threads) = (&self.cfg, self.threads.min(mb_size / shard::MIN_SHARD_ROWS).max(1));

@@ -94,6 +94,8 @@ async fn run_one(mode: Mode, n: usize, env_rate: f64, updates: u64) -> anyhow::R
     let mut cfg = Config::preset(Task::Ras);
     cfg.mode = mode;
     cfg.actors = n as u32;
+    // The preset's update size (two actors' batches), whatever the fleet: sync splits it.
+    cfg.ppo.batch_steps = Some(preset_batch_steps());
     let batch_steps = u64::from(cfg.ppo.n_steps * cfg.envs_per_actor);
     // Never finishes inside the bench; the schedule barely moves.
     cfg.total_timesteps = 1000 * batch_steps * n as u64 * (updates + 2);
@@ -170,6 +172,11 @@ async fn run_one(mode: Mode, n: usize, env_rate: f64, updates: u64) -> anyhow::R
     })
 }
 
+/// The RAS preset's update size (its two actors' batches).
+pub fn preset_batch_steps() -> u32 {
+    Config::preset(Task::Ras).batch_steps() as u32
+}
+
 /// Where the broadcast latency is measured: publication instants and the latencies seen.
 pub type BroadcastProbe = (Arc<Mutex<HashMap<u64, Instant>>>, Arc<Mutex<Vec<f64>>>);
 
@@ -193,13 +200,9 @@ impl SyntheticActor {
     ) -> anyhow::Result<tokio::task::JoinHandle<()>> {
         let spec = spec_for(cfg.task, &cfg.env);
         let envs = cfg.envs_per_actor;
-        let shape = BatchShape {
-            n_steps: cfg.ppo.n_steps as usize,
-            num_envs: envs as usize,
-            obs_dim: spec.obs_dim(),
-            act_dim: spec.act_dim(),
-        };
-        let batch_steps = (shape.n_steps * shape.num_envs) as f64;
+        let (obs_dim, act_dim) = (spec.obs_dim(), spec.act_dim());
+        let shape_for = move |n_steps: usize| BatchShape { n_steps, num_envs: envs as usize, obs_dim, act_dim };
+        let run_n_steps = cfg.ppo.n_steps as usize;
         let mut client = TrainerClient::connect(self.url.clone())
             .await
             .context("connecting a synthetic actor")?
@@ -208,7 +211,8 @@ impl SyntheticActor {
         let reg = super::register_bench_actor(&mut client, &spec, envs).await?;
         let id = reg.actor_id;
         let mut weights = client.subscribe_weights(proto::SubscribeWeightsRequest { actor_id: id }).await?.into_inner();
-        let (vtx, mut vrx) = watch::channel(reg.policy_version);
+        // (version, rollout steps per env) of the newest weights.
+        let (vtx, mut vrx) = watch::channel((reg.policy_version, run_n_steps));
         tokio::spawn(async move {
             while let Ok(Some(w)) = weights.message().await {
                 let got = Instant::now();
@@ -217,14 +221,16 @@ impl SyntheticActor {
                 {
                     latencies.lock().expect("latency lock").push(got.saturating_duration_since(*t).as_secs_f64() * 1e3);
                 }
-                if vtx.send(w.policy_version).is_err() || w.training_done {
+                let n_steps = if w.n_steps == 0 { run_n_steps } else { w.n_steps as usize };
+                if vtx.send((w.policy_version, n_steps)).is_err() || w.training_done {
                     break;
                 }
             }
         });
-        let mut template: proto::TrajectoryBatch =
-            Batch::synthetic(ActorId(id), PolicyVersion(0), spec.hash(), shape).into();
-        template.env_steps_per_second = self.env_rate;
+        let hash = spec.hash();
+        let make = move |n_steps: usize| -> proto::TrajectoryBatch {
+            Batch::synthetic(ActorId(id), PolicyVersion(0), hash, shape_for(n_steps)).into()
+        };
         let (sync, env_rate, seed) = (self.mode == Mode::Sync, self.env_rate, self.seed);
         Ok(tokio::spawn(async move {
             let (tx, rx) = tokio::sync::mpsc::channel(2);
@@ -232,21 +238,26 @@ impl SyntheticActor {
                 client.upload_trajectories(tokio_stream::wrappers::ReceiverStream::new(rx)).await
             });
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            // One template per rollout length (sync mode's length follows the fleet).
+            let mut templates: HashMap<usize, proto::TrajectoryBatch> = HashMap::new();
             loop {
+                // The rollout runs under the weights held when it starts.
+                let (v, n_steps) = *vrx.borrow_and_update();
+                let batch_steps = (n_steps * envs as usize) as f64;
                 let env_time = batch_steps / env_rate * rng.random_range(0.8..1.2);
                 tokio::select! {
                     _ = tokio::time::sleep(Duration::from_secs_f64(env_time)) => {}
                     _ = stop.wait_for(|s| *s) => break,
                 }
-                let v = *vrx.borrow_and_update();
-                let mut b = template.clone();
+                let mut b = templates.entry(n_steps).or_insert_with(|| make(n_steps)).clone();
                 b.policy_version = v;
+                b.env_steps_per_second = env_rate;
                 if tx.send(b).await.is_err() {
                     break;
                 }
                 if sync {
                     tokio::select! {
-                        _ = vrx.wait_for(|now| *now > v) => {}
+                        _ = vrx.wait_for(|now| now.0 > v) => {}
                         _ = stop.wait_for(|s| *s) => break,
                     }
                 }
