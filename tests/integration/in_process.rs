@@ -60,6 +60,16 @@ fn spawn_actors(
         .collect()
 }
 
+/// Waits for the learner to finish and every actor to end with `TrainingDone`.
+async fn train_to_the_end(learner: &Learner, actors: Vec<std::thread::JoinHandle<anyhow::Result<Exit>>>) {
+    tokio::time::timeout(Duration::from_secs(120), learner.wait_done()).await.expect("training finishes");
+    for a in actors {
+        let exit = tokio::task::spawn_blocking(move || a.join().expect("the actor thread does not panic"));
+        let exit = tokio::time::timeout(Duration::from_secs(20), exit).await.expect("the actor ends").unwrap();
+        assert_eq!(exit.expect("no fatal error"), Exit::TrainingDone);
+    }
+}
+
 /// Two in-process actors train the cart-pole to its budget: each ends with `TrainingDone`, the
 /// policy version advanced once per update, and progress.csv has one row per update in the
 /// metrics schema's columns.
@@ -71,12 +81,7 @@ fn in_process_actors_train_to_the_budget() {
         let url = learner.url();
         let (_stop_tx, stop) = watch::channel(false);
         let actors = spawn_actors(2, &url, &stop);
-        tokio::time::timeout(Duration::from_secs(120), learner.wait_done()).await.expect("training finishes");
-        for a in actors {
-            let exit = tokio::task::spawn_blocking(move || a.join().expect("the actor thread does not panic"));
-            let exit = tokio::time::timeout(Duration::from_secs(20), exit).await.expect("the actor ends").unwrap();
-            assert_eq!(exit.expect("no fatal error"), Exit::TrainingDone);
-        }
+        train_to_the_end(&learner, actors).await;
         let status = learner.shared.status.lock().unwrap().clone();
         assert!(status.timesteps >= 6 * 2 * 2 * 256, "{status:?}");
         learner.stop().await.expect("a clean stop");
@@ -118,12 +123,7 @@ fn sync_rounds_split_the_update_size_among_the_live_actors() {
         let url = learner.url();
         let (_stop_tx, stop) = watch::channel(false);
         let actors = spawn_actors(3, &url, &stop);
-        tokio::time::timeout(Duration::from_secs(120), learner.wait_done()).await.expect("training finishes");
-        for a in actors {
-            let exit = tokio::task::spawn_blocking(move || a.join().expect("the actor thread does not panic"));
-            let exit = tokio::time::timeout(Duration::from_secs(20), exit).await.expect("the actor ends").unwrap();
-            assert_eq!(exit.expect("no fatal error"), Exit::TrainingDone);
-        }
+        train_to_the_end(&learner, actors).await;
         // Batches refused or dropped for their content or age (an upload stream cut as the
         // actors exit at the end is not a batch thrown away).
         let drops = learner.shared.drops();
