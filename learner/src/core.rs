@@ -115,14 +115,16 @@ impl LearnerCore {
         self.rollout_steps
     }
 
-    /// Sync mode: splits `batch_steps` among the live actors' envs for the next version's
-    /// batches (down to `ppo.min_rollout_steps`), so one batch from each live actor makes an
-    /// update and no actor's steps are thrown away. With no live actor the length stays.
-    /// Async mode keeps `ppo.n_steps`: its updates take whatever the lag bound admits.
+    /// Splits `batch_steps` among the live actors' envs for the next version's batches (down to
+    /// `ppo.min_rollout_steps`). Sync: one batch from each live actor makes an update and no
+    /// actor's steps are thrown away. Async: a rollout lasts about as long as an update, so a
+    /// saturated learner's batches stay within `max_policy_lag` (with `n_steps`-long rollouts
+    /// at 32 actors every update was shorter than one rollout and most batches went stale).
+    /// With no live actor the length stays.
     pub fn plan_rollout(&mut self, live: &[LiveActor]) {
         let envs: usize = live.iter().map(|a| a.num_envs).sum();
-        if self.cfg.mode == Mode::Sync && envs > 0 {
-            self.rollout_steps = self.cfg.sync_rollout_steps(envs);
+        if envs > 0 {
+            self.rollout_steps = self.cfg.rollout_steps_for(envs);
         }
     }
 
@@ -377,8 +379,8 @@ mod tests {
         assert_eq!(c.ready(&live, 1, false), Some(false), "32 steps reached");
         let r = c.update(false).unwrap();
         assert_eq!((r.lag_min, r.lag_max), (0.0, 1.0));
-        c.plan_rollout(&[LiveActor { id: ActorId(1), num_envs: 64 }]);
-        assert_eq!(c.rollout_steps(), 8, "async rollouts keep n_steps");
+        c.plan_rollout(&[LiveActor { id: ActorId(1), num_envs: 4 }]);
+        assert_eq!(c.rollout_steps(), 8, "async rollouts are split too: 32 steps over 4 envs");
     }
 
     #[test]

@@ -5,7 +5,6 @@
 use crate::admission::{Admission, admit};
 use crate::metrics::DropReason;
 use crate::shared::{Shared, TrainerMsg};
-use pushback_common::config::Mode;
 use pushback_common::ids::ActorId;
 use pushback_common::proto::{self, monitor_server::Monitor, trainer_server::Trainer};
 use pushback_common::trajectory::Batch;
@@ -40,12 +39,10 @@ impl TrainerSvc {
             let n = if w.n_steps == 0 { s.cfg.ppo.n_steps as usize } else { w.n_steps };
             (w.version.0.max(s.current_version()), n)
         };
-        let rollout_steps = match s.cfg.mode {
-            // Async rollouts keep the run's length.
-            Mode::Async => Some(s.cfg.ppo.n_steps as usize),
-            // Sync: the current version's length; an older batch is stale whatever its length.
-            Mode::Sync => (batch.policy_version.0 == current_version).then_some(current_rollout),
-        };
+        // A batch of the current version has its length; an older one had its own version's
+        // (sync drops it as stale, async trains on it within the lag bound at whatever length
+        // its weights asked for, which the wire checked the arrays against).
+        let rollout_steps = (batch.policy_version.0 == current_version).then_some(current_rollout);
         let rules =
             Admission { spec: &s.spec, spec_hash: s.spec_hash, rollout_steps, current_version, registered_envs };
         admit(batch, &rules).map_err(|r| {

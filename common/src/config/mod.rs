@@ -224,9 +224,9 @@ impl Config {
         (self.batch_steps() / self.ppo.num_minibatches.max(1) as usize).max(1)
     }
 
-    /// Sync mode: the rollout per env that makes `live_envs` envs deliver at least
-    /// [`Config::batch_steps`] between them, never below `ppo.min_rollout_steps` (nor below 1).
-    pub fn sync_rollout_steps(&self, live_envs: usize) -> usize {
+    /// The rollout per env that makes `live_envs` envs deliver at least [`Config::batch_steps`]
+    /// between them, never below `ppo.min_rollout_steps` (nor below 1).
+    pub fn rollout_steps_for(&self, live_envs: usize) -> usize {
         let split = self.batch_steps().div_ceil(live_envs.max(1));
         split.max(self.ppo.min_rollout_steps as usize).max(1)
     }
@@ -407,13 +407,13 @@ mod tests {
         let c = Config::preset(Task::Ras);
         assert_eq!(c.batch_steps(), 512 * 2 * 4, "the preset's size: 2 actors × 4 envs × 512 steps");
         assert_eq!(c.minibatch_rows(), 256);
-        assert_eq!(c.sync_rollout_steps(8), 512, "the preset's own fleet keeps n_steps");
-        assert_eq!(c.sync_rollout_steps(12), 342, "rounded up: the round never falls short");
-        assert_eq!(c.sync_rollout_steps(32 * 4), 64, "32 actors: 32 steps each would be below the floor");
-        assert_eq!(c.sync_rollout_steps(0), 4096, "no live envs: one env's share is everything");
+        assert_eq!(c.rollout_steps_for(8), 512, "the preset's own fleet keeps n_steps");
+        assert_eq!(c.rollout_steps_for(12), 342, "rounded up: the round never falls short");
+        assert_eq!(c.rollout_steps_for(32 * 4), 64, "32 actors: 32 steps each would be below the floor");
+        assert_eq!(c.rollout_steps_for(0), 4096, "no live envs: one env's share is everything");
         let big = Config::from_toml_layered("[ppo]\nbatch_steps = 65536\nmin_rollout_steps = 16\n", Task::Ras).unwrap();
         big.validate().unwrap();
-        assert_eq!((big.minibatch_rows(), big.sync_rollout_steps(256 * 4)), (4096, 64));
+        assert_eq!((big.minibatch_rows(), big.rollout_steps_for(256 * 4)), (4096, 64));
     }
 
     #[test]

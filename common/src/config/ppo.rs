@@ -6,7 +6,8 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PpoConfig {
-    /// Steps per env per batch (Baselines `nsteps` = 2048).
+    /// Steps per env per batch before the first update (Baselines `nsteps` = 2048); after it, the
+    /// split of `batch_steps` among the live envs.
     pub n_steps: u32,
     /// Minibatches per epoch of an update of `batch_steps` (Baselines `nminibatches` = 32). The
     /// minibatch *size*, `batch_steps / num_minibatches`, is what stays fixed: a larger update
@@ -14,10 +15,12 @@ pub struct PpoConfig {
     /// ones, so the cost per sample does not grow with the cluster.
     pub num_minibatches: u32,
     /// Env steps per update. Unset: `n_steps` × `actors` × `envs_per_actor`, one batch from each
-    /// actor of the configured fleet (the presets' sizes). Sync mode splits it among the live
-    /// actors' envs; async mode updates once this many steps are pending.
+    /// actor of the configured fleet (the presets' sizes). After each update the learner splits
+    /// it among the live actors' envs and sends the rollout length with the weights (`n_steps`
+    /// is the length before the first split); async mode updates once this many steps are
+    /// pending.
     pub batch_steps: Option<u32>,
-    /// Sync mode: the shortest rollout per env a split of `batch_steps` may ask for. Shorter
+    /// The shortest rollout per env a split of `batch_steps` may ask for. Shorter
     /// rollouts bootstrap GAE from the value estimate sooner (more of each advantage is the
     /// critic's guess); with more envs than `batch_steps / min_rollout_steps` the update grows
     /// past `batch_steps` instead.
