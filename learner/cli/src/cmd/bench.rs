@@ -62,8 +62,11 @@ pub enum Bench {
     /// achieved vs ideal steps/s, update and weight-broadcast time, learner CPU.
     Cluster {
         /// Actor counts, comma-separated.
-        #[arg(long, value_delimiter = ',', default_value = "8,32,128")]
+        #[arg(long, value_delimiter = ',', default_value = "8,32,128,256")]
         actors: Vec<usize>,
+        /// Learner thread counts (`learner.threads`), comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "1,2")]
+        threads: Vec<usize>,
         /// Env steps/s each synthetic actor's envs produce (one core of the walking robot:
         /// about 3,400 for 4 envs).
         #[arg(long, default_value_t = 3000.0)]
@@ -111,11 +114,20 @@ pub async fn run(a: BenchArgs) -> anyhow::Result<()> {
             }
             bench::soak::bench_soak(seconds, actors, sample_seconds, env_rate, rss_slack_mib).await.map(|_| ())
         }
-        Bench::Cluster { actors, env_rate, updates } => {
-            if actors.is_empty() || actors.contains(&0) || !(env_rate.is_finite() && env_rate > 0.0) || updates == 0 {
-                anyhow::bail!("bench cluster needs actor counts ≥ 1, a positive --env-rate and --updates ≥ 1");
+        Bench::Cluster { actors, threads, env_rate, updates } => {
+            let cores = pushback_common::config::machine_cores();
+            if actors.is_empty()
+                || actors.contains(&0)
+                || threads.is_empty()
+                || threads.iter().any(|&t| t == 0 || t > cores)
+                || !(env_rate.is_finite() && env_rate > 0.0)
+                || updates == 0
+            {
+                anyhow::bail!(
+                    "bench cluster needs actor counts ≥ 1, thread counts in 1..={cores}, a positive --env-rate and --updates ≥ 1"
+                );
             }
-            bench::cluster::bench_cluster(&actors, env_rate, updates).await
+            bench::cluster::bench_cluster(&actors, &threads, env_rate, updates).await
         }
         Bench::E2e { task, steps } => bench::bench_e2e(task, steps).await,
         Bench::Env { task, sweep } => bench::env::bench_env(task, sweep),

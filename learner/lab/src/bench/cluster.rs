@@ -27,6 +27,9 @@ pub struct ClusterRow {
     pub achieved: f64,
     pub ideal: f64,
     pub update_seconds: f64,
+    /// Trained steps ÷ the updates' own wall time: the cap C as this run's updates met it (the
+    /// VM's speed drifts between a stand-alone measurement and the run).
+    pub cap_in_run: f64,
     /// Weight broadcast: from the trainer publishing a version to an actor holding it, ms.
     pub broadcast_p50_ms: f64,
     pub broadcast_max_ms: f64,
@@ -58,41 +61,84 @@ fn cpu_ticks() -> (u64, u64) {
     (process, trainer)
 }
 
-pub async fn bench_cluster(counts: &[usize], env_rate: f64, updates: u64) -> anyhow::Result<()> {
+/// What a mode can reach at env rate `ideal` (N·R) with a learner that trains `cap` fresh steps/s:
+/// async, whose actors never wait, min(N·R, C); sync, whose actors wait through the update,
+/// 1 / (1/(N·R) + 1/C).
+pub fn bound(mode: Mode, ideal: f64, cap: f64) -> f64 {
+    match mode {
+        Mode::Async => ideal.min(cap),
+        Mode::Sync => 1.0 / (1.0 / ideal + 1.0 / cap),
+    }
+}
+
+pub async fn bench_cluster(counts: &[usize], threads: &[usize], env_rate: f64, updates: u64) -> anyhow::Result<()> {
     let preset = Config::preset(Task::Ras);
     println!(
-        "bench cluster: RAS shape (obs 39, act 10, 64 units, {} steps × {} envs per batch, {} epochs), synthetic actors at {env_rate:.0} env steps/s each (±20 %), {updates} updates measured after one warm-up",
-        preset.ppo.n_steps, preset.envs_per_actor, preset.ppo.update_epochs
+        "bench cluster: RAS shape (obs 39, act 10, 64 units, {} steps per update, {}-row minibatches, {} epochs, 4 envs per actor), synthetic actors at {env_rate:.0} env steps/s each (±20 %), {updates} updates measured after one warm-up",
+        preset.batch_steps(),
+        preset.minibatch_rows(),
+        preset.ppo.update_epochs
     );
+    // The learner's cap C at each thread count: the PPO update alone, no actors running.
+    let mut caps = Vec::new();
+    for &t in threads {
+        let cap = super::bench_ppo(t, Some(preset.minibatch_rows()))?; // nothing else runs yet
+        println!("  cap C with {t} learner thread(s): {cap:.0} fresh env steps/s");
+        caps.push((t, cap));
+    }
     println!(
-        "  {:<5} {:>6} {:>12} {:>12} {:>8} {:>9} {:>16} {:>9} {:>9} {:>7}",
-        "mode", "actors", "achieved/s", "ideal/s", "share", "update s", "broadcast ms", "trainer", "process", "dropped"
+        "  {:<5} {:>7} {:>6} {:>11} {:>11} {:>10} {:>7} {:>10} {:>10} {:>7} {:>8} {:>16} {:>8} {:>8} {:>7}",
+        "mode",
+        "threads",
+        "actors",
+        "achieved/s",
+        "ideal/s",
+        "bound/s",
+        "share",
+        "C in run",
+        "bound(run)",
+        "share",
+        "update s",
+        "broadcast ms",
+        "trainer",
+        "process",
+        "dropped"
     );
     for mode in [Mode::Sync, Mode::Async] {
-        for &n in counts {
-            let r = run_one(mode, n, env_rate, updates).await?;
-            println!(
-                "  {:<5} {:>6} {:>12.0} {:>12.0} {:>7.1}% {:>9.2} {:>7.1} (max {:>5.0}) {:>8.2}c {:>8.2}c {:>7}",
-                format!("{:?}", r.mode).to_lowercase(),
-                r.actors,
-                r.achieved,
-                r.ideal,
-                100.0 * r.achieved / r.ideal,
-                r.update_seconds,
-                r.broadcast_p50_ms,
-                r.broadcast_max_ms,
-                r.trainer_cpu,
-                r.process_cpu,
-                r.dropped
-            );
+        for &(t, cap) in &caps {
+            for &n in counts {
+                let r = run_one(mode, n, t, env_rate, updates).await?;
+                let b = bound(mode, r.ideal, cap);
+                let b_run = bound(mode, r.ideal, r.cap_in_run);
+                println!(
+                    "  {:<5} {:>7} {:>6} {:>11.0} {:>11.0} {:>10.0} {:>6.1}% {:>10.0} {:>10.0} {:>6.1}% {:>8.2} {:>6.1} (max {:>5.0}) {:>7.2}c {:>7.2}c {:>7}",
+                    format!("{:?}", r.mode).to_lowercase(),
+                    t,
+                    r.actors,
+                    r.achieved,
+                    r.ideal,
+                    b,
+                    100.0 * r.achieved / b,
+                    r.cap_in_run,
+                    b_run,
+                    100.0 * r.achieved / b_run,
+                    r.update_seconds,
+                    r.broadcast_p50_ms,
+                    r.broadcast_max_ms,
+                    r.trainer_cpu,
+                    r.process_cpu,
+                    r.dropped
+                );
+            }
         }
     }
     Ok(())
 }
 
-async fn run_one(mode: Mode, n: usize, env_rate: f64, updates: u64) -> anyhow::Result<ClusterRow> {
+async fn run_one(mode: Mode, n: usize, threads: usize, env_rate: f64, updates: u64) -> anyhow::Result<ClusterRow> {
     let mut cfg = Config::preset(Task::Ras);
     cfg.mode = mode;
+    cfg.learner.threads = Some(threads as u32);
     cfg.actors = n as u32;
     // The preset's update size (two actors' batches), whatever the fleet: sync splits it.
     cfg.ppo.batch_steps = Some(preset_batch_steps());
@@ -164,6 +210,7 @@ async fn run_one(mode: Mode, n: usize, env_rate: f64, updates: u64) -> anyhow::R
         achieved: (last.timesteps - first.timesteps) as f64 / secs,
         ideal: n as f64 * env_rate,
         update_seconds: update_seconds / updates as f64,
+        cap_in_run: (last.timesteps - first.timesteps) as f64 / update_seconds.max(1e-9),
         broadcast_p50_ms: q(0.5),
         broadcast_max_ms: q(1.0),
         trainer_cpu: (t1 - t0) as f64 / 100.0 / secs,
