@@ -1,6 +1,6 @@
 //! Which batches the learner takes: the rules a batch that decoded and passed the wire's
 //! validation must still pass against the learner's state (its spec, the actor's registration,
-//! the run's rollout length, the newest published version). Pure: the service looks the state
+//! the rollout length published with the batch's version, the newest published version). Pure: the service looks the state
 //! up, counts the refusal and turns it into a `Status`.
 
 use crate::metrics::DropReason;

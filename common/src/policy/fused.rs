@@ -10,8 +10,8 @@
 use super::fast_tanh;
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Storage, Tensor, bail};
 
-/// The values of a contiguous f32 CPU storage under `layout`.
-pub(crate) fn f32_rows<'a>(storage: &'a CpuStorage, layout: &Layout, what: &str) -> Result<&'a [f32]> {
+/// The values of a contiguous f32 CPU storage under `layout` (what a custom op reads).
+pub fn f32_rows<'a>(storage: &'a CpuStorage, layout: &Layout, what: &str) -> Result<&'a [f32]> {
     let CpuStorage::F32(data) = storage else {
         bail!("{what} supports f32 only");
     };

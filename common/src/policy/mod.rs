@@ -18,6 +18,8 @@ mod network;
 mod normalizer;
 mod params;
 
+#[cfg(feature = "train")]
+pub use fused::f32_rows;
 pub use inference::{InferencePolicy, gaussian_log_prob};
 #[cfg(feature = "train")]
 pub use network::ActorCritic;

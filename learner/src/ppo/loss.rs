@@ -4,6 +4,7 @@
 //! and more backward, each a fresh buffer, for a few hundred rows (docs/scaling.md).
 
 use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor, bail};
+use pushback_common::policy::f32_rows;
 use std::sync::Arc;
 
 /// What a minibatch's loss compares against, one entry per row; advantages already normalised.
@@ -96,12 +97,12 @@ struct SurrogateLoss {
     scale: f64,
 }
 
+/// A `[n]` input's values.
 fn values<'a>(s: &'a CpuStorage, l: &Layout, n: usize) -> Result<&'a [f32]> {
-    let CpuStorage::F32(data) = s else { bail!("ppo-loss supports f32 only") };
-    match l.contiguous_offsets() {
-        Some((a, b)) if b - a == n && l.dims().len() == 1 => Ok(&data[a..b]),
-        _ => bail!("ppo-loss needs contiguous [{n}] inputs, got {:?}", l.shape()),
+    if l.dims() != [n] {
+        bail!("ppo-loss needs [{n}] inputs, got {:?}", l.shape());
     }
+    f32_rows(s, l, "ppo-loss")
 }
 
 impl CustomOp2 for SurrogateLoss {

@@ -284,7 +284,7 @@ impl Ppo {
         };
         let mb_size = self.minibatch_rows.unwrap_or(n / self.cfg.num_minibatches as usize).max(1);
         // No more threads than the largest cut of a minibatch uses (a worker that never gets
-        // a shard would only spin).
+        // a shard would only be started and joined).
         let (cfg, threads) = (&self.cfg, self.threads.min(mb_size / shard::MIN_SHARD_ROWS).max(1));
         let adam = &mut self.adam;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
