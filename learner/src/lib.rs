@@ -4,7 +4,6 @@
 //! (`pushback-cli`).
 
 pub mod admission;
-pub mod alloc;
 pub mod auth;
 pub mod checkpoint;
 pub mod core;

@@ -172,7 +172,6 @@ impl Learner {
         let mut core = core;
         let threads = cfg.learner.resolved_threads(local_actors);
         core.ppo.set_threads(threads);
-        crate::alloc::cap_malloc_arenas(threads + 1);
         tracing::info!(threads, explicit = cfg.learner.threads.is_some(), "PPO update threads");
         // Events past the checkpoint (all of them on a fresh start) go, as the CSV rows did.
         let (tb, tb_dropped) = crate::tensorboard::EventLog::open(&run_dir.tensorboard(), core.timesteps)

@@ -53,17 +53,20 @@ enum Command {
     Distill(cmd::distill::DistillArgs),
 }
 
+/// mimalloc, not glibc's malloc: candle allocates a buffer for every op's result, and glibc
+/// serialised the PPO threads on one arena lock. Its arena cap latches when the first thread
+/// allocates, so a learner could not raise it to its thread count after the runtime's threads
+/// had started: the head-split update on 2 threads ran no faster than on 1
+/// (docs/scaling.md). mimalloc keeps a heap per thread and frees across threads without a lock.
+#[global_allocator]
+static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() -> ExitCode {
     // candle re-reads CPU information on every matmul unless the rayon pool size is fixed, and
     // on a 2-core box the actors own the other core. SAFETY: no other thread exists yet.
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
         unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
     }
-    // One malloc arena to start with: with glibc's default of one per thread, an overloaded
-    // async learner's RSS climbs for minutes to a high-water mark (docs/soak.md: 152 → 209 MiB);
-    // with one it stays at 123 MiB from the first minute. A learner that shards its PPO update
-    // over more threads raises the cap to its thread count (`pushback_learner::alloc`).
-    pushback_learner::alloc::cap_malloc_arenas(1);
     let args = Cli::parse();
     // Docker reads a healthcheck's 1 as unhealthy and reserves 2.
     let failure_code = if matches!(args.command, Command::Health(_)) { 1 } else { 2 };

@@ -3,7 +3,7 @@
 //! log-probabilities and values: written as tensor expressions they were about 25 ops forward
 //! and more backward, each a fresh buffer, for a few hundred rows (docs/scaling.md).
 
-use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor, bail};
+use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor, bail};
 use pushback_common::policy::f32_rows;
 use std::sync::Arc;
 
@@ -47,23 +47,49 @@ impl Targets {
         self.old_log_prob.is_empty()
     }
 
-    /// The loss terms at new log-probabilities `lp` and values `v`. With `grads`, also writes
-    /// ∂(policy_loss + vf_coef · value_loss)/∂lp and ∂/∂v, times `scale`.
-    pub fn evaluate(&self, c: LossCoefs, lp: &[f32], v: &[f32], grads: Option<(&mut [f32], &mut [f32], f32)>) -> Terms {
+    /// The loss terms at new log-probabilities `lp` and values `v`.
+    pub fn evaluate(&self, c: LossCoefs, lp: &[f32], v: &[f32]) -> Terms {
+        let (policy_loss, approx_kl, clip_fraction) = self.policy_terms(c, lp, None);
+        Terms { policy_loss, value_loss: self.value_term(c, v, None), approx_kl, clip_fraction }
+    }
+
+    /// Policy loss, approximate KL and clip fraction at `lp`; with `grad`, also writes
+    /// ∂policy_loss/∂lp times its scale.
+    fn policy_terms(&self, c: LossCoefs, lp: &[f32], grad: Option<(&mut [f32], f32)>) -> (f64, f64, f64) {
         let n = self.len();
         let (lo, hi) = ((1.0 - c.clip_coef) as f32, (1.0 + c.clip_coef) as f32);
         let eps = c.clip_coef as f32;
-        let (mut pg, mut vl, mut kl, mut clipped) = (0.0f64, 0.0f64, 0.0f64, 0usize);
-        let mut grads = grads;
+        let (mut pg, mut kl, mut clipped) = (0.0f64, 0.0f64, 0usize);
+        let mut grad = grad;
         let per_row = 1.0 / n as f32;
         for i in 0..n {
-            let (a, old_v, ret) = (self.advantages[i], self.old_value[i], self.returns[i]);
+            let a = self.advantages[i];
             let log_ratio = lp[i] - self.old_log_prob[i];
             let r = log_ratio.exp();
             let (unclipped, clip) = (-a * r, -a * r.clamp(lo, hi));
             pg += f64::from(unclipped.max(clip));
             kl += f64::from((r - 1.0) - log_ratio);
             clipped += usize::from((r - 1.0).abs() > eps);
+            if let Some((g, scale)) = grad.as_mut() {
+                // The surrogate's gradient flows through the unclipped branch when it is the
+                // larger (inside the clip range both branches are equal and it is that one).
+                g[i] = if unclipped >= clip { unclipped * per_row * *scale } else { 0.0 };
+            }
+        }
+        let n = n as f64;
+        (pg / n, kl / n, clipped as f64 / n)
+    }
+
+    /// The value loss at `v`; with `grad`, also writes ∂(vf_coef · value_loss)/∂v times its
+    /// scale.
+    fn value_term(&self, c: LossCoefs, v: &[f32], grad: Option<(&mut [f32], f32)>) -> f64 {
+        let n = self.len();
+        let eps = c.clip_coef as f32;
+        let mut vl = 0.0f64;
+        let mut grad = grad;
+        let per_row = 1.0 / n as f32;
+        for i in 0..n {
+            let (old_v, ret) = (self.old_value[i], self.returns[i]);
             let err = v[i] - ret;
             let (v_term, d_v) = if c.clip_vloss {
                 let delta = v[i] - old_v;
@@ -77,24 +103,39 @@ impl Targets {
                 (err * err, err)
             };
             vl += f64::from(v_term);
-            if let Some((g_lp, g_v, scale)) = grads.as_mut() {
-                // The surrogate's gradient flows through the unclipped branch when it is the
-                // larger (inside the clip range both branches are equal and it is that one).
-                g_lp[i] = if unclipped >= clip { unclipped * per_row * *scale } else { 0.0 };
-                g_v[i] = c.vf_coef as f32 * d_v * per_row * *scale;
+            if let Some((g, scale)) = grad.as_mut() {
+                g[i] = c.vf_coef as f32 * d_v * per_row * *scale;
             }
         }
-        let n = n as f64;
-        Terms { policy_loss: pg / n, value_loss: 0.5 * vl / n, approx_kl: kl / n, clip_fraction: clipped as f64 / n }
+        0.5 * vl / n as f64
     }
 }
 
-/// `scale · (policy_loss + vf_coef · value_loss)` of new log-probabilities [B] and values [B],
-/// as a scalar with gradients for both.
-struct SurrogateLoss {
+/// Which half of the loss a fused op computes: the policy's surrogate reads only the actor's
+/// log-probabilities and the value loss only the critic's values, so the two heads' gradients
+/// can be computed apart (by two threads, `shard.rs`) and still sum to the whole loss's.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Half {
+    Policy,
+    Value,
+}
+
+/// `scale · policy_loss` of new log-probabilities [B] or `scale · vf_coef · value_loss` of new
+/// values [B], as a scalar with its gradient.
+struct HalfLoss {
+    half: Half,
     targets: Arc<Targets>,
     coefs: LossCoefs,
     scale: f64,
+}
+
+impl HalfLoss {
+    fn value(&self, x: &[f32], grad: Option<(&mut [f32], f32)>) -> f64 {
+        match self.half {
+            Half::Policy => self.targets.policy_terms(self.coefs, x, grad).0,
+            Half::Value => self.coefs.vf_coef * self.targets.value_term(self.coefs, x, grad),
+        }
+    }
 }
 
 /// A `[n]` input's values.
@@ -105,25 +146,25 @@ fn values<'a>(s: &'a CpuStorage, l: &Layout, n: usize) -> Result<&'a [f32]> {
     f32_rows(s, l, "ppo-loss")
 }
 
-impl CustomOp2 for SurrogateLoss {
+impl CustomOp1 for HalfLoss {
     fn name(&self) -> &'static str {
-        "ppo-loss"
+        match self.half {
+            Half::Policy => "ppo-policy-loss",
+            Half::Value => "ppo-value-loss",
+        }
     }
 
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
-        let n = self.targets.len();
-        let t = self.targets.evaluate(self.coefs, values(s1, l1, n)?, values(s2, l2, n)?, None);
-        let total = self.scale * (t.policy_loss + self.coefs.vf_coef * t.value_loss);
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let total = self.scale * self.value(values(s, l, self.targets.len())?, None);
         Ok((CpuStorage::F32(vec![total as f32]), Shape::from(())))
     }
 
-    fn bwd(&self, lp: &Tensor, v: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
+    fn bwd(&self, x: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
         let n = self.targets.len();
-        let (lp_h, v_h) = (lp.to_vec1::<f32>()?, v.to_vec1::<f32>()?);
         let scale = (self.scale * f64::from(grad.to_scalar::<f32>()?)) as f32;
-        let (mut g_lp, mut g_v) = (vec![0.0f32; n], vec![0.0f32; n]);
-        self.targets.evaluate(self.coefs, &lp_h, &v_h, Some((&mut g_lp, &mut g_v, scale)));
-        Ok((Some(Tensor::from_vec(g_lp, n, lp.device())?), Some(Tensor::from_vec(g_v, n, v.device())?)))
+        let mut g = vec![0.0f32; n];
+        self.value(&x.to_vec1::<f32>()?, Some((&mut g, scale)));
+        Ok(Some(Tensor::from_vec(g, n, x.device())?))
     }
 }
 
@@ -134,8 +175,39 @@ pub struct LossParts {
     pub entropy: f64,
 }
 
-/// total = scale · (policy_loss + vf_coef · value_loss − ent_coef · H), where `new_log_prob`
-/// and `new_value` are [B] and `entropy` a scalar tensor; `terms` are unscaled means.
+/// The policy half: total = scale · (policy_loss − ent_coef · H), where `new_log_prob` is [B]
+/// and `entropy` a scalar tensor; `terms` are unscaled means (value_loss 0).
+pub fn policy_loss(
+    new_log_prob: &Tensor,
+    entropy: &Tensor,
+    targets: Arc<Targets>,
+    c: LossCoefs,
+    scale: f64,
+) -> Result<LossParts> {
+    let lp = new_log_prob.to_vec1::<f32>()?;
+    if lp.len() != targets.len() {
+        bail!("ppo-loss: {} log-probs for {} rows", lp.len(), targets.len());
+    }
+    let (policy_loss, approx_kl, clip_fraction) = targets.policy_terms(c, &lp, None);
+    let terms = Terms { policy_loss, value_loss: 0.0, approx_kl, clip_fraction };
+    let surrogate = new_log_prob.apply_op1(HalfLoss { half: Half::Policy, targets, coefs: c, scale })?;
+    let total = surrogate.sub(&entropy.affine(c.ent_coef * scale, 0.0)?)?;
+    Ok(LossParts { total, terms, entropy: f64::from(entropy.to_scalar::<f32>()?) })
+}
+
+/// The value half: total = scale · vf_coef · value_loss of new values [B]; `terms` hold only
+/// the unscaled value loss.
+pub fn value_loss(new_value: &Tensor, targets: Arc<Targets>, c: LossCoefs, scale: f64) -> Result<LossParts> {
+    let v = new_value.to_vec1::<f32>()?;
+    if v.len() != targets.len() {
+        bail!("ppo-loss: {} values for {} rows", v.len(), targets.len());
+    }
+    let terms = Terms { value_loss: targets.value_term(c, &v, None), ..Terms::default() };
+    let total = new_value.apply_op1(HalfLoss { half: Half::Value, targets, coefs: c, scale })?;
+    Ok(LossParts { total, terms, entropy: 0.0 })
+}
+
+/// total = scale · (policy_loss + vf_coef · value_loss − ent_coef · H): both halves.
 pub fn ppo_loss(
     new_log_prob: &Tensor,
     new_value: &Tensor,
@@ -144,14 +216,13 @@ pub fn ppo_loss(
     c: LossCoefs,
     scale: f64,
 ) -> Result<LossParts> {
-    let (lp, v) = (new_log_prob.to_vec1::<f32>()?, new_value.to_vec1::<f32>()?);
-    if lp.len() != targets.len() || v.len() != targets.len() {
-        bail!("ppo-loss: {} log-probs and {} values for {} rows", lp.len(), v.len(), targets.len());
-    }
-    let terms = targets.evaluate(c, &lp, &v, None);
-    let surrogate = new_log_prob.apply_op2(new_value, SurrogateLoss { targets, coefs: c, scale })?;
-    let total = surrogate.sub(&entropy.affine(c.ent_coef * scale, 0.0)?)?;
-    Ok(LossParts { total, terms, entropy: f64::from(entropy.to_scalar::<f32>()?) })
+    let p = policy_loss(new_log_prob, entropy, targets.clone(), c, scale)?;
+    let v = value_loss(new_value, targets, c, scale)?;
+    Ok(LossParts {
+        total: p.total.add(&v.total)?,
+        terms: Terms { value_loss: v.terms.value_loss, ..p.terms },
+        entropy: p.entropy,
+    })
 }
 
 #[cfg(test)]

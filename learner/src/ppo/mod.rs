@@ -22,7 +22,7 @@ use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use reward_norm::RewardNormalizer;
-use shard::{ShardFault, ShardJob, ShardOut, UpdateData, cut, host_grads, with_workers};
+use shard::{ShardFault, ShardOut, UpdateData, host_grads, plan, useful_threads, with_workers};
 
 pub type CandleResult<T> = candle_core::Result<T>;
 
@@ -283,9 +283,9 @@ impl Ppo {
             dev: &self.dev,
         };
         let mb_size = self.minibatch_rows.unwrap_or(n / self.cfg.num_minibatches as usize).max(1);
-        // No more threads than the largest cut of a minibatch uses (a worker that never gets
-        // a shard would only be started and joined).
-        let (cfg, threads) = (&self.cfg, self.threads.min(mb_size / shard::MIN_SHARD_ROWS).max(1));
+        // No more threads than a minibatch's plan uses (a worker that never gets a job would
+        // only be started and joined).
+        let (cfg, threads) = (&self.cfg, useful_threads(mb_size, self.threads));
         let adam = &mut self.adam;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut order: Vec<u32> = (0..n as u32).collect();
@@ -301,14 +301,7 @@ impl Ppo {
                         break; // drop a ragged tail, as Baselines does with exact divisions
                     }
                     let adv_norm = (cfg.norm_adv && chunk.len() > 1).then(|| mean_std(&r.advantages, chunk));
-                    let jobs = cut(chunk, threads)
-                        .into_iter()
-                        .map(|rows| ShardJob {
-                            rows: rows.to_vec(),
-                            share: rows.len() as f64 / chunk.len() as f64,
-                            adv_norm,
-                        })
-                        .collect();
+                    let jobs = plan(chunk, threads, adv_norm);
                     let mut mb = ShardOut::default();
                     for o in shards(jobs)? {
                         mb.accumulate(o);
@@ -475,26 +468,36 @@ mod tests {
     }
 
     #[test]
-    fn one_and_two_threads_agree_on_every_parameter() {
+    fn one_two_and_four_threads_agree_on_every_parameter() {
         let (one, s1) = sharded_update(1, None).unwrap();
-        let (two, s2) = sharded_update(2, None).unwrap();
-        assert_eq!(two.threads(), 2);
         let before = params(&Ppo::new(one.spec, one.cfg.clone(), 3).unwrap());
-        let mut moved = 0;
-        for (((name, a), (_, b)), (_, w0)) in params(&one).iter().zip(params(&two)).zip(&before) {
-            for ((x, y), w) in a.iter().zip(&b).zip(w0) {
-                let scale = x.abs().max(y.abs()).max(1e-3);
-                assert!((x - y).abs() <= 1e-5 * scale, "{name}: {x} with 1 thread, {y} with 2");
-                moved += usize::from(x != w);
+        for threads in [2, 4] {
+            let (many, s2) = sharded_update(threads, None).unwrap();
+            assert_eq!(many.threads(), threads);
+            let mut moved = 0;
+            for (((name, a), (_, b)), (_, w0)) in params(&one).iter().zip(params(&many)).zip(&before) {
+                for ((x, y), w) in a.iter().zip(&b).zip(w0) {
+                    let scale = x.abs().max(y.abs()).max(1e-3);
+                    assert!((x - y).abs() <= 1e-5 * scale, "{name}: {x} with 1 thread, {y} with {threads}");
+                    moved += usize::from(x != w);
+                }
             }
-        }
-        assert!(moved > 1000, "the update moved only {moved} weights");
-        // Two shards sum their gradients in another order than one: some bit differs, which
-        // shows the two-thread update really was sharded.
-        assert_ne!(params(&one), params(&two), "two threads gave the one-thread result bit for bit");
-        assert_eq!((s1.epochs, s1.minibatches), (s2.epochs, s2.minibatches));
-        for (a, b) in [(s1.policy_loss, s2.policy_loss), (s1.value_loss, s2.value_loss), (s1.approx_kl, s2.approx_kl)] {
-            assert!((a - b).abs() <= 1e-5 * a.abs().max(1e-3), "diagnostics {a} vs {b}");
+            assert!(moved > 1000, "the update moved only {moved} weights");
+            assert_eq!((s1.epochs, s1.minibatches), (s2.epochs, s2.minibatches));
+            for (a, b) in
+                [(s1.policy_loss, s2.policy_loss), (s1.value_loss, s2.value_loss), (s1.approx_kl, s2.approx_kl)]
+            {
+                assert!((a - b).abs() <= 1e-5 * a.abs().max(1e-3), "diagnostics {a} vs {b}");
+            }
+            if threads == 2 {
+                // Split by head, each parameter's gradient is the same computation as in the
+                // whole loss: two threads repeat one thread bit for bit.
+                assert_eq!(params(&one), params(&many), "the head split changed a bit");
+            } else {
+                // Row shards sum their gradients in another order than one thread: some bit
+                // differs, which shows the four-thread update really was sharded by rows.
+                assert_ne!(params(&one), params(&many), "four threads gave the one-thread result bit for bit");
+            }
         }
     }
 

@@ -1,17 +1,23 @@
-//! The data-parallel part of a PPO update: a minibatch is cut into fixed shards, each shard's
-//! loss and gradients are computed by its own thread with its own candle graph against the same
-//! weights, and the results are summed in shard order, so an update is deterministic for a given
-//! thread count. Coarse on purpose: candle's own per-op parallelism is slower at these sizes
-//! (docs/scaling.md).
+//! The parallel part of a PPO update. A minibatch's work is cut into fixed jobs, each computed
+//! by its own thread with its own candle graph against the same weights, and the results are
+//! summed in job order, so an update is deterministic for a given thread count. Coarse on
+//! purpose: candle's own per-op parallelism is slower at these sizes (docs/scaling.md).
 //!
-//! A shard's loss is its share of the minibatch's: every mean over the minibatch becomes the
-//! shard's mean times `rows_in_shard / rows_in_minibatch`, so the shards' gradients sum to the
-//! minibatch's. Advantages are normalised with the whole minibatch's mean and deviation.
+//! Two cuts, both exact:
+//! - by head: the actor's half of the loss (surrogate, entropy) and the critic's (value loss)
+//!   share no parameter, so two threads compute them apart over the whole minibatch, with
+//!   full-size matrix products. This is what makes a second thread pay at the presets'
+//!   256-row minibatches, which are too small to split by rows.
+//! - by rows: a shard's loss is its share of the minibatch's (every mean becomes the shard's
+//!   mean times `rows_in_shard / rows_in_minibatch`), so the shards' gradients sum to the
+//!   minibatch's. Advantages are normalised with the whole minibatch's mean and deviation.
 
-use super::loss::{LossCoefs, Targets, ppo_loss};
+use super::loss::{Half, LossCoefs, Targets, policy_loss, ppo_loss, value_loss};
 use candle_core::{Device, Result, Tensor, Var};
 use pushback_common::policy::ActorCritic;
-use std::sync::{Arc, mpsc};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::{Duration, Instant};
 
 /// What every shard of an update reads: the network, its variables and the update's rows as
 /// host arrays in the training set's order (observations already normalised); shards gather
@@ -40,6 +46,8 @@ pub struct ShardJob {
     pub share: f64,
     /// The minibatch's advantage mean and deviation (`None`: no normalisation).
     pub adv_norm: Option<(f32, f32)>,
+    /// One half of the loss (`None`: all of it).
+    pub half: Option<Half>,
 }
 
 /// A shard's gradients (one host vector per variable, empty where it has none) and its share
@@ -56,13 +64,16 @@ pub struct ShardOut {
 
 impl ShardOut {
     /// Adds `o` into `self` (gradients element by element; the caller keeps the shard order).
+    /// A variable one side has no gradient for (the other head's) takes the other side's.
     pub fn accumulate(&mut self, o: ShardOut) {
         if self.grads.is_empty() {
             self.grads = o.grads;
         } else {
-            for (a, b) in self.grads.iter_mut().zip(&o.grads) {
-                for (x, y) in a.iter_mut().zip(b) {
-                    *x += y;
+            for (a, b) in self.grads.iter_mut().zip(o.grads) {
+                if a.is_empty() {
+                    *a = b;
+                } else if !b.is_empty() {
+                    a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
                 }
             }
         }
@@ -99,10 +110,12 @@ pub fn run_shard(d: &UpdateData, job: &ShardJob) -> Result<ShardOut> {
         old_value: gather(d.old_v, 1, &job.rows),
         returns: gather(d.ret, 1, &job.rows),
     });
-    let mean = d.net.mean(&obs)?;
-    let new_lp = d.net.log_prob(&mean, &act)?;
-    let new_v = d.net.value(&obs)?;
-    let parts = ppo_loss(&new_lp, &new_v, &d.net.entropy()?, targets, d.coefs, job.share)?;
+    let new_lp = || d.net.log_prob(&d.net.mean(&obs)?, &act);
+    let parts = match job.half {
+        None => ppo_loss(&new_lp()?, &d.net.value(&obs)?, &d.net.entropy()?, targets, d.coefs, job.share)?,
+        Some(Half::Policy) => policy_loss(&new_lp()?, &d.net.entropy()?, targets, d.coefs, job.share)?,
+        Some(Half::Value) => value_loss(&d.net.value(&obs)?, targets, d.coefs, job.share)?,
+    };
     Ok(ShardOut {
         grads: host_grads(&parts.total, d.vars)?,
         policy_loss: parts.terms.policy_loss * job.share,
@@ -130,11 +143,11 @@ pub fn host_grads(loss: &Tensor, vars: &[(String, Var)]) -> Result<Vec<Vec<f32>>
         .collect()
 }
 
-/// Cuts a minibatch's rows into at most `threads` contiguous shards of at least
+/// Cuts a minibatch's rows into at most `shards` contiguous shards of at least
 /// [`MIN_SHARD_ROWS`] rows (one shard for a smaller minibatch) and of nearly equal size (the
 /// first ones one row longer): the same cut for the same sizes.
-pub fn cut(rows: &[u32], threads: usize) -> Vec<&[u32]> {
-    let shards = threads.min(rows.len() / MIN_SHARD_ROWS).max(1);
+pub fn cut(rows: &[u32], shards: usize) -> Vec<&[u32]> {
+    let shards = shards.min(rows.len() / MIN_SHARD_ROWS).max(1);
     let (base, extra) = (rows.len() / shards, rows.len() % shards);
     let mut out = Vec::with_capacity(shards);
     let mut at = 0;
@@ -146,6 +159,25 @@ pub fn cut(rows: &[u32], threads: usize) -> Vec<&[u32]> {
     out
 }
 
+/// A minibatch's jobs for `threads` threads: one thread computes the whole loss; two or more
+/// split it by head, and the pairs of threads split the rows (at least [`MIN_SHARD_ROWS`] a
+/// shard). The same jobs for the same sizes; never more jobs than threads.
+pub fn plan(rows: &[u32], threads: usize, adv_norm: Option<(f32, f32)>) -> Vec<ShardJob> {
+    let halves: &[Option<Half>] = if threads >= 2 { &[Some(Half::Policy), Some(Half::Value)] } else { &[None] };
+    let mut jobs = Vec::new();
+    for shard in cut(rows, (threads / halves.len()).max(1)) {
+        for &half in halves {
+            jobs.push(ShardJob { rows: shard.to_vec(), share: shard.len() as f64 / rows.len() as f64, adv_norm, half });
+        }
+    }
+    jobs
+}
+
+/// The threads a minibatch of `rows` rows can keep busy out of `threads`.
+pub fn useful_threads(rows: usize, threads: usize) -> usize {
+    if threads >= 2 { 2 * (threads / 2).min(rows / MIN_SHARD_ROWS).max(1) } else { 1 }
+}
+
 /// A test hook: make shard `k` fail (an error) or panic, to prove a broken worker fails the
 /// update instead of leaving a partial gradient.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -154,9 +186,69 @@ pub enum ShardFault {
     Panic(usize),
 }
 
+/// A one-value mailbox between two threads that spins before it sleeps. A minibatch's jobs
+/// last a few hundred microseconds and the gaps between them tens; a thread parked on a futex
+/// on this VM takes longer than that to wake (measured: two threads over channels trained
+/// slower than one), so the waiting side polls for up to [`SPIN`] first.
+struct Mailbox<T> {
+    full: AtomicBool,
+    value: Mutex<Option<T>>,
+    wake: Condvar,
+}
+
+/// How long a waiting thread polls before it sleeps: longer than the gaps inside an update,
+/// short enough that an idle worker does not hold a core.
+const SPIN: Duration = Duration::from_millis(2);
+
+impl<T> Mailbox<T> {
+    fn new() -> Self {
+        Mailbox { full: AtomicBool::new(false), value: Mutex::new(None), wake: Condvar::new() }
+    }
+
+    fn put(&self, v: T) {
+        let mut slot = self.value.lock().unwrap_or_else(|p| p.into_inner());
+        *slot = Some(v);
+        self.full.store(true, Ordering::Release);
+        drop(slot);
+        self.wake.notify_one();
+    }
+
+    fn take(&self) -> T {
+        let start = Instant::now();
+        while !self.full.load(Ordering::Acquire) && start.elapsed() < SPIN {
+            std::hint::spin_loop();
+        }
+        let mut slot = self.value.lock().unwrap_or_else(|p| p.into_inner());
+        loop {
+            if let Some(v) = slot.take() {
+                self.full.store(false, Ordering::Release);
+                return v;
+            }
+            slot = self.wake.wait(slot).unwrap_or_else(|p| p.into_inner());
+        }
+    }
+}
+
+/// A worker's two mailboxes: jobs in (`None`: stop), results out.
+struct Worker {
+    jobs: Mailbox<Option<ShardJob>>,
+    outs: Mailbox<Result<ShardOut>>,
+}
+
+/// Tells every worker to stop (a job not yet taken is dropped).
+struct StopOnDrop<'a>(&'a [Worker]);
+
+impl Drop for StopOnDrop<'_> {
+    fn drop(&mut self) {
+        for w in self.0 {
+            w.jobs.put(None);
+        }
+    }
+}
+
 /// Runs `body` with `threads − 1` worker threads beside the calling one. `body` gets a
-/// function that computes a minibatch's shards (the caller's thread takes shard 0, worker k
-/// shard k) and returns their results in shard order, or the first failure.
+/// function that computes a minibatch's jobs (the caller's thread takes job 0, worker k job
+/// k) and returns their results in job order, or the first failure.
 pub fn with_workers<R>(
     d: &UpdateData,
     threads: usize,
@@ -174,18 +266,19 @@ pub fn with_workers<R>(
         let mut run = |jobs: Vec<ShardJob>| jobs.iter().enumerate().map(|(k, j)| compute(k, j)).collect();
         return body(&mut run);
     }
+    let workers: Vec<Worker> = (1..threads).map(|_| Worker { jobs: Mailbox::new(), outs: Mailbox::new() }).collect();
     std::thread::scope(|scope| {
-        let mut senders = Vec::new();
-        let mut receivers = Vec::new();
-        for k in 1..threads {
-            let (job_tx, job_rx) = mpsc::channel::<ShardJob>();
-            let (out_tx, out_rx) = mpsc::channel::<Result<ShardOut>>();
+        // Stops the workers however this closure ends (a failed spawn, a panic in `body`),
+        // or the scope would wait for them forever.
+        let _stop = StopOnDrop(&workers);
+        for (i, w) in workers.iter().enumerate() {
+            let k = i + 1;
             let compute = &compute;
             std::thread::Builder::new()
                 .name(format!("ppo-shard-{k}"))
                 .spawn_scoped(scope, move || {
                     super::subnormal::flush_subnormals_on_this_thread();
-                    for job in job_rx {
+                    while let Some(job) = w.jobs.take() {
                         let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| compute(k, &job)))
                             .unwrap_or_else(|p| {
                                 let why = p
@@ -195,14 +288,10 @@ pub fn with_workers<R>(
                                     .unwrap_or_else(|| "a panic".into());
                                 Err(candle_core::Error::Msg(format!("PPO shard thread {k} panicked: {why}")))
                             });
-                        if out_tx.send(r).is_err() {
-                            break;
-                        }
+                        w.outs.put(r);
                     }
                 })
                 .map_err(|e| candle_core::Error::Msg(format!("starting PPO shard thread {k}: {e}")))?;
-            senders.push(job_tx);
-            receivers.push(out_rx);
         }
         let mut run = |mut jobs: Vec<ShardJob>| -> Result<Vec<ShardOut>> {
             if jobs.is_empty() || jobs.len() > threads {
@@ -210,20 +299,14 @@ pub fn with_workers<R>(
             }
             let first = jobs.remove(0);
             let sent = jobs.len();
-            for (tx, job) in senders.iter().zip(jobs) {
-                tx.send(job).map_err(|_| candle_core::Error::Msg("a PPO shard thread has stopped".into()))?;
+            for (w, job) in workers.iter().zip(jobs) {
+                w.jobs.put(Some(job));
             }
             let mut outs = vec![compute(0, &first)];
-            for (k, rx) in receivers.iter().take(sent).enumerate() {
-                outs.push(rx.recv().unwrap_or_else(|_| {
-                    Err(candle_core::Error::Msg(format!("PPO shard thread {} stopped without a result", k + 1)))
-                }));
-            }
+            outs.extend(workers.iter().take(sent).map(|w| w.outs.take()));
             outs.into_iter().collect()
         };
-        let r = body(&mut run);
-        drop(senders);
-        r
+        body(&mut run)
     })
 }
 
@@ -241,5 +324,32 @@ mod tests {
         assert_eq!(cut(&rows, 1), vec![&rows[..]]);
         assert_eq!(cut(&rows, 8).len(), 3, "no shard below MIN_SHARD_ROWS");
         assert_eq!(cut(&rows[..m - 1], 4), vec![&rows[..m - 1]], "a small minibatch stays whole");
+    }
+
+    #[test]
+    fn plans_split_by_head_first_then_by_rows() {
+        let m = MIN_SHARD_ROWS as u32;
+        let rows: Vec<u32> = (0..2 * m).collect();
+        let shape = |threads| plan(&rows, threads, None).iter().map(|j| (j.rows.len(), j.half)).collect::<Vec<_>>();
+        let (n, half) = (2 * MIN_SHARD_ROWS, MIN_SHARD_ROWS);
+        assert_eq!(shape(1), vec![(n, None)]);
+        assert_eq!(shape(2), vec![(n, Some(Half::Policy)), (n, Some(Half::Value))]);
+        assert_eq!(shape(3), shape(2), "an odd thread stays idle");
+        assert_eq!(
+            shape(4),
+            vec![
+                (half, Some(Half::Policy)),
+                (half, Some(Half::Value)),
+                (half, Some(Half::Policy)),
+                (half, Some(Half::Value))
+            ]
+        );
+        assert_eq!(shape(8), shape(4), "no shard below MIN_SHARD_ROWS");
+        for threads in 1..9 {
+            assert_eq!(plan(&rows, threads, None).len(), useful_threads(rows.len(), threads), "{threads} threads");
+            let shares: f64 = plan(&rows, threads, None).iter().map(|j| j.share).sum();
+            let halves = if threads >= 2 { 2.0 } else { 1.0 };
+            assert!((shares - halves).abs() < 1e-12, "each half's shares sum to 1");
+        }
     }
 }

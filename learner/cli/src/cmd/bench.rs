@@ -21,6 +21,9 @@ pub enum Bench {
         /// Rows per minibatch (default: the RAS preset's 4096 / 16 = 256).
         #[arg(long)]
         minibatch: Option<usize>,
+        /// Rounds; each times one update per thread count, back to back.
+        #[arg(long, default_value_t = 9)]
+        rounds: usize,
         /// Only measure in this process, with its RAYON_NUM_THREADS (candle fixes its per-op
         /// thread count at start, so the comparison runs in a child process).
         #[arg(long, hide = true)]
@@ -97,13 +100,11 @@ pub enum Bench {
 
 pub async fn run(a: BenchArgs) -> anyhow::Result<()> {
     match a.what {
-        Bench::Ppo { threads, minibatch, this_process } => {
-            if threads.is_empty() || threads.contains(&0) {
-                anyhow::bail!("bench ppo needs thread counts ≥ 1");
+        Bench::Ppo { threads, minibatch, rounds, this_process } => {
+            if threads.is_empty() || threads.contains(&0) || rounds == 0 {
+                anyhow::bail!("bench ppo needs thread counts ≥ 1 and --rounds ≥ 1");
             }
-            for &t in &threads {
-                bench::bench_ppo(t, minibatch)?;
-            }
+            bench::bench_ppo(&threads, minibatch, rounds)?;
             if this_process { Ok(()) } else { ppo_with_rayon_threads() }
         }
         Bench::Inference { policy } => bench::bench_inference(policy.as_deref()),

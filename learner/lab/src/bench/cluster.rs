@@ -81,8 +81,7 @@ pub async fn bench_cluster(counts: &[usize], threads: &[usize], env_rate: f64, u
     );
     // The learner's cap C at each thread count: the PPO update alone, no actors running.
     let mut caps = Vec::new();
-    for &t in threads {
-        let cap = super::bench_ppo(t, Some(preset.minibatch_rows()))?; // nothing else runs yet
+    for (&t, cap) in threads.iter().zip(super::bench_ppo(threads, Some(preset.minibatch_rows()), 9)?) {
         println!("  cap C with {t} learner thread(s): {cap:.0} fresh env steps/s");
         caps.push((t, cap));
     }

@@ -23,12 +23,14 @@ use rand::{Rng, SeedableRng};
 use std::time::{Duration, Instant};
 
 /// PPO updates of the `ras` preset's shape (64 units, obs 39, act 10, a 4096-step batch of
-/// 2 actors × 4 envs × 512 steps, minibatch 256, 10 epochs) on this process's rayon threads:
-/// the median samples·epoch/s and the fresh env steps/s one learner can train on (÷ epochs).
-/// One PPO update's throughput at the RAS preset's shape with `threads` learner threads (and
-/// this process's candle per-op threads, `RAYON_NUM_THREADS`).
+/// 2 actors × 4 envs × 512 steps, minibatch 256, 10 epochs) with each of `threads` learner
+/// threads (and this process's candle per-op threads, `RAYON_NUM_THREADS`), interleaved update
+/// by update: this VM's speed drifts by a third within a minute, so separate series of one
+/// thread count each compared different machines. Prints each count's median samples·epoch/s
+/// and its median ratio to the first count over the rounds (each round times every count
+/// once, back to back); returns each count's median fresh env steps/s (÷ epochs).
 /// `minibatch`: rows per minibatch (`None`: the preset's 4096 / 16 = 256).
-pub fn bench_ppo(threads: usize, minibatch: Option<usize>) -> anyhow::Result<f64> {
+pub fn bench_ppo(threads: &[usize], minibatch: Option<usize>, rounds: usize) -> anyhow::Result<Vec<f64>> {
     pushback_learner::ppo::subnormal::flush_subnormals_on_this_thread(); // as the trainer thread runs
     let preset = Config::preset(Task::Ras);
     let spec = PolicySpec { obs_dim: 39, act_dim: 10, hidden: preset.ppo.hidden as usize };
@@ -36,9 +38,6 @@ pub fn bench_ppo(threads: usize, minibatch: Option<usize>) -> anyhow::Result<f64
     let epochs = preset.ppo.update_epochs;
     let num_minibatches = minibatch.map_or(preset.ppo.num_minibatches, |m| (n / m.clamp(1, n)) as u32);
     let cfg = PpoConfig { update_epochs: epochs, num_minibatches, ..preset.ppo.clone() };
-    let mut ppo = Ppo::new(spec, cfg, 1)?;
-    ppo.set_threads(threads);
-    pushback_learner::alloc::cap_malloc_arenas(threads + 1);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
     let mut draw = |k: usize| -> Vec<f32> { (0..k).map(|_| rng.random_range(-1.0..1.0)).collect() };
     let rollout = TrainingSet {
@@ -49,24 +48,41 @@ pub fn bench_ppo(threads: usize, minibatch: Option<usize>) -> anyhow::Result<f64
         advantages: draw(n),
         returns: draw(n),
     };
-    ppo.update(&rollout, 3e-4, 0)?; // warm-up
-    let mut rates = Vec::new();
-    for rep in 0..5 {
-        let t = Instant::now();
-        let stats = ppo.update(&rollout, 3e-4, rep + 1)?;
-        rates.push((n * stats.epochs as usize) as f64 / t.elapsed().as_secs_f64());
+    let mut learners = Vec::new();
+    for &t in threads {
+        let mut ppo = Ppo::new(spec, cfg.clone(), 1)?;
+        ppo.set_threads(t);
+        ppo.update(&rollout, 3e-4, 0)?; // warm-up
+        learners.push(ppo);
     }
-    rates.sort_by(f64::total_cmp);
-    println!(
-        "bench ppo: ras preset shape (64 units, batch {n}, minibatch {}, {epochs} epochs), learner threads {threads}, RAYON_NUM_THREADS={}: samples·epoch/s median {:.0} (min {:.0}, max {:.0}, 5 updates) = {:.0} fresh env steps/s",
-        n / num_minibatches as usize,
-        std::env::var("RAYON_NUM_THREADS").unwrap_or_default(),
-        rates[2],
-        rates[0],
-        rates[4],
-        rates[2] / f64::from(epochs)
-    );
-    Ok(rates[2] / f64::from(epochs))
+    let rounds = rounds.max(1);
+    let mut rates = vec![Vec::with_capacity(rounds); threads.len()];
+    for round in 0..rounds {
+        for (ppo, r) in learners.iter_mut().zip(&mut rates) {
+            let t = Instant::now();
+            let stats = ppo.update(&rollout, 3e-4, round as u64 + 1)?;
+            r.push((n * stats.epochs as usize) as f64 / t.elapsed().as_secs_f64());
+        }
+    }
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let mut out = Vec::new();
+    for (&t, r) in threads.iter().zip(&rates) {
+        let ratio = median(r.iter().zip(&rates[0]).map(|(a, b)| a / b).collect());
+        let (lo, hi) = r.iter().fold((f64::MAX, 0.0f64), |(lo, hi), &x| (lo.min(x), hi.max(x)));
+        let m = median(r.clone());
+        println!(
+            "bench ppo: ras preset shape (64 units, batch {n}, minibatch {}, {epochs} epochs), learner threads {t}, RAYON_NUM_THREADS={}: samples·epoch/s median {m:.0} (min {lo:.0}, max {hi:.0}, {rounds} updates) = {:.0} fresh env steps/s; {ratio:.2}× {} thread(s), median of paired rounds",
+            n / num_minibatches as usize,
+            std::env::var("RAYON_NUM_THREADS").unwrap_or_default(),
+            m / f64::from(epochs),
+            threads[0],
+        );
+        out.push(m / f64::from(epochs));
+    }
+    Ok(out)
 }
 
 /// 10,000 timed single calls (after 1,000 warm-up calls) of `p` on `obs`: (p50, p99, p99.9,
