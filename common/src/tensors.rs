@@ -28,6 +28,9 @@ pub enum TensorError {
     /// A tensor has the wrong shape or dtype.
     #[error("tensor `{name}`: expected {expected}, found {found}")]
     Mismatch { name: String, expected: String, found: String },
+    /// A tensor holds NaN or an infinity (a poisoned policy must not be resumed or served).
+    #[error("tensor `{name}` holds a non-finite value ({value}) at index {index}")]
+    NonFinite { name: String, index: usize, value: f64 },
 }
 
 /// Tensors by name, serialised in name order so the bytes are deterministic.
@@ -118,6 +121,20 @@ impl TensorBag {
             Data::F64(v) if t.shape == shape => Ok(v),
             _ => Err(self.mismatch(name, "F64", shape)),
         }
+    }
+
+    /// Refuses a bag with a NaN or infinite value anywhere, naming the first.
+    pub fn check_finite(&self) -> Result<(), TensorError> {
+        for (name, t) in &self.0 {
+            let bad = match &t.data {
+                Data::F32(v) => v.iter().position(|x| !x.is_finite()).map(|i| (i, f64::from(v[i]))),
+                Data::F64(v) => v.iter().position(|x| !x.is_finite()).map(|i| (i, v[i])),
+            };
+            if let Some((index, value)) = bad {
+                return Err(TensorError::NonFinite { name: name.clone(), index, value });
+            }
+        }
+        Ok(())
     }
 
     /// The shape of tensor `name`.

@@ -2,7 +2,7 @@
 //! It does no I/O and reads no clock (callers pass `timed_out`), so it is tested without a
 //! network; the trainer thread drives it.
 
-use crate::ppo::{CandleResult, Ppo, UpdateStats};
+use crate::ppo::{CandleResult, Ppo, Refusal, TrainingSet, UpdateError, UpdateStats};
 use pushback_common::config::{Config, Mode};
 use pushback_common::ids::{ActorId, PolicyVersion, Seed};
 use pushback_common::policy::PolicySpec;
@@ -50,6 +50,30 @@ pub struct UpdateReport {
     /// [`FALL_WINDOW_UPDATES`] updates: steps ÷ falls, not capped by the training time limit.
     pub steps_window: u64,
     pub falls_window: u64,
+    /// Batches left out because the update with them was refused and each, screened alone,
+    /// was refused too (issue #23): their actors, ascending, and how many batches.
+    pub quarantined: Vec<ActorId>,
+    pub quarantined_batches: usize,
+}
+
+/// An update that did not apply ([`crate::ppo::guard`]): its batches are dropped, the weights
+/// stay, and the version still advances so that sync actors roll out again.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RefusedUpdate {
+    pub refusal: Refusal,
+    /// The actors whose batches it held, ascending.
+    pub actors: Vec<ActorId>,
+    pub batches: usize,
+    /// Refused updates in a row, this one included.
+    pub in_a_row: u32,
+    pub version: PolicyVersion,
+}
+
+/// What [`LearnerCore::update`] did.
+#[derive(Clone, Debug, PartialEq)]
+pub enum UpdateOutcome {
+    Applied(Box<UpdateReport>),
+    Refused(RefusedUpdate),
 }
 
 impl UpdateReport {
@@ -82,6 +106,8 @@ pub struct LearnerCore {
     falls: VecDeque<(u64, u64)>,
     /// Steps per env of batches of the current version (published with the weights).
     rollout_steps: usize,
+    /// Updates refused in a row.
+    refused_in_a_row: u32,
 }
 
 impl LearnerCore {
@@ -103,6 +129,7 @@ impl LearnerCore {
             window: VecDeque::new(),
             total_episodes: 0,
             falls: VecDeque::new(),
+            refused_in_a_row: 0,
         }
     }
 
@@ -210,8 +237,10 @@ impl LearnerCore {
         p.learning_rate * frac.max(0.0)
     }
 
-    /// Runs one PPO update on the pending batches (drops any that went stale meanwhile).
-    pub fn update(&mut self, partial: bool) -> CandleResult<UpdateReport> {
+    /// Runs one PPO update on the pending batches (drops any that went stale meanwhile). An
+    /// update the guard refuses is retried once without the batches that are refused on their
+    /// own (quarantined); if none is, or the retry is refused too, no batch of it is trained on.
+    pub fn update(&mut self, partial: bool) -> CandleResult<UpdateOutcome> {
         let mut batches = std::mem::take(&mut self.pending);
         let bound = match self.cfg.mode {
             Mode::Sync => 0,
@@ -223,10 +252,72 @@ impl LearnerCore {
             self.remember(&b.episodes);
         }
         batches.retain(|b| self.lag(b) <= bound);
-        let lags: Vec<f64> = batches.iter().map(|b| self.lag(b) as f64).collect();
         let lr = self.learning_rate();
-        let rollout = self.ppo.prepare(&batches)?;
-        let stats = self.ppo.update(&rollout, lr, Seed(self.cfg.seed).derive(self.iteration).0)?;
+        let seed = Seed(self.cfg.seed).derive(self.iteration).0;
+        let refusal = match self.try_update(&batches, lr, seed)? {
+            Ok((rollout, stats)) => return Ok(self.applied(&batches, &rollout, stats, partial, Vec::new(), lr)),
+            Err(r) => r,
+        };
+        let mut suspect = Vec::with_capacity(batches.len());
+        for b in &batches {
+            suspect.push(self.ppo.screen(b)?.is_some());
+        }
+        let (actors, held) = (actors_of(&batches), batches.len());
+        let (mut bad, mut good) = (Vec::new(), Vec::new());
+        for (b, s) in batches.into_iter().zip(suspect) {
+            if s { bad.push(b) } else { good.push(b) }
+        }
+        if !bad.is_empty()
+            && !good.is_empty()
+            && let Ok((rollout, stats)) = self.try_update(&good, lr, seed)?
+        {
+            return Ok(self.applied(&good, &rollout, stats, partial, bad, lr));
+        }
+        self.refused_in_a_row += 1;
+        self.version = self.version.next();
+        Ok(UpdateOutcome::Refused(RefusedUpdate {
+            refusal,
+            actors,
+            batches: held,
+            in_a_row: self.refused_in_a_row,
+            version: self.version,
+        }))
+    }
+
+    /// One attempt: GAE and the guarded update; a refusal also restores the reward statistics
+    /// that GAE advanced.
+    fn try_update(
+        &mut self,
+        batches: &[Batch],
+        lr: f64,
+        seed: u64,
+    ) -> CandleResult<Result<(TrainingSet, UpdateStats), Refusal>> {
+        let reward_norm = self.ppo.reward_norm.clone();
+        let rollout = self.ppo.prepare(batches)?;
+        match self.ppo.update(&rollout, lr, seed) {
+            Ok(stats) => Ok(Ok((rollout, stats))),
+            Err(e) => {
+                self.ppo.reward_norm = reward_norm;
+                match e {
+                    UpdateError::Refused(r) => Ok(Err(r)),
+                    UpdateError::Failed(e) => Err(e),
+                }
+            }
+        }
+    }
+
+    /// The bookkeeping of an applied update.
+    fn applied(
+        &mut self,
+        batches: &[Batch],
+        rollout: &TrainingSet,
+        stats: UpdateStats,
+        partial: bool,
+        quarantined: Vec<Batch>,
+        lr: f64,
+    ) -> UpdateOutcome {
+        self.refused_in_a_row = 0;
+        let lags: Vec<f64> = batches.iter().map(|b| self.lag(b) as f64).collect();
         self.ppo.update_obs_norm(&rollout.observations);
         let steps = rollout.len();
         let falls = batches.iter().map(|b| b.terminated.iter().filter(|&&t| t).count() as u64).sum();
@@ -238,7 +329,7 @@ impl LearnerCore {
         self.iteration += 1;
         self.version = self.version.next();
         let n = lags.len().max(1) as f64;
-        Ok(UpdateReport {
+        UpdateOutcome::Applied(Box::new(UpdateReport {
             stats,
             iteration: self.iteration,
             version: self.version,
@@ -252,7 +343,9 @@ impl LearnerCore {
             partial,
             steps_window: self.falls.iter().map(|w| w.0).sum(),
             falls_window: self.falls.iter().map(|w| w.1).sum(),
-        })
+            quarantined: actors_of(&quarantined),
+            quarantined_batches: quarantined.len(),
+        }))
     }
 
     pub fn episode_stats(&self) -> EpisodeStats {
@@ -273,6 +366,14 @@ impl LearnerCore {
     }
 }
 
+/// The distinct actors of `batches`, ascending.
+fn actors_of(batches: &[Batch]) -> Vec<ActorId> {
+    let mut ids: Vec<ActorId> = batches.iter().map(|b| b.actor_id).collect();
+    ids.sort();
+    ids.dedup();
+    ids
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -284,6 +385,13 @@ mod tests {
         b.episodes =
             vec![EpisodeRecord { length: 10 * actor as u32, episode_return: 1.0, end: EpisodeEnd::Terminated }];
         b
+    }
+
+    fn applied(o: UpdateOutcome) -> UpdateReport {
+        match o {
+            UpdateOutcome::Applied(r) => *r,
+            UpdateOutcome::Refused(r) => panic!("refused: {r:?}"),
+        }
     }
 
     fn core(mode: Mode) -> LearnerCore {
@@ -337,7 +445,7 @@ mod tests {
         let b2 = batch(2, 0, &c.cfg);
         c.ingest(b2);
         assert_eq!(c.ready(&live, 1, false), Some(false));
-        let r = c.update(false).unwrap();
+        let r = applied(c.update(false).unwrap());
         assert_eq!((r.version, r.batches, r.steps, r.timesteps), (PolicyVersion(1), 2, 32, 32));
         // An old-version batch is stale in sync mode.
         let old = batch(1, 0, &c.cfg);
@@ -357,7 +465,7 @@ mod tests {
         c.ingest(batch(3, 0, &c.cfg));
         assert_eq!(c.ready(&live, 1, false), Some(true), "3 of 5 meets it: partial");
         assert_eq!(c.ready(&live, 6, false), None, "but never before min_actors are live");
-        let r = c.update(true).unwrap();
+        let r = applied(c.update(true).unwrap());
         assert!(r.partial);
         assert_eq!(r.batches, 3);
         // The straggler's batch of the old version arrives late: stale, not trained on.
@@ -377,7 +485,7 @@ mod tests {
         assert_eq!(c.ready(&live, 1, false), None, "16 of the 32 steps of an update");
         assert_eq!(c.ingest(batch(1, 5, &c.cfg)).0, Ingest::Queued);
         assert_eq!(c.ready(&live, 1, false), Some(false), "32 steps reached");
-        let r = c.update(false).unwrap();
+        let r = applied(c.update(false).unwrap());
         assert_eq!((r.lag_min, r.lag_max), (0.0, 1.0));
         c.plan_rollout(&[LiveActor { id: ActorId(1), num_envs: 4 }]);
         assert_eq!(c.rollout_steps(), 8, "async rollouts are split too: 32 steps over 4 envs");
@@ -405,10 +513,41 @@ mod tests {
             for a in 1..=actors {
                 c.ingest(batch(a, 0, &c.cfg));
             }
-            let r = c.update(false).unwrap();
+            let r = applied(c.update(false).unwrap());
             assert_eq!(r.steps, 16 * actors as usize);
             assert_eq!(r.stats.minibatches, minibatches, "{actors} batches of 16 rows, 16-row minibatches");
         }
+    }
+
+    #[test]
+    fn a_poisoned_batch_is_quarantined_and_the_rest_trains() {
+        let mut c = core(Mode::Sync);
+        let live = [LiveActor { id: ActorId(1), num_envs: 2 }, LiveActor { id: ActorId(2), num_envs: 2 }];
+        let mut poisoned = batch(2, 0, &c.cfg);
+        poisoned.log_probs.iter_mut().for_each(|x| *x = -100.0);
+        c.ingest(batch(1, 0, &c.cfg));
+        c.ingest(poisoned.clone());
+        assert_eq!(c.ready(&live, 2, false), Some(false));
+        let r = applied(c.update(false).unwrap());
+        assert_eq!((r.quarantined.clone(), r.quarantined_batches), (vec![ActorId(2)], 1));
+        assert_eq!((r.batches, r.steps, r.version), (1, 16, PolicyVersion(1)));
+
+        // Nothing but poison: refused, nothing trained, the version still moves on.
+        poisoned.policy_version = PolicyVersion(1);
+        let before = c.ppo.snapshot().unwrap();
+        for k in 1..=2 {
+            c.ingest(poisoned.clone());
+            let UpdateOutcome::Refused(r) = c.update(false).unwrap() else { panic!("applied") };
+            assert_eq!((r.actors.clone(), r.batches, r.in_a_row), (vec![ActorId(2)], 1, k), "{}", r.refusal);
+            assert_eq!(r.version, PolicyVersion(1 + k as u64));
+            poisoned.policy_version = r.version;
+        }
+        assert_eq!(c.timesteps, 16);
+        assert_eq!(c.ppo.snapshot().unwrap(), before, "a refused update changed the policy");
+        // A clean round resets the count.
+        c.ingest(batch(1, 3, &c.cfg));
+        assert_eq!(applied(c.update(false).unwrap()).quarantined_batches, 0);
+        assert_eq!(c.refused_in_a_row, 0);
     }
 
     #[test]

@@ -26,10 +26,13 @@ pub enum DropReason {
     QueueFull,
     /// Its policy version lags more than the mode allows.
     Stale,
+    /// The update that held it was refused as non-finite or runaway and rolled back
+    /// (`ppo::guard`).
+    NonFiniteUpdate,
 }
 
 impl DropReason {
-    pub const ALL: [DropReason; 8] = [
+    pub const ALL: [DropReason; 9] = [
         DropReason::SpecMismatch,
         DropReason::Invalid,
         DropReason::UnknownActor,
@@ -38,6 +41,7 @@ impl DropReason {
         DropReason::Transport,
         DropReason::QueueFull,
         DropReason::Stale,
+        DropReason::NonFiniteUpdate,
     ];
 
     /// The name on the wire (`DropCount.reason`), in the monitor and in logs.
@@ -51,6 +55,7 @@ impl DropReason {
             DropReason::Transport => "transport",
             DropReason::QueueFull => "queue_full",
             DropReason::Stale => "stale",
+            DropReason::NonFiniteUpdate => "non_finite_update",
         }
     }
 }

@@ -320,6 +320,20 @@ impl Learner {
     }
 }
 
+/// SERVING or NOT_SERVING for the server ("") and both services.
+async fn set_health(reporter: &tonic_health::server::HealthReporter, serving: bool) {
+    use tonic_health::ServingStatus;
+    let status = if serving { ServingStatus::Serving } else { ServingStatus::NotServing };
+    reporter.set_service_status("", status).await;
+    if serving {
+        reporter.set_serving::<TrainerServer<TrainerSvc>>().await;
+        reporter.set_serving::<MonitorServer<MonitorSvc>>().await;
+    } else {
+        reporter.set_not_serving::<TrainerServer<TrainerSvc>>().await;
+        reporter.set_not_serving::<MonitorServer<MonitorSvc>>().await;
+    }
+}
+
 /// Serves Trainer, Monitor, health and reflection on `listener` until the returned sender fires.
 pub async fn spawn_grpc(
     shared: Arc<Shared>,
@@ -327,8 +341,17 @@ pub async fn spawn_grpc(
     security: &Security,
 ) -> anyhow::Result<(tokio::task::JoinHandle<Result<(), tonic::transport::Error>>, oneshot::Sender<()>)> {
     let (health_reporter, health) = tonic_health::server::health_reporter();
-    health_reporter.set_serving::<TrainerServer<TrainerSvc>>().await;
-    health_reporter.set_serving::<MonitorServer<MonitorSvc>>().await;
+    // Health follows the trainer's verdict (`Shared::sick`) for the server as a whole and both
+    // services; the watching task ends with the learner (the sender lives in `Shared`).
+    let mut sick = shared.sick.subscribe();
+    set_health(&health_reporter, sick.borrow_and_update().is_none()).await;
+    let reporter = health_reporter.clone();
+    tokio::spawn(async move {
+        while sick.changed().await.is_ok() {
+            let serving = sick.borrow_and_update().is_none();
+            set_health(&reporter, serving).await;
+        }
+    });
     let reflection = tonic_reflection::server::Builder::configure()
         .register_encoded_file_descriptor_set(proto::FILE_DESCRIPTOR_SET)
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)

@@ -113,6 +113,8 @@ pub struct Shared {
     pub prom: PromMetrics,
     /// How long an upload waits for room in the full trainer queue before dropping its batch.
     pub queue_wait: std::time::Duration,
+    /// What gRPC health reports: `None` SERVING, `Some(why)` NOT_SERVING.
+    pub sick: watch::Sender<Option<String>>,
 }
 
 /// What [`Shared::new`] needs.
@@ -134,6 +136,7 @@ impl Shared {
         let (weights, _) = watch::channel(Arc::new(Weights::default()));
         let (metrics, _) = broadcast::channel(64);
         let (done, _) = watch::channel(false);
+        let (sick, _) = watch::channel(None);
         let prom = PromMetrics::new(timesteps);
         let status = Status { timesteps, policy_version: version, ..Default::default() };
         let shared = Shared {
@@ -152,6 +155,7 @@ impl Shared {
             unauthenticated: prom.unauthenticated.clone(),
             prom,
             queue_wait: std::time::Duration::from_secs_f64(cfg.learner.queue_wait_s),
+            sick,
             cfg,
         };
         (Arc::new(shared), rx)

@@ -2,7 +2,7 @@
 //! core does not: weight broadcast, metrics, CSV logs, checkpoints.
 
 use crate::checkpoint::{self, Manifest};
-use crate::core::{Ingest, LearnerCore, UpdateReport};
+use crate::core::{Ingest, LearnerCore, RefusedUpdate, UpdateOutcome, UpdateReport};
 use crate::metrics::{DropReason, UpdateRecord};
 use crate::runlog::{self, CsvLog};
 use crate::shared::{Shared, TrainerMsg, Weights};
@@ -87,12 +87,36 @@ impl Trainer {
                     );
                 }
                 let t0 = Instant::now();
-                let report = {
+                let outcome = {
                     let _s = tracing::info_span!("ppo_update", iteration = self.core.iteration + 1).entered();
                     self.core.update(partial).context("PPO update")?
                 };
                 let update_seconds = t0.elapsed().as_secs_f64();
                 first_pending = (self.core.pending_batches() > 0).then(Instant::now);
+                let report = match outcome {
+                    UpdateOutcome::Applied(report) => report,
+                    UpdateOutcome::Refused(refused) => {
+                        self.refused(&refused);
+                        // Same weights, a new version: sync actors roll out again.
+                        self.core.plan_rollout(&self.shared.live_actors());
+                        self.publish_weights()?;
+                        continue;
+                    }
+                };
+                if report.quarantined_batches > 0 {
+                    for _ in 0..report.quarantined_batches {
+                        self.shared.count_drop(DropReason::NonFiniteUpdate);
+                    }
+                    tracing::warn!(
+                        actors = ?report.quarantined.iter().map(|a| a.0).collect::<Vec<_>>(),
+                        batches = report.quarantined_batches,
+                        "quarantined batches that made the update non-finite or runaway; trained on the rest"
+                    );
+                }
+                if self.shared.sick.borrow().is_some() {
+                    tracing::info!("an update applied again: health is SERVING");
+                    self.shared.sick.send_replace(None);
+                }
                 let dt = last_update.elapsed().as_secs_f64().max(1e-9);
                 last_update = Instant::now();
                 let sps = report.steps as f64 / dt;
@@ -104,6 +128,31 @@ impl Trainer {
                     self.checkpoint()?;
                 }
             }
+        }
+    }
+
+    /// Counts, logs and, after `learner.max_refused_updates` in a row, reports a refused update.
+    fn refused(&mut self, r: &RefusedUpdate) {
+        for _ in 0..r.batches {
+            self.shared.count_drop(DropReason::NonFiniteUpdate);
+        }
+        let actors: Vec<u64> = r.actors.iter().map(|a| a.0).collect();
+        tracing::warn!(
+            ?actors,
+            batches = r.batches,
+            in_a_row = r.in_a_row,
+            "PPO update refused and rolled back ({}); its batches are dropped",
+            r.refusal
+        );
+        self.shared.status.lock().expect("status lock").policy_version = r.version.0;
+        let limit = self.core.cfg.learner.max_refused_updates;
+        if r.in_a_row >= limit && self.shared.sick.borrow().is_none() {
+            let why = format!(
+                "{} PPO updates in a row were refused (the last: {}; batches from actors {actors:?})",
+                r.in_a_row, r.refusal
+            );
+            tracing::error!("health is NOT_SERVING: {why}");
+            self.shared.sick.send_replace(Some(why));
         }
     }
 

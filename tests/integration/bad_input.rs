@@ -10,15 +10,15 @@ use pushback_tests::*;
 use std::time::Duration;
 use tonic::Code;
 
-/// A well-formed batch of the default cart-pole run for `actor`.
-fn good_batch(actor: u64, spec: &proto::EnvSpec) -> proto::TrajectoryBatch {
+/// A well-formed one-env batch of the default cart-pole run for `actor` at `version`.
+fn batch_at(actor: u64, version: u64, spec: &proto::EnvSpec) -> proto::TrajectoryBatch {
     let shape = BatchShape {
         n_steps: Config::default().ppo.n_steps as usize,
         num_envs: 1,
         obs_dim: spec.obs_dim as usize,
         act_dim: spec.act_dim as usize,
     };
-    Batch::synthetic(ActorId(actor), PolicyVersion(0), spec.spec_hash, shape).into()
+    Batch::synthetic(ActorId(actor), PolicyVersion(version), spec.spec_hash, shape).into()
 }
 
 async fn upload(
@@ -61,6 +61,9 @@ fn malformed_rpcs_get_precise_statuses_and_training_goes_on() {
             .into_inner();
         let id = reg.actor_id;
         let before = status(&url).await;
+        // Bad batches claim the current version: accepted by mistake, they would be trained on
+        // (not dropped as stale), and the step count below would show it.
+        let good_batch = |actor: u64, spec: &proto::EnvSpec| batch_at(actor, before.policy_version, spec);
 
         let mut b = good_batch(id, &spec);
         b.obs_dim = 5;
@@ -150,6 +153,7 @@ fn impossible_learner_settings_exit_2_naming_the_setting() {
         ("[learner]\nthreads = 100000\n", "learner.threads"),
         ("[ppo]\nbatch_steps = 1000\n", "ppo.batch_steps"),
         ("[ppo]\nmin_rollout_steps = 0\n", "ppo.min_rollout_steps"),
+        ("[learner]\nmax_refused_updates = 0\n", "learner.max_refused_updates"),
     ] {
         let cfg = write_config(&dir, toml);
         let run = dir.join(field);
@@ -165,4 +169,85 @@ fn impossible_learner_settings_exit_2_naming_the_setting() {
         assert!(err.contains(field), "{toml}: {err}");
         assert!(!run.join("checkpoints").exists(), "{toml}: a run was started");
     }
+}
+
+/// One finite but absurd batch (every log-prob −100) used to turn the policy head NaN in one
+/// update, and the NaN weights were broadcast and checkpointed. Now an update holding only such
+/// batches is refused and rolled back, its batches are counted as `non_finite_update`, health
+/// turns NOT_SERVING after `learner.max_refused_updates` refusals in a row, and the first update
+/// that applies again makes it SERVING.
+#[test]
+fn poisoned_batches_are_refused_and_repeated_refusals_turn_health_not_serving() {
+    let dir = temp_dir("poison");
+    let n_steps = Config::default().ppo.n_steps;
+    let cfg = write_config(
+        &dir,
+        &format!("envs_per_actor = 1\n[ppo]\nbatch_steps = {n_steps}\n[learner]\nmax_refused_updates = 2\n"),
+    );
+    let run = dir.join("run");
+    let cfg_arg = cfg.to_str().expect("a UTF-8 path");
+    let (_learner, url) = start_learner(&run, &["--steps", "100000000", "--mode", "async", "--config", cfg_arg]);
+    let rt = rt();
+    rt.block_on(async {
+        let mut client = TrainerClient::connect(url.clone()).await.expect("connects");
+        let spec = spec_msg();
+        let reg = client
+            .register(proto::RegisterRequest { spec: Some(spec.clone()), build_version: "test".into(), num_envs: 1 })
+            .await
+            .expect("register")
+            .into_inner();
+        let channel =
+            tonic::transport::Channel::from_shared(url.clone()).expect("a URL").connect().await.expect("connects");
+        let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
+        let serving = |h: &mut tonic_health::pb::health_client::HealthClient<_>| {
+            let mut h = h.clone();
+            async move {
+                let r = h
+                    .check(tonic_health::pb::HealthCheckRequest { service: "pushback.v1.Trainer".into() })
+                    .await
+                    .expect("health check")
+                    .into_inner();
+                r.status == tonic_health::pb::health_check_response::ServingStatus::Serving as i32
+            }
+        };
+        assert!(serving(&mut health).await, "not SERVING at start");
+        // Each poisoned batch alone makes an update (batch_steps = one batch); wait for its
+        // refusal (the version moves on, the step counter does not) before the next.
+        for k in 1..=2u64 {
+            let v = status(&url).await.policy_version;
+            let mut b = batch_at(reg.actor_id, v, &spec);
+            b.log_probs.iter_mut().for_each(|x| *x = -100.0);
+            upload(&mut client, b).await.expect("a well-formed batch is accepted");
+            let t0 = std::time::Instant::now();
+            loop {
+                let s = status(&url).await;
+                if s.policy_version > v {
+                    assert_eq!(s.timesteps, 0, "a poisoned batch was trained on");
+                    let refused = s.dropped_batches.iter().find(|d| d.reason == "non_finite_update");
+                    assert_eq!(refused.map(|d| d.count), Some(k), "{:?}", s.dropped_batches);
+                    break;
+                }
+                assert!(t0.elapsed() < Duration::from_secs(60), "no update after poisoned batch {k}");
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+        }
+        let t0 = std::time::Instant::now();
+        while serving(&mut health).await {
+            assert!(t0.elapsed() < Duration::from_secs(10), "still SERVING after two refused updates");
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        // A sound batch trains, finitely, and health recovers.
+        let v = status(&url).await.policy_version;
+        upload(&mut client, batch_at(reg.actor_id, v, &spec)).await.expect("accepted");
+        let m = wait_until(&url, Duration::from_secs(60), |m| m.timesteps > 0).await;
+        assert_eq!(m.timesteps, u64::from(n_steps), "only the sound batch was trained on");
+        for (name, x) in [("policy_loss", m.policy_loss), ("value_loss", m.value_loss), ("grad_norm", m.grad_norm)] {
+            assert!(x.is_finite(), "{name} = {x}");
+        }
+        let t0 = std::time::Instant::now();
+        while !serving(&mut health).await {
+            assert!(t0.elapsed() < Duration::from_secs(10), "NOT_SERVING after an update applied");
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    });
 }

@@ -40,6 +40,9 @@ pub struct LearnerConfig {
     /// fixed order, so a run is deterministic for a given count). Unset: the cores the learner
     /// may use (`pushback local` leaves one per local actor). At most the machine's cores.
     pub threads: Option<u32>,
+    /// Refused PPO updates in a row (non-finite or runaway, issue #23) after which health
+    /// reports NOT_SERVING; the learner keeps serving and a good update makes it SERVING again.
+    pub max_refused_updates: u32,
 }
 
 impl Default for LearnerConfig {
@@ -55,6 +58,7 @@ impl Default for LearnerConfig {
             sync_quorum: 1.0,
             max_message_bytes: MAX_MESSAGE_BYTES,
             threads: None,
+            max_refused_updates: 3,
         }
     }
 }

@@ -318,6 +318,9 @@ impl Config {
         if self.learner.max_message_bytes < 1024 || self.learner.max_message_bytes > MAX_MESSAGE_BYTES {
             return err("learner.max_message_bytes", "must be in 1024..=67108864 (the build's cap)");
         }
+        if self.learner.max_refused_updates == 0 {
+            return err("learner.max_refused_updates", "must be at least 1");
+        }
         if let Some(t) = self.learner.threads {
             if t == 0 {
                 return err("learner.threads", "must be at least 1 (leave it unset to use the machine's cores)");

@@ -39,8 +39,10 @@ impl PolicyParams {
         v
     }
 
-    /// Reads the parameters from a bag, inferring and checking every shape.
+    /// Reads the parameters from a bag, inferring and checking every shape; a bag with a NaN
+    /// or infinity anywhere (weights, Adam moments, statistics) is refused.
     pub fn from_bag(bag: &TensorBag) -> Result<Self, TensorError> {
+        bag.check_finite()?;
         let w0 = bag.shape("pi.fc0.weight")?;
         let (hidden, obs_dim) = (w0[0], *w0.get(1).ok_or_else(|| TensorError::Missing("pi.fc0.weight dim 1".into()))?);
         let act_dim = bag.shape(LOG_STD)?[0];

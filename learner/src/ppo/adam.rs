@@ -4,6 +4,7 @@
 use candle_core::{Result, Tensor, Var};
 use pushback_common::tensors::{TensorBag, TensorError};
 
+#[derive(Clone, Debug)]
 pub struct Adam {
     pub beta1: f64,
     pub beta2: f64,
@@ -56,6 +57,11 @@ impl Adam {
             var.set(&Tensor::from_vec(w, var.as_tensor().shape(), var.as_tensor().device())?)?;
         }
         Ok(())
+    }
+
+    /// Whether every moment is finite (an overflowing gradient makes `v` infinite first).
+    pub fn is_finite(&self) -> bool {
+        self.m.iter().chain(&self.v).flatten().all(|x| x.is_finite())
     }
 
     pub fn write_to(&self, vars: &[(String, Var)], bag: &mut TensorBag) -> Result<()> {

@@ -4,6 +4,7 @@
 
 pub mod adam;
 pub mod gae;
+pub mod guard;
 pub mod loss;
 pub mod reward_norm;
 pub mod shard;
@@ -13,6 +14,7 @@ use adam::Adam;
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::VarBuilder;
 use gae::{GaeInput, gae, next_values};
+pub use guard::{Refusal, UpdateError};
 use loss::LossCoefs;
 use pushback_common::config::PpoConfig;
 use pushback_common::policy::{ActorCritic, ObsNormalizer, PolicyParams, PolicySnapshot, PolicySpec};
@@ -143,7 +145,7 @@ impl Ppo {
 
     /// Rebuilds from [`Ppo::state`]; the config comes from the run.
     pub fn from_state(bag: &TensorBag, cfg: PpoConfig) -> Result<Self, TensorError> {
-        let params = PolicyParams::from_bag(bag)?;
+        let params = PolicyParams::from_bag(bag)?; // refuses a non-finite value anywhere in `bag`
         let obs_norm = ObsNormalizer::read_from(bag, params.spec.obs_dim)?;
         let mut ppo = Self::from_params(&params, obs_norm, cfg).map_err(|e| TensorError::Format(e.to_string()))?;
         ppo.adam.read_from(&ppo.vars, bag)?;
@@ -246,6 +248,40 @@ impl Ppo {
         Ok(r)
     }
 
+    /// Whether `b` alone would be refused at the current weights: its loss terms at the policy
+    /// as it is (no step taken; the reward statistics are left as they were). Used to find
+    /// which batches of a refused update to quarantine.
+    pub fn screen(&mut self, b: &Batch) -> CandleResult<Option<Refusal>> {
+        let saved = self.reward_norm.clone();
+        let r = self.prepare(std::slice::from_ref(b));
+        self.reward_norm = saved;
+        let r = r?;
+        if r.is_empty() {
+            return Ok(None);
+        }
+        let obs = self.normalized(&r.observations)?;
+        let act = Tensor::from_slice(&r.actions, (r.len(), self.spec.act_dim), &self.dev)?;
+        let lp: Vec<f32> = self.net.log_prob(&self.net.mean(&obs)?, &act)?.to_vec1()?;
+        let v: Vec<f32> = self.net.value(&obs)?.to_vec1()?;
+        let targets = loss::Targets {
+            old_log_prob: r.old_log_probs,
+            advantages: r.advantages,
+            old_value: r.old_values,
+            returns: r.returns,
+        };
+        let t = targets.evaluate(self.coefs(), &lp, &v);
+        Ok(guard::check_terms(t.policy_loss, t.value_loss, t.approx_kl))
+    }
+
+    fn coefs(&self) -> LossCoefs {
+        LossCoefs {
+            clip_coef: self.cfg.clip_coef,
+            clip_vloss: self.cfg.clip_vloss,
+            vf_coef: self.cfg.vf_coef,
+            ent_coef: self.cfg.ent_coef,
+        }
+    }
+
     /// Folds the raw observations of a rollout into the normalisation statistics. Called after
     /// the update, so the update itself sees exactly the statistics the actors used.
     pub fn update_obs_norm(&mut self, raw: &[f32]) {
@@ -253,8 +289,37 @@ impl Ppo {
     }
 
     /// `update_epochs` passes of shuffled minibatches over the rollout at step size `lr`.
-    /// `seed` fixes the shuffles.
-    pub fn update(&mut self, r: &TrainingSet, lr: f64, seed: u64) -> CandleResult<UpdateStats> {
+    /// `seed` fixes the shuffles. All or nothing: a refused update ([`guard`]) or a failed one
+    /// leaves the weights and Adam's state as they were.
+    pub fn update(&mut self, r: &TrainingSet, lr: f64, seed: u64) -> Result<UpdateStats, UpdateError> {
+        let (weights, adam) = (self.host_weights()?, self.adam.clone());
+        let outcome = self.update_unguarded(r, lr, seed).and_then(|stats| match self.unusable_state()? {
+            Some(refusal) => Err(UpdateError::Refused(refusal)),
+            None => Ok(stats),
+        });
+        if outcome.is_err() {
+            self.adam = adam;
+            for ((_, var), w) in self.vars.iter().zip(weights) {
+                var.set(&Tensor::from_vec(w, var.as_tensor().shape(), &self.dev)?)?;
+            }
+        }
+        outcome
+    }
+
+    /// Every variable's values, flattened.
+    fn host_weights(&self) -> CandleResult<Vec<Vec<f32>>> {
+        self.vars.iter().map(|(_, v)| v.as_tensor().flatten_all()?.to_vec1()).collect()
+    }
+
+    /// A weight or Adam moment that is not finite, after an update.
+    fn unusable_state(&self) -> CandleResult<Option<Refusal>> {
+        if !self.host_weights()?.iter().flatten().all(|x| x.is_finite()) {
+            return Ok(Some(Refusal::NonFinite("weight")));
+        }
+        Ok((!self.adam.is_finite()).then_some(Refusal::NonFinite("Adam moment")))
+    }
+
+    fn update_unguarded(&mut self, r: &TrainingSet, lr: f64, seed: u64) -> Result<UpdateStats, UpdateError> {
         let n = r.len();
         let mut stats =
             UpdateStats { explained_variance: explained_variance(&r.old_values, &r.returns), ..Default::default() };
@@ -274,12 +339,7 @@ impl Ppo {
             old_v: &r.old_values,
             adv: &r.advantages,
             ret: &r.returns,
-            coefs: LossCoefs {
-                clip_coef: self.cfg.clip_coef,
-                clip_vloss: self.cfg.clip_vloss,
-                vf_coef: self.cfg.vf_coef,
-                ent_coef: self.cfg.ent_coef,
-            },
+            coefs: self.coefs(),
             dev: &self.dev,
         };
         let mb_size = self.minibatch_rows.unwrap_or(n / self.cfg.num_minibatches as usize).max(1);
@@ -290,7 +350,7 @@ impl Ppo {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut order: Vec<u32> = (0..n as u32).collect();
         let mut sums = UpdateStats::default();
-        with_workers(&data, threads, self.fault, |shards| {
+        let refused = with_workers(&data, threads, self.fault, |shards| {
             'epochs: for _ in 0..cfg.update_epochs {
                 order.shuffle(&mut rng);
                 stats.epochs += 1;
@@ -306,7 +366,12 @@ impl Ppo {
                     for o in shards(jobs)? {
                         mb.accumulate(o);
                     }
-                    let norm = clip_and_step(adam, data.vars, &mut mb.grads, cfg.max_grad_norm, lr)?;
+                    if let Some(refusal) = guard::check_terms(mb.policy_loss, mb.value_loss, mb.approx_kl) {
+                        return Ok(Some(refusal));
+                    }
+                    let Some(norm) = clip_and_step(adam, data.vars, &mut mb.grads, cfg.max_grad_norm, lr)? else {
+                        return Ok(Some(Refusal::NonFinite("gradient norm")));
+                    };
                     sums.policy_loss += mb.policy_loss;
                     sums.value_loss += mb.value_loss;
                     sums.entropy += mb.entropy;
@@ -323,8 +388,11 @@ impl Ppo {
                     break 'epochs;
                 }
             }
-            Ok(())
+            Ok(None)
         })?;
+        if let Some(refusal) = refused {
+            return Err(UpdateError::Refused(refusal));
+        }
         let k = f64::from(stats.minibatches.max(1));
         stats.policy_loss = sums.policy_loss / k;
         stats.value_loss = sums.value_loss / k;
@@ -345,23 +413,27 @@ fn mean_std(values: &[f32], rows: &[u32]) -> (f32, f32) {
 }
 
 /// Clips `grads` to the global norm `max_norm` (candle has no clipping) and takes one Adam
-/// step; returns the norm before clipping.
+/// step; returns the norm before clipping. A non-finite norm takes no step and returns `None`
+/// (`NaN.min(1.0)` is 1.0: clipping alone would apply a NaN gradient unscaled).
 fn clip_and_step(
     adam: &mut Adam,
     vars: &[(String, Var)],
     grads: &mut [Vec<f32>],
     max_norm: f64,
     lr: f64,
-) -> CandleResult<f64> {
+) -> CandleResult<Option<f64>> {
     let sq: f64 = grads.iter().flatten().map(|&g| f64::from(g) * f64::from(g)).sum();
     let norm = sq.sqrt();
+    if !norm.is_finite() {
+        return Ok(None);
+    }
     let scale = (max_norm / (norm + 1e-6)).min(1.0);
     if scale < 1.0 {
         let s = scale as f32;
         grads.iter_mut().flatten().for_each(|g| *g *= s);
     }
     adam.step(vars, grads, lr)?;
-    Ok(norm)
+    Ok(Some(norm))
 }
 
 impl Ppo {
@@ -369,7 +441,8 @@ impl Ppo {
     /// has no clipping). Returns the norm before clipping.
     pub fn descend(&mut self, loss: &Tensor, lr: f64) -> CandleResult<f64> {
         let mut grads = host_grads(loss, &self.vars)?;
-        clip_and_step(&mut self.adam, &self.vars, &mut grads, self.cfg.max_grad_norm, lr)
+        clip_and_step(&mut self.adam, &self.vars, &mut grads, self.cfg.max_grad_norm, lr)?
+            .ok_or_else(|| candle_core::Error::Msg("non-finite gradient norm: no step taken".into()))
     }
 }
 
@@ -432,6 +505,36 @@ mod tests {
     }
 
     #[test]
+    fn a_poisoned_batch_is_refused_and_leaves_weights_and_adam_as_they_were() {
+        let spec = PolicySpec { obs_dim: 4, act_dim: 2, hidden: 8 };
+        type Poison = fn(&mut Batch);
+        let cases: [(&str, Poison); 3] = [
+            ("log-probs of -100", |b| b.log_probs.iter_mut().for_each(|x| *x = -100.0)),
+            ("rewards of 1e30", |b| b.rewards.iter_mut().for_each(|x| *x = 1e30)),
+            ("one log-prob 38 nats below the policy's", |b| b.log_probs[3] = -40.0),
+        ];
+        for (what, poison) in cases {
+            let mut p = Ppo::new(spec, PpoConfig { norm_reward: false, ..PpoConfig::default() }, 1).unwrap();
+            let clean = p.prepare(&[toy_batch(spec, 64, 2)]).unwrap();
+            p.update(&clean, 1e-3, 0).unwrap();
+            let (before, steps) = (params(&p), p.adam_steps());
+            let mut b = toy_batch(spec, 64, 2);
+            poison(&mut b);
+            let r = p.prepare(&[b]).unwrap();
+            match p.update(&r, 1e-3, 1) {
+                Err(UpdateError::Refused(why)) => eprintln!("{what}: {why}"),
+                other => panic!("{what}: {other:?}"),
+            }
+            assert_eq!(params(&p), before, "{what}: weights changed");
+            assert_eq!(p.adam_steps(), steps, "{what}: Adam stepped");
+            assert!(p.adam.is_finite(), "{what}");
+            // And the learner goes on: the next clean update applies.
+            p.update(&clean, 1e-3, 2).unwrap();
+            assert_ne!(params(&p), before, "{what}: the clean update after it did nothing");
+        }
+    }
+
+    #[test]
     fn state_round_trip_preserves_weights_and_adam() {
         let spec = PolicySpec { obs_dim: 4, act_dim: 2, hidden: 8 };
         let mut p = Ppo::new(spec, PpoConfig::default(), 1).unwrap();
@@ -452,7 +555,7 @@ mod tests {
     }
 
     /// A RAS-sized net on a batch whose minibatches (2 × 691 rows) split into two shards.
-    fn sharded_update(threads: usize, fault: Option<ShardFault>) -> CandleResult<(Ppo, UpdateStats)> {
+    fn sharded_update(threads: usize, fault: Option<ShardFault>) -> Result<(Ppo, UpdateStats), UpdateError> {
         let spec = PolicySpec { obs_dim: 39, act_dim: 10, hidden: 64 };
         let cfg = PpoConfig { num_minibatches: 2, update_epochs: 3, ..PpoConfig::default() };
         let mut p = Ppo::new(spec, cfg, 3)?;
