@@ -45,6 +45,10 @@ pub struct PromMetrics {
     /// The last update's samples·epoch per second of update time.
     pub update_samples_per_second: FloatGauge,
     pub queue_depth: Gauge,
+    /// 1 while the trainer thread runs.
+    pub trainer_alive: Gauge,
+    /// Seconds since the last applied update (sampled at each scrape).
+    pub seconds_since_update: FloatGauge,
     pub dropped: Family<ReasonLabel, Counter>,
     pub update_seconds: Histogram,
     pub checkpoint_seconds: Histogram,
@@ -69,6 +73,8 @@ impl PromMetrics {
             learner_threads: Gauge::default(),
             update_samples_per_second: FloatGauge::default(),
             queue_depth: Gauge::default(),
+            trainer_alive: Gauge::default(),
+            seconds_since_update: FloatGauge::default(),
             dropped: Family::default(),
             // 10 ms .. 41 s: a cart-pole update to a large humanoid batch.
             update_seconds: Histogram::new(exponential_buckets(0.01, 2.0, 13)),
@@ -110,6 +116,16 @@ impl PromMetrics {
             m.update_samples_per_second.clone(),
         );
         registry.register("queue_depth", "Batches waiting in the trainer queue", m.queue_depth.clone());
+        registry.register(
+            "trainer_alive",
+            "1 while the trainer thread runs, 0 after it ended",
+            m.trainer_alive.clone(),
+        );
+        registry.register(
+            "seconds_since_update",
+            "Seconds since the last PPO update applied (since the start before the first)",
+            m.seconds_since_update.clone(),
+        );
         registry.register("batches_dropped", "Batches dropped instead of trained on, by reason", m.dropped.clone());
         registry.register("update_duration_seconds", "Wall time of one PPO update", m.update_seconds.clone());
         registry.register(
@@ -147,10 +163,12 @@ impl PromMetrics {
         self.actor_steps_per_second.remove(&ActorLabel { actor_id: actor_id.to_string() });
     }
 
-    /// The exposition, with the sampled gauges (live actors, queue depth) as given.
-    pub fn encode(&self, live_actors: usize, queue_depth: usize) -> String {
+    /// The exposition, with the sampled gauges (live actors, queue depth, time since the last
+    /// update) as given.
+    pub fn encode(&self, live_actors: usize, queue_depth: usize, seconds_since_update: f64) -> String {
         self.connected_actors.set(live_actors as i64);
         self.queue_depth.set(queue_depth as i64);
+        self.seconds_since_update.set(seconds_since_update);
         let mut out = String::new();
         prometheus_client::encoding::text::encode(&mut out, &self.registry).expect("writing to a String cannot fail");
         out

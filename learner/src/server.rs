@@ -344,14 +344,15 @@ pub async fn spawn_grpc(
     // Health follows the trainer's verdict (`Shared::sick`) for the server as a whole and both
     // services; the watching task ends with the learner (the sender lives in `Shared`).
     let mut sick = shared.sick.subscribe();
-    set_health(&health_reporter, sick.borrow_and_update().is_none()).await;
+    set_health(&health_reporter, sick.borrow_and_update().verdict().is_none()).await;
     let reporter = health_reporter.clone();
     tokio::spawn(async move {
         while sick.changed().await.is_ok() {
-            let serving = sick.borrow_and_update().is_none();
+            let serving = sick.borrow_and_update().verdict().is_none();
             set_health(&reporter, serving).await;
         }
     });
+    tokio::spawn(crate::health::watch_for_stalls(shared.clone()));
     let reflection = tonic_reflection::server::Builder::configure()
         .register_encoded_file_descriptor_set(proto::FILE_DESCRIPTOR_SET)
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)

@@ -113,8 +113,12 @@ pub struct Shared {
     pub prom: PromMetrics,
     /// How long an upload waits for room in the full trainer queue before dropping its batch.
     pub queue_wait: std::time::Duration,
-    /// What gRPC health reports: `None` SERVING, `Some(why)` NOT_SERVING.
-    pub sick: watch::Sender<Option<String>>,
+    /// What gRPC health reports (`crate::health`).
+    pub sick: watch::Sender<crate::health::Sickness>,
+    /// When the last update applied (the learner's start before the first).
+    pub last_update_at: Mutex<Instant>,
+    /// Batches the trainer holds for its next update (set by the trainer).
+    pub pending: std::sync::atomic::AtomicUsize,
 }
 
 /// What [`Shared::new`] needs.
@@ -136,7 +140,7 @@ impl Shared {
         let (weights, _) = watch::channel(Arc::new(Weights::default()));
         let (metrics, _) = broadcast::channel(64);
         let (done, _) = watch::channel(false);
-        let (sick, _) = watch::channel(None);
+        let (sick, _) = watch::channel(crate::health::Sickness::default());
         let prom = PromMetrics::new(timesteps);
         let status = Status { timesteps, policy_version: version, ..Default::default() };
         let shared = Shared {
@@ -156,6 +160,8 @@ impl Shared {
             prom,
             queue_wait: std::time::Duration::from_secs_f64(cfg.learner.queue_wait_s),
             sick,
+            last_update_at: Mutex::new(Instant::now()),
+            pending: Default::default(),
             cfg,
         };
         (Arc::new(shared), rx)
@@ -178,6 +184,16 @@ impl Shared {
         self.registry.lock().expect("registry lock").live()
     }
 
+    /// Batches the trainer holds for its next update.
+    pub fn pending_batches(&self) -> usize {
+        self.pending.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// Time since the last update applied (since the start before the first).
+    pub fn since_last_update(&self) -> std::time::Duration {
+        self.last_update_at.lock().expect("update clock lock").elapsed()
+    }
+
     /// Batches waiting in the trainer queue.
     pub fn queue_depth(&self) -> usize {
         self.to_trainer.max_capacity() - self.to_trainer.capacity()
@@ -185,6 +201,6 @@ impl Shared {
 
     /// The Prometheus exposition, with the sampled gauges read now.
     pub fn prometheus_text(&self) -> String {
-        self.prom.encode(self.live_actors().len(), self.queue_depth())
+        self.prom.encode(self.live_actors().len(), self.queue_depth(), self.since_last_update().as_secs_f64())
     }
 }

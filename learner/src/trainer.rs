@@ -29,8 +29,35 @@ pub struct Trainer {
     pub tb: crate::tensorboard::EventLog,
 }
 
+/// Marks the trainer thread ended (Prometheus `trainer_alive`) and, unless it ended cleanly
+/// (done or stopped), the learner sick: also when it panics, since this runs while unwinding.
+struct EndGuard {
+    shared: Arc<Shared>,
+    /// `None`: ended cleanly; else why it ended.
+    failure: Option<String>,
+}
+
+impl Drop for EndGuard {
+    fn drop(&mut self) {
+        self.shared.prom.trainer_alive.set(0);
+        if let Some(why) = self.failure.take() {
+            let why = format!("the trainer thread stopped before training was done: {why}");
+            tracing::error!("health is NOT_SERVING: {why}");
+            self.shared.sick.send_modify(|s| s.trainer_stopped = Some(why));
+        }
+    }
+}
+
 impl Trainer {
-    pub fn run(mut self) -> anyhow::Result<()> {
+    pub fn run(self) -> anyhow::Result<()> {
+        self.shared.prom.trainer_alive.set(1);
+        let mut guard = EndGuard { shared: self.shared.clone(), failure: Some("it panicked".into()) };
+        let r = self.run_loop();
+        guard.failure = r.as_ref().err().map(|e| format!("{e:#}"));
+        r
+    }
+
+    fn run_loop(mut self) -> anyhow::Result<()> {
         let _span = tracing::info_span!("trainer", task = %self.core.cfg.task).entered();
         crate::ppo::subnormal::flush_subnormals_on_this_thread();
         self.publish_weights()?;
@@ -53,6 +80,7 @@ impl Trainer {
                         let row = runlog::episode_row(self.core.timesteps, actor, e, self.core.cfg.task.name());
                         self.episodes.row(&row).context("writing episodes.csv")?;
                     }
+                    self.shared.pending.store(self.core.pending_batches(), Ordering::Relaxed);
                     match outcome {
                         Ingest::Queued => {
                             first_pending.get_or_insert_with(Instant::now);
@@ -87,6 +115,7 @@ impl Trainer {
                     );
                 }
                 let t0 = Instant::now();
+                self.shared.pending.store(0, Ordering::Relaxed); // the update takes them all
                 let outcome = {
                     let _s = tracing::info_span!("ppo_update", iteration = self.core.iteration + 1).entered();
                     self.core.update(partial).context("PPO update")?
@@ -96,6 +125,7 @@ impl Trainer {
                 let report = match outcome {
                     UpdateOutcome::Applied(report) => report,
                     UpdateOutcome::Refused(refused) => {
+                        self.shared.pending.store(self.core.pending_batches(), Ordering::Relaxed);
                         self.refused(&refused);
                         // Same weights, a new version: sync actors roll out again.
                         self.core.plan_rollout(&self.shared.live_actors());
@@ -113,10 +143,15 @@ impl Trainer {
                         "quarantined batches that made the update non-finite or runaway; trained on the rest"
                     );
                 }
-                if self.shared.sick.borrow().is_some() {
-                    tracing::info!("an update applied again: health is SERVING");
-                    self.shared.sick.send_replace(None);
-                }
+                *self.shared.last_update_at.lock().expect("update clock lock") = Instant::now();
+                self.shared.pending.store(self.core.pending_batches(), Ordering::Relaxed);
+                self.shared.sick.send_if_modified(|s| {
+                    let was = s.refusing.take().is_some();
+                    if was {
+                        tracing::info!("an update applied again: no longer refusing");
+                    }
+                    was
+                });
                 let dt = last_update.elapsed().as_secs_f64().max(1e-9);
                 last_update = Instant::now();
                 let sps = report.steps as f64 / dt;
@@ -146,13 +181,15 @@ impl Trainer {
         );
         self.shared.status.lock().expect("status lock").policy_version = r.version.0;
         let limit = self.core.cfg.learner.max_refused_updates;
-        if r.in_a_row >= limit && self.shared.sick.borrow().is_none() {
+        if r.in_a_row >= limit {
             let why = format!(
                 "{} PPO updates in a row were refused (the last: {}; batches from actors {actors:?})",
                 r.in_a_row, r.refusal
             );
-            tracing::error!("health is NOT_SERVING: {why}");
-            self.shared.sick.send_replace(Some(why));
+            if r.in_a_row == limit {
+                tracing::error!("health is NOT_SERVING: {why}");
+            }
+            self.shared.sick.send_modify(|s| s.refusing = Some(why));
         }
     }
 

@@ -196,21 +196,8 @@ fn poisoned_batches_are_refused_and_repeated_refusals_turn_health_not_serving() 
             .await
             .expect("register")
             .into_inner();
-        let channel =
-            tonic::transport::Channel::from_shared(url.clone()).expect("a URL").connect().await.expect("connects");
-        let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
-        let serving = |h: &mut tonic_health::pb::health_client::HealthClient<_>| {
-            let mut h = h.clone();
-            async move {
-                let r = h
-                    .check(tonic_health::pb::HealthCheckRequest { service: "pushback.v1.Trainer".into() })
-                    .await
-                    .expect("health check")
-                    .into_inner();
-                r.status == tonic_health::pb::health_check_response::ServingStatus::Serving as i32
-            }
-        };
-        assert!(serving(&mut health).await, "not SERVING at start");
+        let serving = || serving(&url);
+        assert!(serving().await, "not SERVING at start");
         // Each poisoned batch alone makes an update (batch_steps = one batch); wait for its
         // refusal (the version moves on, the step counter does not) before the next.
         for k in 1..=2u64 {
@@ -232,7 +219,7 @@ fn poisoned_batches_are_refused_and_repeated_refusals_turn_health_not_serving() 
             }
         }
         let t0 = std::time::Instant::now();
-        while serving(&mut health).await {
+        while serving().await {
             assert!(t0.elapsed() < Duration::from_secs(10), "still SERVING after two refused updates");
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
@@ -245,9 +232,58 @@ fn poisoned_batches_are_refused_and_repeated_refusals_turn_health_not_serving() 
             assert!(x.is_finite(), "{name} = {x}");
         }
         let t0 = std::time::Instant::now();
-        while !serving(&mut health).await {
+        while !serving().await {
             assert!(t0.elapsed() < Duration::from_secs(10), "NOT_SERVING after an update applied");
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
+    });
+}
+
+/// Whether gRPC health says the Trainer service is SERVING.
+async fn serving(url: &str) -> bool {
+    let channel =
+        tonic::transport::Channel::from_shared(url.to_string()).expect("a URL").connect().await.expect("connects");
+    let r = tonic_health::pb::health_client::HealthClient::new(channel)
+        .check(tonic_health::pb::HealthCheckRequest { service: "pushback.v1.Trainer".into() })
+        .await
+        .expect("health check")
+        .into_inner();
+    r.status == tonic_health::pb::health_check_response::ServingStatus::Serving as i32
+}
+
+/// A trainer stuck in an update while batches queue turns health NOT_SERVING once
+/// `learner.stall_timeout_s` passes. (An update of a million epochs stands in for a hung one; a
+/// learner that is merely waiting for batches updates at the sync timeout, which the stall
+/// timeout must exceed.)
+#[test]
+fn a_trainer_stuck_while_batches_wait_turns_health_not_serving() {
+    let dir = temp_dir("stall");
+    let cfg = write_config(
+        &dir,
+        "envs_per_actor = 1\n[ppo]\nupdate_epochs = 1000000\n[learner]\nsync_timeout_s = 0.5\nstall_timeout_s = 2.0\n",
+    );
+    let cfg_arg = cfg.to_str().expect("a UTF-8 path");
+    let (_learner, url) =
+        start_learner(&dir.join("run"), &["--steps", "100000000", "--mode", "async", "--config", cfg_arg]);
+    let rt = rt();
+    rt.block_on(async {
+        let mut client = TrainerClient::connect(url.clone()).await.expect("connects");
+        let spec = spec_msg();
+        let reg = client
+            .register(proto::RegisterRequest { spec: Some(spec.clone()), build_version: "test".into(), num_envs: 1 })
+            .await
+            .expect("register")
+            .into_inner();
+        assert!(serving(&url).await, "not SERVING at start");
+        // The first batch starts the endless update at the timeout; the second waits for it.
+        upload(&mut client, batch_at(reg.actor_id, 0, &spec)).await.expect("accepted");
+        tokio::time::sleep(Duration::from_secs(1)).await;
+        upload(&mut client, batch_at(reg.actor_id, 0, &spec)).await.expect("accepted");
+        let t0 = std::time::Instant::now();
+        while serving(&url).await {
+            assert!(t0.elapsed() < Duration::from_secs(20), "still SERVING with a stuck trainer and a batch waiting");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        assert!(t0.elapsed() >= Duration::from_millis(500), "NOT_SERVING before the stall timeout");
     });
 }

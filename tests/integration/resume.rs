@@ -164,3 +164,43 @@ fn init_from_warm_starts_and_refuses_other_shapes() {
     assert!(err.contains("hidden 64") && err.contains("hidden 32") && err.contains("same sizes"), "{err}");
     assert!(!dir.join("bad").join("checkpoints").read_dir().is_ok_and(|mut d| d.next().is_some()));
 }
+
+/// A checkpoint that cannot be written (here its directory is replaced by a file mid-run; tests
+/// run as root, so permissions would not stop the write) ends the trainer, and `pushback local`
+/// exits non-zero within 30 s saying why, instead of training on without a checkpoint or
+/// hanging.
+#[test]
+fn a_checkpoint_that_cannot_be_written_ends_a_local_session_non_zero_within_30_s() {
+    let dir = temp_dir("ckpt-fail");
+    let run = dir.join("run");
+    let cfg = write_config(&dir, "[learner]\ncheckpoint_every = 1\n");
+    let child = Command::new(bin("pushback"))
+        .args(["local", "--steps", "100000000", "--no-progress", "--config"])
+        .arg(&cfg)
+        .arg("--run")
+        .arg(&run)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("starting pushback local");
+    let mut p = Proc { child, name: "local".into() };
+    let t0 = Instant::now();
+    let ckpts = run.join("checkpoints");
+    while !std::fs::read_dir(&ckpts)
+        .is_ok_and(|d| d.filter_map(Result::ok).any(|e| e.path().extension().is_some_and(|x| x == "json")))
+    {
+        assert!(t0.elapsed() < Duration::from_secs(120), "no checkpoint written");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::fs::remove_dir_all(&ckpts).expect("removing the checkpoint directory");
+    std::fs::write(&ckpts, b"not a directory").expect("a file in its place");
+    let broke = Instant::now();
+    let code = p.wait_exit(Duration::from_secs(30)).expect("the session still runs 30 s after its checkpoints broke");
+    assert_ne!(code, 0, "exit code 0 after a failed checkpoint");
+    let mut err = String::new();
+    use std::io::Read;
+    p.child.stderr.take().expect("piped").read_to_string(&mut err).expect("stderr");
+    assert!(err.contains("checkpoint"), "the error does not say what failed: {err}");
+    eprintln!("exited {code} {:.1} s after the checkpoints broke", broke.elapsed().as_secs_f64());
+}

@@ -43,6 +43,9 @@ pub struct LearnerConfig {
     /// Refused PPO updates in a row (non-finite or runaway, issue #23) after which health
     /// reports NOT_SERVING; the learner keeps serving and a good update makes it SERVING again.
     pub max_refused_updates: u32,
+    /// Seconds batches may wait without an update applying before health reports NOT_SERVING
+    /// (a stuck or hopelessly slow trainer); longer than the sync timeout and any update.
+    pub stall_timeout_s: f64,
 }
 
 impl Default for LearnerConfig {
@@ -59,6 +62,7 @@ impl Default for LearnerConfig {
             max_message_bytes: MAX_MESSAGE_BYTES,
             threads: None,
             max_refused_updates: 3,
+            stall_timeout_s: 600.0,
         }
     }
 }

@@ -321,6 +321,12 @@ impl Config {
         if self.learner.max_refused_updates == 0 {
             return err("learner.max_refused_updates", "must be at least 1");
         }
+        if !(self.learner.stall_timeout_s > self.learner.sync_timeout_s && self.learner.stall_timeout_s <= 604_800.0) {
+            return err(
+                "learner.stall_timeout_s",
+                "must be longer than learner.sync_timeout_s and at most 604800 seconds (a week)",
+            );
+        }
         if let Some(t) = self.learner.threads {
             if t == 0 {
                 return err("learner.threads", "must be at least 1 (leave it unset to use the machine's cores)");
