@@ -189,20 +189,14 @@ fn poisoned_batches_are_refused_and_repeated_refusals_turn_health_not_serving() 
     let (_learner, url) = start_learner(&run, &["--steps", "100000000", "--mode", "async", "--config", cfg_arg]);
     let rt = rt();
     rt.block_on(async {
-        let mut client = TrainerClient::connect(url.clone()).await.expect("connects");
-        let spec = spec_msg();
-        let reg = client
-            .register(proto::RegisterRequest { spec: Some(spec.clone()), build_version: "test".into(), num_envs: 1 })
-            .await
-            .expect("register")
-            .into_inner();
+        let (mut client, spec, actor) = fake_actor(&url).await;
         let serving = || serving(&url);
         assert!(serving().await, "not SERVING at start");
         // Each poisoned batch alone makes an update (batch_steps = one batch); wait for its
         // refusal (the version moves on, the step counter does not) before the next.
         for k in 1..=2u64 {
             let v = status(&url).await.policy_version;
-            let mut b = batch_at(reg.actor_id, v, &spec);
+            let mut b = batch_at(actor, v, &spec);
             b.log_probs.iter_mut().for_each(|x| *x = -100.0);
             upload(&mut client, b).await.expect("a well-formed batch is accepted");
             let t0 = std::time::Instant::now();
@@ -225,7 +219,7 @@ fn poisoned_batches_are_refused_and_repeated_refusals_turn_health_not_serving() 
         }
         // A sound batch trains, finitely, and health recovers.
         let v = status(&url).await.policy_version;
-        upload(&mut client, batch_at(reg.actor_id, v, &spec)).await.expect("accepted");
+        upload(&mut client, batch_at(actor, v, &spec)).await.expect("accepted");
         let m = wait_until(&url, Duration::from_secs(60), |m| m.timesteps > 0).await;
         assert_eq!(m.timesteps, u64::from(n_steps), "only the sound batch was trained on");
         for (name, x) in [("policy_loss", m.policy_loss), ("value_loss", m.value_loss), ("grad_norm", m.grad_norm)] {
@@ -237,6 +231,19 @@ fn poisoned_batches_are_refused_and_repeated_refusals_turn_health_not_serving() 
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
     });
+}
+
+/// A registered one-env actor that never subscribes (so it is never live): its client, the
+/// run's spec and its id.
+async fn fake_actor(url: &str) -> (TrainerClient<tonic::transport::Channel>, proto::EnvSpec, u64) {
+    let mut client = TrainerClient::connect(url.to_string()).await.expect("connects");
+    let spec = spec_msg();
+    let reg = client
+        .register(proto::RegisterRequest { spec: Some(spec.clone()), build_version: "test".into(), num_envs: 1 })
+        .await
+        .expect("register")
+        .into_inner();
+    (client, spec, reg.actor_id)
 }
 
 /// Whether gRPC health says the Trainer service is SERVING.
@@ -267,18 +274,12 @@ fn a_trainer_stuck_while_batches_wait_turns_health_not_serving() {
         start_learner(&dir.join("run"), &["--steps", "100000000", "--mode", "async", "--config", cfg_arg]);
     let rt = rt();
     rt.block_on(async {
-        let mut client = TrainerClient::connect(url.clone()).await.expect("connects");
-        let spec = spec_msg();
-        let reg = client
-            .register(proto::RegisterRequest { spec: Some(spec.clone()), build_version: "test".into(), num_envs: 1 })
-            .await
-            .expect("register")
-            .into_inner();
+        let (mut client, spec, actor) = fake_actor(&url).await;
         assert!(serving(&url).await, "not SERVING at start");
         // The first batch starts the endless update at the timeout; the second waits for it.
-        upload(&mut client, batch_at(reg.actor_id, 0, &spec)).await.expect("accepted");
+        upload(&mut client, batch_at(actor, 0, &spec)).await.expect("accepted");
         tokio::time::sleep(Duration::from_secs(1)).await;
-        upload(&mut client, batch_at(reg.actor_id, 0, &spec)).await.expect("accepted");
+        upload(&mut client, batch_at(actor, 0, &spec)).await.expect("accepted");
         let t0 = std::time::Instant::now();
         while serving(&url).await {
             assert!(t0.elapsed() < Duration::from_secs(20), "still SERVING with a stuck trainer and a batch waiting");
