@@ -35,6 +35,13 @@ pub enum CheckpointError {
     /// No complete checkpoint exists in the directory.
     #[error("no complete checkpoint in {0}")]
     NoneFound(PathBuf),
+    /// Checkpoints exist but not one of them loads (another format, torn or corrupt): starting
+    /// afresh over them would lose the run, and pruning would delete each new checkpoint as
+    /// soon as it was written (the old names sort newer).
+    #[error(
+        "{dir} holds {count} checkpoint(s) but none loads (newest: {newest}); move the directory aside to start afresh"
+    )]
+    NoneLoads { dir: PathBuf, count: usize, newest: String },
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
@@ -111,15 +118,33 @@ fn load_one(dir: &Path, manifest_path: &Path) -> Option<(Manifest, TensorBag)> {
     Some((m, TensorBag::from_bytes(&bytes).ok()?))
 }
 
-/// The newest complete checkpoint in `dir`.
+/// The newest complete checkpoint in `dir`: [`CheckpointError::NoneFound`] when there is no
+/// manifest at all, [`CheckpointError::NoneLoads`] when there are some and none loads.
 pub fn load_latest(dir: &Path) -> Result<(Manifest, TensorBag), CheckpointError> {
-    for p in manifests(dir)? {
-        if let Some(found) = load_one(dir, &p) {
+    let all = manifests(dir)?;
+    for p in &all {
+        if let Some(found) = load_one(dir, p) {
             return Ok(found);
         }
         tracing::warn!(manifest = %p.display(), "skipping incomplete or corrupt checkpoint");
     }
-    Err(CheckpointError::NoneFound(dir.into()))
+    match all.first() {
+        None => Err(CheckpointError::NoneFound(dir.into())),
+        Some(newest) => Err(CheckpointError::NoneLoads {
+            dir: dir.into(),
+            count: all.len(),
+            newest: newest.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned()),
+        }),
+    }
+}
+
+/// Removes temp files a killed write left behind (`*.tmp`); returns how many.
+pub fn remove_stale_temps(dir: &Path) -> usize {
+    let Ok(rd) = fs::read_dir(dir) else { return 0 };
+    rd.flatten()
+        .filter(|e| e.path().extension().is_some_and(|x| x == "tmp"))
+        .filter(|e| fs::remove_file(e.path()).is_ok())
+        .count()
 }
 
 fn prune(dir: &Path, keep: usize) -> Result<(), CheckpointError> {
@@ -130,13 +155,7 @@ fn prune(dir: &Path, keep: usize) -> Result<(), CheckpointError> {
         let _ = fs::remove_file(&p);
     }
     // Temp files of interrupted writes are garbage once a newer checkpoint is complete.
-    if let Ok(rd) = fs::read_dir(dir) {
-        for e in rd.flatten() {
-            if e.path().extension().is_some_and(|x| x == "tmp") {
-                let _ = fs::remove_file(e.path());
-            }
-        }
-    }
+    remove_stale_temps(dir);
     Ok(())
 }
 

@@ -12,6 +12,7 @@ pub mod metrics;
 pub mod ppo;
 pub mod prometheus;
 pub mod run_dir;
+pub mod run_lock;
 pub mod run_policy;
 pub mod runlog;
 pub mod server;

@@ -101,6 +101,8 @@ pub struct Learner {
     server: Option<tokio::task::JoinHandle<Result<(), tonic::transport::Error>>>,
     trainer: Option<std::thread::JoinHandle<anyhow::Result<()>>>,
     shutdown: Option<oneshot::Sender<()>>,
+    /// Held for the learner's life: one learner per run directory.
+    _lock: crate::run_lock::RunLock,
 }
 
 impl Learner {
@@ -120,6 +122,11 @@ impl Learner {
         let ckpt_dir = run_dir.checkpoints();
         std::fs::create_dir_all(&ckpt_dir)
             .with_context(|| format!("creating run directory {}", run_dir.path().display()))?;
+        let lock = crate::run_lock::RunLock::acquire(run_dir.path())?;
+        let stale = checkpoint::remove_stale_temps(&ckpt_dir) + checkpoint::remove_stale_temps(run_dir.path());
+        if stale > 0 {
+            tracing::info!(files = stale, "removed temp files of interrupted writes");
+        }
         let spec = spec_for(cfg.task, &cfg.env);
         let spec_hash = spec.hash();
         let pspec = PolicySpec { obs_dim: spec.obs_dim(), act_dim: spec.act_dim(), hidden: cfg.ppo.hidden as usize };
@@ -156,6 +163,10 @@ impl Learner {
                 m.policy_version,
                 run_dir.path().display()
             ),
+            // Checkpoints that exist but do not load are never silently replaced by a fresh run.
+            (Err(e @ (checkpoint::CheckpointError::NoneLoads { .. } | checkpoint::CheckpointError::Io { .. })), _) => {
+                return Err(e.into());
+            }
             (Err(_), ResumePolicy::Require) => {
                 bail!("--resume {}: no complete checkpoint in {}", run_dir.path().display(), ckpt_dir.display())
             }
@@ -231,6 +242,7 @@ impl Learner {
             server: Some(server),
             trainer: Some(trainer),
             shutdown: Some(shutdown_tx),
+            _lock: lock,
         })
     }
 

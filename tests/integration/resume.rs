@@ -196,11 +196,66 @@ fn a_checkpoint_that_cannot_be_written_ends_a_local_session_non_zero_within_30_s
     std::fs::remove_dir_all(&ckpts).expect("removing the checkpoint directory");
     std::fs::write(&ckpts, b"not a directory").expect("a file in its place");
     let broke = Instant::now();
-    let code = p.wait_exit(Duration::from_secs(30)).expect("the session still runs 30 s after its checkpoints broke");
+    let (code, err) = exit_and_stderr(&mut p, Duration::from_secs(30));
+    let code = code.expect("the session still runs 30 s after its checkpoints broke");
     assert_ne!(code, 0, "exit code 0 after a failed checkpoint");
-    let mut err = String::new();
-    use std::io::Read;
-    p.child.stderr.take().expect("piped").read_to_string(&mut err).expect("stderr");
     assert!(err.contains("checkpoint"), "the error does not say what failed: {err}");
     eprintln!("exited {code} {:.1} s after the checkpoints broke", broke.elapsed().as_secs_f64());
+}
+
+/// Runs `pushback learner` on `run` with `args` to its exit (it must exit by itself within
+/// 60 s): its exit code and stderr.
+fn learner_exit(run: &std::path::Path, args: &[&str]) -> (Option<i32>, String) {
+    let child = Command::new(bin("pushback"))
+        .args(["learner", "--listen", "127.0.0.1:0", "--run"])
+        .arg(run)
+        .args(args)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("starting pushback learner");
+    exit_and_stderr(&mut Proc { child, name: "learner".into() }, Duration::from_secs(60))
+}
+
+/// `p`'s exit code (`None`: still running after `limit`) and its piped stderr so far.
+fn exit_and_stderr(p: &mut Proc, limit: Duration) -> (Option<i32>, String) {
+    use std::io::Read;
+    let code = p.wait_exit(limit);
+    let mut err = String::new();
+    if code.is_some() {
+        p.child.stderr.take().expect("stderr is piped").read_to_string(&mut err).expect("reading stderr");
+    }
+    (code, err)
+}
+
+/// Two learners on one run directory clobbered each other's checkpoints and logs: the second
+/// now exits 2 naming the first one's pid, and the first trains on.
+#[test]
+fn a_second_learner_on_one_run_directory_exits_2_naming_the_first() {
+    let dir = temp_dir("two-learners");
+    let run = dir.join("run");
+    let (first, _url) = start_learner(&run, &["--steps", "100000000"]);
+    let (code, err) = learner_exit(&run, &["--steps", "100000000"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("in use by another learner") && err.contains(&format!("pid {}", first.pid())), "{err}");
+}
+
+/// Checkpoints that exist but do not load (here a manifest of another format) used to be
+/// skipped: the learner started from version 0 and pruning then deleted each new checkpoint
+/// as soon as it was written. Now the learner refuses to start, exit 2, and leaves them.
+#[test]
+fn checkpoints_that_do_not_load_are_refused_not_silently_replaced() {
+    let dir = temp_dir("unloadable");
+    let run = dir.join("run");
+    let ckpts = run.join("checkpoints");
+    std::fs::create_dir_all(&ckpts).expect("creating the run");
+    let manifest = ckpts.join("ckpt-0000000050.json");
+    std::fs::write(&manifest, br#"{"format": 999, "policy_version": 50}"#).expect("a foreign manifest");
+    std::fs::write(ckpts.join("ckpt-0000000051.safetensors.tmp"), b"torn").expect("a stale temp file");
+    let (code, err) = learner_exit(&run, &["--steps", "100000000"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("none loads") && err.contains("ckpt-0000000050.json"), "{err}");
+    assert!(manifest.exists(), "the unloadable checkpoint was removed");
+    assert!(!ckpts.join("ckpt-0000000051.safetensors.tmp").exists(), "the stale temp file is still there");
 }
