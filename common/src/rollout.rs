@@ -153,12 +153,15 @@ impl Rollouts {
                 let out = s.env.step(&self.act_buf);
                 let mut end = out.end;
                 let mut reward = out.reward;
-                if !reward.is_finite() {
+                // Beyond the wire's bound counts as non-finite: a blowing-up simulation, whose
+                // batch the learner would otherwise refuse.
+                let sane = |v: f32| v.abs() <= crate::wire::MAX_MAGNITUDE; // false for NaN
+                if !sane(reward) {
                     end = Some(EpisodeEnd::NonFinite);
                 }
                 if end != Some(EpisodeEnd::NonFinite) {
                     s.env.observe(&mut s.obs);
-                    if s.obs.iter().any(|v| !v.is_finite()) {
+                    if !s.obs.iter().all(|&v| sane(v)) {
                         end = Some(EpisodeEnd::NonFinite);
                     }
                 }

@@ -34,7 +34,21 @@ pub enum BatchError {
     /// An episode summary's `ending` is unset or not a known value.
     #[error("episode summary {index} has ending {ending}, expected 1 (terminated), 2 (truncated) or 3 (non_finite)")]
     EpisodeEnd { index: usize, ending: i32 },
+    /// A finite value beyond [`MAX_MAGNITUDE`]: no observation, action, log-probability, value
+    /// or reward of these tasks comes near it, and one such value would inflate the running
+    /// observation or reward statistics for good.
+    #[error("`{field}`[{index}] is {value}, beyond the bound of ±{MAX_MAGNITUDE:e}")]
+    TooLarge { field: &'static str, index: usize, value: f32 },
+    /// More episode summaries than env steps (at most one episode ends per env and step).
+    #[error("{found} episode summaries for {max} env steps (at most one episode ends per env and step)")]
+    TooManyEpisodes { found: usize, max: usize },
 }
+
+/// The largest magnitude a batch's numbers may have (issue #23). The humanoid's observations are
+/// angles, positions and velocities of order 1–100, rewards of order 1, log-probabilities of a
+/// few dozen nats at most; 10⁶ leaves four orders of margin and refuses values that could only
+/// come from a bug or an attack.
+pub const MAX_MAGNITUDE: f32 = 1e6;
 
 impl TryFrom<proto::TrajectoryBatch> for Batch {
     type Error = BatchError;
@@ -75,6 +89,12 @@ impl TryFrom<proto::TrajectoryBatch> for Batch {
             if let Some((index, &value)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
                 return Err(BatchError::NonFinite { field, index, value });
             }
+            if let Some((index, &value)) = v.iter().enumerate().find(|(_, x)| x.abs() > MAX_MAGNITUDE) {
+                return Err(BatchError::TooLarge { field, index, value });
+            }
+        }
+        if m.episodes.len() > t * e {
+            return Err(BatchError::TooManyEpisodes { found: m.episodes.len(), max: t * e });
         }
         if let Some(index) = (0..t * e).find(|&i| m.terminated[i] && m.truncated[i]) {
             return Err(BatchError::BothEnds { index });
@@ -233,6 +253,20 @@ mod tests {
         let mut m = good();
         m.actions[0] = f32::INFINITY;
         assert!(matches!(Batch::try_from(m), Err(BatchError::NonFinite { field: "actions", .. })));
+        let mut m = good();
+        m.rewards[1] = 1e30;
+        assert!(matches!(Batch::try_from(m), Err(BatchError::TooLarge { field: "rewards", index: 1, .. })));
+        let mut m = good();
+        m.observations[4] = -2e6;
+        let e = Batch::try_from(m).unwrap_err();
+        assert!(e.to_string().contains("`observations`[4] is -2000000, beyond the bound of ±1e6"), "{e}");
+        let mut m = good();
+        m.log_probs[0] = -MAX_MAGNITUDE;
+        assert!(Batch::try_from(m).is_ok(), "the bound itself passes");
+        let mut m = good();
+        let one = m.episodes[0];
+        m.episodes = vec![one; 7];
+        assert_eq!(Batch::try_from(m), Err(BatchError::TooManyEpisodes { found: 7, max: 6 }));
         let mut m = good();
         m.truncated_observations.clear();
         assert!(matches!(Batch::try_from(m), Err(BatchError::Length { field: "truncated_observations", .. })));

@@ -90,6 +90,18 @@ fn malformed_rpcs_get_precise_statuses_and_training_goes_on() {
         assert_eq!(e.code(), Code::InvalidArgument, "inf: {e:?}");
 
         let mut b = good_batch(id, &spec);
+        b.rewards[3] = 1e30;
+        let e = upload(&mut client, b).await.unwrap_err();
+        assert_eq!(e.code(), Code::InvalidArgument, "1e30 reward: {e:?}");
+        assert!(e.message().contains("beyond the bound"), "{}", e.message());
+
+        let mut b = good_batch(id, &spec);
+        let one = b.episodes.first().copied().unwrap_or_default();
+        b.episodes = vec![one; b.rewards.len() + 1];
+        let e = upload(&mut client, b).await.unwrap_err();
+        assert_eq!(e.code(), Code::InvalidArgument, "too many episode summaries: {e:?}");
+
+        let mut b = good_batch(id, &spec);
         b.policy_version = 1_000_000;
         let e = upload(&mut client, b).await.unwrap_err();
         assert_eq!(e.code(), Code::FailedPrecondition, "future version: {e:?}");
@@ -123,7 +135,7 @@ fn malformed_rpcs_get_precise_statuses_and_training_goes_on() {
         assert_eq!(after.timesteps % per_update, 0, "timesteps {} include foreign steps", after.timesteps);
         let drops: std::collections::HashMap<_, _> =
             after.dropped_batches.iter().map(|d| (d.reason.as_str(), d.count)).collect();
-        assert!(drops.get("invalid").copied().unwrap_or(0) >= 4, "{drops:?}");
+        assert!(drops.get("invalid").copied().unwrap_or(0) >= 6, "{drops:?}");
         assert!(drops.get("future_version").copied().unwrap_or(0) >= 1, "{drops:?}");
         assert!(drops.get("too_large").copied().unwrap_or(0) >= 1, "{drops:?}");
 
