@@ -155,7 +155,7 @@ impl Rollouts {
                 let mut reward = out.reward;
                 // Beyond the wire's bound counts as non-finite: a blowing-up simulation, whose
                 // batch the learner would otherwise refuse.
-                let sane = |v: f32| v.abs() <= crate::wire::MAX_MAGNITUDE; // false for NaN
+                let sane = |v: f32| v.abs() <= crate::trajectory::MAX_MAGNITUDE; // false for NaN
                 if !sane(reward) {
                     end = Some(EpisodeEnd::NonFinite);
                 }

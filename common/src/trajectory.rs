@@ -5,6 +5,12 @@
 use crate::ids::{ActorId, PolicyVersion};
 use serde::{Deserialize, Serialize};
 
+/// The largest magnitude a batch's numbers may have (issue #23). The humanoid's observations are
+/// angles, positions and velocities of order 1–100, rewards of order 1, log-probabilities of a
+/// few dozen nats at most; 10⁶ leaves four orders of margin and refuses values that could only
+/// come from a bug or an attack.
+pub const MAX_MAGNITUDE: f32 = 1e6;
+
 /// Why an episode ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum EpisodeEnd {

@@ -4,7 +4,7 @@
 
 use crate::ids::{ActorId, PolicyVersion};
 use crate::proto;
-use crate::trajectory::{Batch, EpisodeEnd, EpisodeRecord};
+use crate::trajectory::{Batch, EpisodeEnd, EpisodeRecord, MAX_MAGNITUDE};
 
 /// A batch that cannot be used, and exactly why.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -43,12 +43,6 @@ pub enum BatchError {
     #[error("{found} episode summaries for {max} env steps (at most one episode ends per env and step)")]
     TooManyEpisodes { found: usize, max: usize },
 }
-
-/// The largest magnitude a batch's numbers may have (issue #23). The humanoid's observations are
-/// angles, positions and velocities of order 1–100, rewards of order 1, log-probabilities of a
-/// few dozen nats at most; 10⁶ leaves four orders of margin and refuses values that could only
-/// come from a bug or an attack.
-pub const MAX_MAGNITUDE: f32 = 1e6;
 
 impl TryFrom<proto::TrajectoryBatch> for Batch {
     type Error = BatchError;

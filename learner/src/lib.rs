@@ -21,4 +21,5 @@ pub mod session;
 pub mod shared;
 pub mod tensorboard;
 pub mod trainer;
+pub mod watchdog;
 pub mod wire;

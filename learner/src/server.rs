@@ -364,7 +364,7 @@ pub async fn spawn_grpc(
             set_health(&reporter, serving).await;
         }
     });
-    tokio::spawn(crate::health::watch_for_stalls(shared.clone()));
+    tokio::spawn(crate::watchdog::watch_for_stalls(Arc::downgrade(&shared)));
     let reflection = tonic_reflection::server::Builder::configure()
         .register_encoded_file_descriptor_set(proto::FILE_DESCRIPTOR_SET)
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
