@@ -168,8 +168,12 @@ impl Shared {
     }
 
     pub fn count_drop(&self, reason: DropReason) {
-        *self.drops.lock().expect("drop counter lock").entry(reason).or_default() += 1;
-        self.prom.dropped.get_or_create(&ReasonLabel { reason: reason.as_str() }).inc();
+        self.count_drops(reason, 1);
+    }
+
+    pub fn count_drops(&self, reason: DropReason, n: usize) {
+        *self.drops.lock().expect("drop counter lock").entry(reason).or_default() += n as u64;
+        self.prom.dropped.get_or_create(&ReasonLabel { reason: reason.as_str() }).inc_by(n as u64);
     }
 
     pub fn drops(&self) -> DropCounts {

@@ -134,9 +134,7 @@ impl Trainer {
                     }
                 };
                 if report.quarantined_batches > 0 {
-                    for _ in 0..report.quarantined_batches {
-                        self.shared.count_drop(DropReason::NonFiniteUpdate);
-                    }
+                    self.shared.count_drops(DropReason::NonFiniteUpdate, report.quarantined_batches);
                     tracing::warn!(
                         actors = ?report.quarantined.iter().map(|a| a.0).collect::<Vec<_>>(),
                         batches = report.quarantined_batches,
@@ -168,9 +166,7 @@ impl Trainer {
 
     /// Counts, logs and, after `learner.max_refused_updates` in a row, reports a refused update.
     fn refused(&mut self, r: &RefusedUpdate) {
-        for _ in 0..r.batches {
-            self.shared.count_drop(DropReason::NonFiniteUpdate);
-        }
+        self.shared.count_drops(DropReason::NonFiniteUpdate, r.batches);
         let actors: Vec<u64> = r.actors.iter().map(|a| a.0).collect();
         tracing::warn!(
             ?actors,

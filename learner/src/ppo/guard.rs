@@ -4,6 +4,9 @@
 //! computes and is refused, and rolled back, when a loss term, the gradient norm, a weight or an
 //! Adam moment is not finite, or when a minibatch's approximate KL passes [`MAX_MINIBATCH_KL`].
 
+use super::{CandleResult, Ppo, loss};
+use candle_core::Tensor;
+use pushback_common::trajectory::Batch;
 use std::fmt;
 
 /// The approximate KL (k3, nats, a minibatch's mean) above which an update is refused. PPO's
@@ -63,6 +66,46 @@ pub fn check_terms(policy_loss: f64, value_loss: f64, approx_kl: f64) -> Option<
         return Some(Refusal::NonFinite(what));
     }
     (approx_kl > MAX_MINIBATCH_KL).then_some(Refusal::Kl(approx_kl))
+}
+
+impl Ppo {
+    /// Whether `b` alone would be refused at the current weights: its loss terms at the policy
+    /// as it is (no step taken; the reward statistics are left as they were). Used to find
+    /// which batches of a refused update to quarantine.
+    pub fn screen(&mut self, b: &Batch) -> CandleResult<Option<Refusal>> {
+        let saved = self.reward_norm.clone();
+        let r = self.prepare(std::slice::from_ref(b));
+        self.reward_norm = saved;
+        let r = r?;
+        if r.is_empty() {
+            return Ok(None);
+        }
+        let obs = self.normalized(&r.observations)?;
+        let act = Tensor::from_slice(&r.actions, (r.len(), self.spec.act_dim), &self.dev)?;
+        let lp: Vec<f32> = self.net.log_prob(&self.net.mean(&obs)?, &act)?.to_vec1()?;
+        let v: Vec<f32> = self.net.value(&obs)?.to_vec1()?;
+        let targets = loss::Targets {
+            old_log_prob: r.old_log_probs,
+            advantages: r.advantages,
+            old_value: r.old_values,
+            returns: r.returns,
+        };
+        let t = targets.evaluate(self.coefs(), &lp, &v);
+        Ok(check_terms(t.policy_loss, t.value_loss, t.approx_kl))
+    }
+
+    /// Every variable's values, flattened.
+    pub(super) fn host_weights(&self) -> CandleResult<Vec<Vec<f32>>> {
+        self.vars.iter().map(|(_, v)| v.as_tensor().flatten_all()?.to_vec1()).collect()
+    }
+
+    /// A weight or Adam moment that is not finite, after an update.
+    pub(super) fn unusable_state(&self) -> CandleResult<Option<Refusal>> {
+        if !self.host_weights()?.iter().flatten().all(|x| x.is_finite()) {
+            return Ok(Some(Refusal::NonFinite("weight")));
+        }
+        Ok((!self.adam.is_finite()).then_some(Refusal::NonFinite("Adam moment")))
+    }
 }
 
 #[cfg(test)]

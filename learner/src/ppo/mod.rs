@@ -248,31 +248,6 @@ impl Ppo {
         Ok(r)
     }
 
-    /// Whether `b` alone would be refused at the current weights: its loss terms at the policy
-    /// as it is (no step taken; the reward statistics are left as they were). Used to find
-    /// which batches of a refused update to quarantine.
-    pub fn screen(&mut self, b: &Batch) -> CandleResult<Option<Refusal>> {
-        let saved = self.reward_norm.clone();
-        let r = self.prepare(std::slice::from_ref(b));
-        self.reward_norm = saved;
-        let r = r?;
-        if r.is_empty() {
-            return Ok(None);
-        }
-        let obs = self.normalized(&r.observations)?;
-        let act = Tensor::from_slice(&r.actions, (r.len(), self.spec.act_dim), &self.dev)?;
-        let lp: Vec<f32> = self.net.log_prob(&self.net.mean(&obs)?, &act)?.to_vec1()?;
-        let v: Vec<f32> = self.net.value(&obs)?.to_vec1()?;
-        let targets = loss::Targets {
-            old_log_prob: r.old_log_probs,
-            advantages: r.advantages,
-            old_value: r.old_values,
-            returns: r.returns,
-        };
-        let t = targets.evaluate(self.coefs(), &lp, &v);
-        Ok(guard::check_terms(t.policy_loss, t.value_loss, t.approx_kl))
-    }
-
     fn coefs(&self) -> LossCoefs {
         LossCoefs {
             clip_coef: self.cfg.clip_coef,
@@ -304,19 +279,6 @@ impl Ppo {
             }
         }
         outcome
-    }
-
-    /// Every variable's values, flattened.
-    fn host_weights(&self) -> CandleResult<Vec<Vec<f32>>> {
-        self.vars.iter().map(|(_, v)| v.as_tensor().flatten_all()?.to_vec1()).collect()
-    }
-
-    /// A weight or Adam moment that is not finite, after an update.
-    fn unusable_state(&self) -> CandleResult<Option<Refusal>> {
-        if !self.host_weights()?.iter().flatten().all(|x| x.is_finite()) {
-            return Ok(Some(Refusal::NonFinite("weight")));
-        }
-        Ok((!self.adam.is_finite()).then_some(Refusal::NonFinite("Adam moment")))
     }
 
     fn update_unguarded(&mut self, r: &TrainingSet, lr: f64, seed: u64) -> Result<UpdateStats, UpdateError> {
