@@ -37,8 +37,10 @@ services:
       retries: 3
       start_period: 30s
     # A crash or kill restarts it, and it resumes from its newest complete checkpoint; a learner
-    # that finished its budget exits 0 and stays down.
-    restart: on-failure
+    # that finished its budget, or was stopped (SIGTERM writes a checkpoint first), exits 0 and
+    # stays down. At most 5 restarts in a row (Docker waits 0.1 s, doubling up to a minute,
+    # between them), so a learner that cannot start does not spin forever.
+    restart: "on-failure:5"
     stop_grace_period: 30s
     deploy:
       replicas: 1
@@ -47,6 +49,9 @@ services:
       endpoint_mode: dnsrr
       restart_policy:
         condition: on-failure
+        delay: 5s
+        max_attempts: 5
+        window: 120s
       placement:
         # The run volume is local to a node: keep the learner where its checkpoints are.
         constraints: ["node.role == manager"]
@@ -69,6 +74,7 @@ services:
       replicas: 2
       restart_policy:
         condition: on-failure
+        delay: 2s
 
   monitor:
     image: ${PUSHBACK_IMAGE:-pushback:local}

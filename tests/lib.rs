@@ -117,6 +117,8 @@ pub struct Launch<'a> {
     pub stderr: Option<&'a Path>,
     /// RUST_LOG for the process (default warn for a learner, info for an actor).
     pub log: Option<&'a str>,
+    /// Learner: run it with this soft limit on open files (`ulimit -n` in a bash wrapper).
+    pub fd_limit: Option<u32>,
 }
 
 /// Clears every `PUSHBACK_*` variable but those that locate binaries, so a developer's exported
@@ -138,7 +140,14 @@ fn stderr_to(path: &Path) -> Stdio {
 
 /// Starts `pushback learner` as `launch` says and returns it with the URL it printed.
 pub fn start_learner_with(run: &Path, launch: &Launch) -> (Proc, String) {
-    let mut cmd = scrubbed(Command::new(bin("pushback")));
+    let mut cmd = match launch.fd_limit {
+        Some(n) => {
+            let mut c = scrubbed(Command::new("bash"));
+            c.args(["-c", &format!("ulimit -Sn {n} && exec \"$0\" \"$@\"")]).arg(bin("pushback"));
+            c
+        }
+        None => scrubbed(Command::new(bin("pushback"))),
+    };
     cmd.args(["learner", "--listen", launch.listen.unwrap_or("127.0.0.1:0"), "--run"])
         .arg(run)
         .args(launch.args)

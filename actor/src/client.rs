@@ -176,6 +176,9 @@ impl Actor {
         let env_cfg: EnvConfig = toml::from_str(&rc.env_config_toml).map_err(|e| {
             Failure::Fatal(anyhow::anyhow!("the learner's env config does not parse in this build: {e}"))
         })?;
+        env_cfg
+            .validate()
+            .map_err(|e| Failure::Fatal(anyhow::anyhow!("the learner's env config breaks this build's rules: {e}")))?;
         let k = self.opts.envs.unwrap_or(rc.envs_per_actor).max(1);
         let key = (rc.task.clone(), rc.env_config_toml.clone());
         let fresh_envs = match &self.kept {

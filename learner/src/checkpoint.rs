@@ -9,7 +9,6 @@ use pushback_common::task::Task;
 use pushback_common::tensors::TensorBag;
 use serde::{Deserialize, Serialize};
 use std::fs;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 pub const FORMAT: u32 = 1;
@@ -39,7 +38,7 @@ pub enum CheckpointError {
     /// afresh over them would lose the run, and pruning would delete each new checkpoint as
     /// soon as it was written (the old names sort newer).
     #[error(
-        "{dir} holds {count} checkpoint(s) but none loads (newest: {newest}); move the directory aside to start afresh"
+        "{dir} holds {count} checkpoint(s) but none loads (newest: {newest}); pass --fresh to move them aside and start afresh"
     )]
     NoneLoads { dir: PathBuf, count: usize, newest: String },
 }
@@ -56,16 +55,7 @@ fn fnv(bytes: &[u8]) -> u64 {
 
 /// Writes `bytes` to `path` atomically: temp file, fsync, rename, fsync of the directory.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
-    let dir = path.parent().expect("checkpoint paths have a parent directory");
-    let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
-    {
-        let mut f = fs::File::create(&tmp).map_err(io(&tmp))?;
-        f.write_all(bytes).map_err(io(&tmp))?;
-        f.sync_all().map_err(io(&tmp))?;
-    }
-    fs::rename(&tmp, path).map_err(io(path))?;
-    fs::File::open(dir).and_then(|d| d.sync_all()).map_err(io(dir))?;
-    Ok(())
+    crate::durable::write_atomic(path, bytes).map_err(io(path))
 }
 
 /// Saves one checkpoint and prunes all but the newest `keep` complete ones.

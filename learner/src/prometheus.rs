@@ -197,25 +197,46 @@ async fn handle(
     }
 }
 
+/// Open connections to `/metrics` at most; beyond, a new one is closed at once. A scraper needs
+/// one: the cap keeps idle or hostile sockets from taking the descriptors checkpoints need.
+pub const MAX_CONNECTIONS: usize = 64;
+/// A connection that sends no complete request header for this long (a new or an idle
+/// keep-alive one) is closed.
+pub const HEADER_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
+
 /// Serves `/metrics` on `listener` until the task is aborted. One task per connection, so a
-/// slow scraper delays nobody.
+/// slow scraper delays nobody; at most [`MAX_CONNECTIONS`], each closed after
+/// [`HEADER_TIMEOUT`] without a request.
 pub async fn serve(listener: tokio::net::TcpListener, exposition: Exposition) {
+    let slots = Arc::new(tokio::sync::Semaphore::new(MAX_CONNECTIONS));
     loop {
         let (stream, peer) = match listener.accept().await {
             Ok(c) => c,
             Err(e) => {
+                // Out of descriptors, most likely: wait for some to close instead of spinning.
                 tracing::warn!("metrics listener: {e}");
                 tokio::time::sleep(std::time::Duration::from_millis(100)).await;
                 continue;
             }
         };
+        let Ok(slot) = slots.clone().try_acquire_owned() else {
+            tracing::debug!(%peer, "metrics connection refused: {MAX_CONNECTIONS} already open");
+            drop(stream);
+            continue;
+        };
         let exposition = exposition.clone();
         tokio::spawn(async move {
             let svc = hyper::service::service_fn(move |req| handle(req, exposition.clone()));
             let io = hyper_util::rt::TokioIo::new(stream);
-            if let Err(e) = hyper::server::conn::http1::Builder::new().serve_connection(io, svc).await {
+            let served = hyper::server::conn::http1::Builder::new()
+                .timer(hyper_util::rt::TokioTimer::new())
+                .header_read_timeout(HEADER_TIMEOUT)
+                .serve_connection(io, svc)
+                .await;
+            if let Err(e) = served {
                 tracing::debug!(%peer, "metrics connection: {e}");
             }
+            drop(slot);
         });
     }
 }

@@ -24,6 +24,8 @@ pub enum ResumePolicy {
     Require,
     /// There must be none (a new `pushback local` run must not silently continue an old one).
     Refuse,
+    /// Start over: what a previous run left is moved aside first (`--fresh`, [`RunDir::set_aside`]).
+    Fresh,
 }
 
 /// One run's directory.
@@ -87,6 +89,43 @@ impl RunDir {
     /// The marker an experiment writes when this session reached its budget.
     pub fn done_marker(&self) -> PathBuf {
         self.root.join("DONE")
+    }
+
+    /// What a run leaves in its directory; [`RunDir::set_aside`] moves these.
+    fn run_files(&self) -> [PathBuf; 8] {
+        [
+            self.config_file(),
+            self.checkpoints(),
+            self.progress(),
+            self.episodes(),
+            self.tensorboard(),
+            self.eval_json(),
+            self.done_marker(),
+            self.learner_addr(),
+        ]
+    }
+
+    /// Moves a previous run's files (config, checkpoints, logs, events) into
+    /// `aside-<UTC stamp>/` inside the directory, so a fresh start loses nothing; returns where
+    /// they went, or `None` when there was nothing to move. Call with the run's lock held.
+    pub fn set_aside(&self) -> anyhow::Result<Option<PathBuf>> {
+        let present: Vec<PathBuf> = self.run_files().into_iter().filter(|p| p.exists()).collect();
+        if present.is_empty() {
+            return Ok(None);
+        }
+        let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+        let stamp = crate::runlog::utc_stamp(secs);
+        let aside = (0..)
+            .map(|k| self.root.join(if k == 0 { format!("aside-{stamp}") } else { format!("aside-{stamp}-{k}") }))
+            .find(|p| !p.exists())
+            .expect("some suffix is free");
+        std::fs::create_dir(&aside).with_context(|| format!("creating {}", aside.display()))?;
+        for p in present {
+            let to = aside.join(p.file_name().expect("run files have names"));
+            std::fs::rename(&p, &to).with_context(|| format!("moving {} to {}", p.display(), to.display()))?;
+        }
+        std::fs::File::open(&self.root).and_then(|d| d.sync_all()).ok();
+        Ok(Some(aside))
     }
 
     /// True once a learner has started here (it writes `config.toml` first).
@@ -200,6 +239,12 @@ mod tests {
         assert!(!exp.session(0).finished());
         exp.session(0).mark_finished(5).unwrap();
         assert!(exp.session(0).finished());
+        let s0 = exp.session(0);
+        let aside = s0.set_aside().unwrap().expect("session 0 had a run");
+        assert!(!s0.started() && !s0.progress().exists() && !s0.finished());
+        assert_eq!(std::fs::read_to_string(aside.join("config.toml")).unwrap(), "task = \"ras\"\n");
+        assert!(aside.join("DONE").exists());
+        assert_eq!(s0.set_aside().unwrap(), None, "nothing left to move");
         let _ = std::fs::remove_dir_all(&root);
     }
 }

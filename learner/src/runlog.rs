@@ -45,7 +45,7 @@ pub fn episode_row(timesteps: u64, actor: u64, e: &EpisodeRecord, task: &str) ->
 
 /// Drops the rows of a CSV log that describe a history the resumed model does not have: those
 /// whose `column` fails `keep` (and a torn last line a kill left), so a resumed run's logs stay
-/// strictly increasing. Rewritten atomically; a missing file is left alone. Returns the rows
+/// strictly increasing. Rewritten atomically and durably (`durable`); a missing file is left alone. Returns the rows
 /// dropped.
 pub fn truncate_log(path: &Path, column: &str, keep: impl Fn(f64) -> bool) -> std::io::Result<usize> {
     let text = match std::fs::read_to_string(path) {
@@ -64,9 +64,7 @@ pub fn truncate_log(path: &Path, column: &str, keep: impl Fn(f64) -> bool) -> st
         if ok { kept.push(line) } else { dropped += 1 }
     }
     if dropped > 0 {
-        let tmp = path.with_extension("csv.tmp");
-        std::fs::write(&tmp, kept.join("\n") + "\n")?;
-        std::fs::rename(&tmp, path)?;
+        crate::durable::write_atomic(path, (kept.join("\n") + "\n").as_bytes())?;
     }
     Ok(dropped)
 }

@@ -123,7 +123,15 @@ impl Learner {
         std::fs::create_dir_all(&ckpt_dir)
             .with_context(|| format!("creating run directory {}", run_dir.path().display()))?;
         let lock = crate::run_lock::RunLock::acquire(run_dir.path())?;
-        let stale = checkpoint::remove_stale_temps(&ckpt_dir) + checkpoint::remove_stale_temps(run_dir.path());
+        if resume == ResumePolicy::Fresh
+            && let Some(aside) = run_dir.set_aside()?
+        {
+            tracing::warn!(to = %aside.display(), "--fresh: moved the previous run aside");
+        }
+        std::fs::create_dir_all(&ckpt_dir).with_context(|| format!("creating {}", ckpt_dir.display()))?;
+        let stale = checkpoint::remove_stale_temps(&ckpt_dir)
+            + checkpoint::remove_stale_temps(run_dir.path())
+            + checkpoint::remove_stale_temps(&run_dir.tensorboard());
         if stale > 0 {
             tracing::info!(files = stale, "removed temp files of interrupted writes");
         }
@@ -144,21 +152,10 @@ impl Learner {
                 }
                 let ppo = Ppo::from_state(&bag, cfg.ppo.clone()).context("loading checkpoint tensors")?;
                 tracing::info!(version = m.policy_version, timesteps = m.timesteps, "resuming from checkpoint");
-                // Rows logged after this checkpoint describe updates and episodes the resumed
-                // model never had: drop them so the logs stay strictly increasing.
-                let iteration = m.iteration as f64;
-                let progress = runlog::truncate_log(&run_dir.progress(), "iteration", |i| i <= iteration)
-                    .context("truncating progress.csv to the checkpoint")?;
-                let ts = m.timesteps as f64;
-                let episodes = runlog::truncate_log(&run_dir.episodes(), "timesteps", |t| t < ts)
-                    .context("truncating episodes.csv to the checkpoint")?;
-                if progress + episodes > 0 {
-                    tracing::info!(progress, episodes, "dropped log rows written after the checkpoint");
-                }
                 LearnerCore::resumed(cfg.clone(), ppo, PolicyVersion(m.policy_version), m.timesteps, m.iteration)
             }
-            (Ok((m, _)), ResumePolicy::Refuse) => bail!(
-                "{} already holds a checkpoint (policy version {}); pass --resume {} to continue it or choose another --run",
+            (Ok((m, _)), ResumePolicy::Refuse | ResumePolicy::Fresh) => bail!(
+                "{} already holds a checkpoint (policy version {}); pass --resume {} to continue it, --fresh to start over (the old run is moved aside) or choose another --run",
                 run_dir.path().display(),
                 m.policy_version,
                 run_dir.path().display()
@@ -181,6 +178,18 @@ impl Learner {
             },
         };
         let mut core = core;
+        // Rows logged after the checkpoint (all of them when none was written yet, e.g. a kill
+        // before the first) describe updates and episodes this model never had: drop them so
+        // the logs stay strictly increasing.
+        let iteration = core.iteration as f64;
+        let progress = runlog::truncate_log(&run_dir.progress(), "iteration", |i| i <= iteration)
+            .context("truncating progress.csv to the checkpoint")?;
+        let ts = core.timesteps as f64;
+        let episodes = runlog::truncate_log(&run_dir.episodes(), "timesteps", |t| t < ts)
+            .context("truncating episodes.csv to the checkpoint")?;
+        if progress + episodes > 0 {
+            tracing::info!(progress, episodes, "dropped log rows written after the checkpoint");
+        }
         let threads = cfg.learner.resolved_threads(local_actors);
         core.ppo.set_threads(threads);
         tracing::info!(threads, explicit = cfg.learner.threads.is_some(), "PPO update threads");
@@ -190,7 +199,7 @@ impl Learner {
         if tb_dropped > 0 {
             tracing::info!(events = tb_dropped, "dropped TensorBoard events written after the checkpoint");
         }
-        std::fs::write(run_dir.config_file(), cfg.to_toml()).context("writing config.toml")?;
+        record_config(&run_dir, &cfg)?;
         tracing::info!(config = %cfg.to_toml(), "resolved config");
 
         let listener = tokio::net::TcpListener::bind(listen).await.with_context(|| format!("binding {listen}"))?;
@@ -332,6 +341,26 @@ impl Learner {
     }
 }
 
+/// `config.toml` is the config the run started with, written once (durably); a resume whose
+/// resolved config differs logs each changed key instead of rewriting it.
+fn record_config(run_dir: &RunDir, cfg: &Config) -> anyhow::Result<()> {
+    let path = run_dir.config_file();
+    if !run_dir.started() {
+        return crate::durable::write_atomic(&path, cfg.to_toml().as_bytes())
+            .with_context(|| format!("writing {}", path.display()));
+    }
+    let saved = run_dir.load_config(cfg.task)?;
+    let changes = pushback_common::config::diff(&saved, cfg);
+    if !changes.is_empty() {
+        tracing::warn!(
+            file = %path.display(),
+            changes = %changes.join("; "),
+            "this start's config differs from the one the run started with (which stays as it was)"
+        );
+    }
+    Ok(())
+}
+
 /// SERVING or NOT_SERVING for the server ("") and both services.
 async fn set_health(reporter: &tonic_health::server::HealthReporter, serving: bool) {
     use tonic_health::ServingStatus;
@@ -345,6 +374,11 @@ async fn set_health(reporter: &tonic_health::server::HealthReporter, serving: bo
         reporter.set_not_serving::<MonitorServer<MonitorSvc>>().await;
     }
 }
+
+/// Concurrent HTTP/2 streams (RPCs) one gRPC connection may hold open.
+pub const MAX_STREAMS_PER_CONNECTION: u32 = 64;
+/// A TLS client that has not finished its handshake by then is disconnected.
+pub const TLS_HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// Serves Trainer, Monitor, health and reflection on `listener` until the returned sender fires.
 pub async fn spawn_grpc(
@@ -383,11 +417,14 @@ pub async fn spawn_grpc(
         // Dead peers (a killed container leaves no FIN) are noticed and their streams closed.
         .http2_keepalive_interval(Some(Duration::from_secs(10)))
         .http2_keepalive_timeout(Some(Duration::from_secs(20)))
-        .concurrency_limit_per_connection(64);
+        // An actor uses two streams, a monitor one per watch: 64 leaves room and bounds what
+        // one connection can open (tonic passes no limit to hyper unless told).
+        .max_concurrent_streams(Some(MAX_STREAMS_PER_CONNECTION))
+        .concurrency_limit_per_connection(MAX_STREAMS_PER_CONNECTION as usize);
     if let Some(id) = &security.tls {
         let identity = tonic::transport::Identity::from_pem(&id.cert_pem, &id.key_pem);
         builder = builder
-            .tls_config(tonic::transport::ServerTlsConfig::new().identity(identity))
+            .tls_config(tonic::transport::ServerTlsConfig::new().identity(identity).timeout(TLS_HANDSHAKE_TIMEOUT))
             .context("TLS certificate or key")?;
     }
     let router = builder

@@ -186,13 +186,11 @@ impl EventLog {
                     .collect();
                 let dropped = total - kept.len();
                 if dropped > 0 {
-                    let tmp = path.with_extension("tmp");
                     let mut buf = Vec::with_capacity(bytes.len());
                     for p in &kept {
                         buf.extend_from_slice(&frame(p));
                     }
-                    std::fs::write(&tmp, buf)?;
-                    std::fs::rename(&tmp, &path)?;
+                    crate::durable::write_atomic(&path, &buf)?;
                 }
                 (path, dropped)
             }

@@ -41,6 +41,7 @@ pub fn status_snapshot(s: &Shared) -> proto::StatusSnapshot {
         last_update: st.last_update.as_ref().map(proto::UpdateMetrics::from),
         unauthenticated_requests: s.unauthenticated.get(),
         dropped_batches: drop_counts(&s.drops()),
+        unhealthy: s.sick.borrow().verdict().unwrap_or_default().to_string(),
     }
 }
 

@@ -1,7 +1,7 @@
 //! Malformed input over the wire: each gets a precise status while the learner keeps training
 //! and the batch is never used. Also health and reflection for generic gRPC clients.
 
-use crate::common::{rt, spec_msg, status, wait_until};
+use crate::common::{fake_actor, rt, spec_msg, status, wait_until};
 use pushback_common::config::Config;
 use pushback_common::ids::{ActorId, PolicyVersion};
 use pushback_common::proto::{self, trainer_client::TrainerClient};
@@ -100,6 +100,12 @@ fn malformed_rpcs_get_precise_statuses_and_training_goes_on() {
         b.episodes = vec![one; b.rewards.len() + 1];
         let e = upload(&mut client, b).await.unwrap_err();
         assert_eq!(e.code(), Code::InvalidArgument, "too many episode summaries: {e:?}");
+        // Five million: each would have been a flushed episodes.csv row on the trainer thread.
+        let mut b = good_batch(id, &spec);
+        b.episodes = vec![proto::EpisodeSummary { length: 3, episode_return: 1.0, ending: 1 }; 5_000_000];
+        let e = upload(&mut client, b).await.unwrap_err();
+        assert!(matches!(e.code(), Code::InvalidArgument | Code::ResourceExhausted), "5M episode summaries: {e:?}");
+        assert!(e.message().contains("episode") || e.message().contains("message"), "{}", e.message());
 
         let mut b = good_batch(id, &spec);
         b.policy_version = 1_000_000;
@@ -229,6 +235,10 @@ fn poisoned_batches_are_refused_and_repeated_refusals_turn_health_not_serving() 
             assert!(t0.elapsed() < Duration::from_secs(10), "still SERVING after two refused updates");
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
+        let (code, err) = health_command(&url).await;
+        assert_eq!(code, Some(1), "{err}");
+        assert!(err.contains("NOT_SERVING") && err.contains("updates in a row were refused"), "{err}");
+        assert!(status(&url).await.unhealthy.contains("refused"));
         // A sound batch trains, finitely, and health recovers.
         let v = status(&url).await.policy_version;
         upload(&mut client, batch_at(actor, v, &spec)).await.expect("accepted");
@@ -245,17 +255,14 @@ fn poisoned_batches_are_refused_and_repeated_refusals_turn_health_not_serving() 
     });
 }
 
-/// A registered one-env actor that never subscribes (so it is never live): its client, the
-/// run's spec and its id.
-async fn fake_actor(url: &str) -> (TrainerClient<tonic::transport::Channel>, proto::EnvSpec, u64) {
-    let mut client = TrainerClient::connect(url.to_string()).await.expect("connects");
-    let spec = spec_msg();
-    let reg = client
-        .register(proto::RegisterRequest { spec: Some(spec.clone()), build_version: "test".into(), num_envs: 1 })
+/// `pushback health URL`: its exit code and stderr.
+async fn health_command(url: &str) -> (Option<i32>, String) {
+    let out = tokio::process::Command::new(bin("pushback"))
+        .args(["health", url])
+        .output()
         .await
-        .expect("register")
-        .into_inner();
-    (client, spec, reg.actor_id)
+        .expect("running pushback health");
+    (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned())
 }
 
 /// Whether gRPC health says the Trainer service is SERVING.
@@ -298,5 +305,8 @@ fn a_trainer_stuck_while_batches_wait_turns_health_not_serving() {
             tokio::time::sleep(Duration::from_millis(100)).await;
         }
         assert!(t0.elapsed() >= Duration::from_millis(500), "NOT_SERVING before the stall timeout");
+        let (code, err) = health_command(&url).await;
+        assert_eq!(code, Some(1), "{err}");
+        assert!(err.contains("NOT_SERVING") && err.contains("stall_timeout_s"), "{err}");
     });
 }

@@ -2,7 +2,7 @@
 
 use pushback_common::config::Config;
 use pushback_common::env::spec_for;
-use pushback_common::proto::{self, monitor_client::MonitorClient};
+use pushback_common::proto::{self, monitor_client::MonitorClient, trainer_client::TrainerClient};
 use std::time::Duration;
 
 /// The env spec of the default (cart-pole) run, as registration sends it.
@@ -44,4 +44,17 @@ pub async fn wait_until(
         panic!("the update stream ended before the condition held");
     };
     tokio::time::timeout(limit, fut).await.expect("condition not reached in time")
+}
+
+/// A registered one-env actor that never subscribes (so it is never live): its client, the
+/// run's spec and its id.
+pub async fn fake_actor(url: &str) -> (TrainerClient<tonic::transport::Channel>, proto::EnvSpec, u64) {
+    let mut client = TrainerClient::connect(url.to_string()).await.expect("connects");
+    let spec = spec_msg();
+    let reg = client
+        .register(proto::RegisterRequest { spec: Some(spec.clone()), build_version: "test".into(), num_envs: 1 })
+        .await
+        .expect("register")
+        .into_inner();
+    (client, spec, reg.actor_id)
 }

@@ -1,6 +1,7 @@
 //! The cluster under Docker Compose: build the image from nothing, bring up a learner and two
 //! actors, kill an actor's process and then the learner's, and watch training go on and the
-//! learner resume. Torn down afterwards, also on failure. Without a reachable Docker engine the
+//! learner resume; stop the learner (SIGTERM) and start it, and see it resume from the
+//! checkpoint the stop wrote. Torn down afterwards, also on failure. Without a reachable Docker engine the
 //! test is skipped with the reason, unless PUSHBACK_REQUIRE_DOCKER=1 (CI), where that fails.
 
 use pushback_tests::temp_dir;
@@ -163,6 +164,12 @@ fn remove_stale_projects(file: &Path) {
     }
 }
 
+/// `key=<number>` of a log line.
+fn log_field(line: &str, key: &str) -> Option<u64> {
+    let rest = &line[line.find(&format!("{key}="))? + key.len() + 1..];
+    rest.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok()
+}
+
 fn u(v: &Value, k: &str) -> u64 {
     v[k].as_u64().unwrap_or(0)
 }
@@ -261,6 +268,29 @@ fn compose_cluster_trains_survives_kills_and_leaves_nothing_behind() {
         u(&s, "policy_version"),
         u(&s, "timesteps")
     );
+
+    // Stop the learner (SIGTERM, as `docker-compose stop` and Swarm send): it writes a
+    // checkpoint on the way out, exits 0 and stays down; `start` resumes from exactly that one.
+    project.run(&["stop", "-t", "30", "learner"]).expect("compose stop learner");
+    let learner_id = project.containers("learner").pop().unwrap_or_else(|| learner[0].clone());
+    assert_eq!(Project::inspect(&learner_id, "{{.State.ExitCode}}"), "0", "a stopped learner exits 0");
+    let logs = project.run(&["logs", "--no-color", "learner"]).unwrap_or_default();
+    let at_stop = logs.rfind("interrupted or terminated").expect("the learner logged the SIGTERM");
+    let written = logs[at_stop..]
+        .lines()
+        .find(|l| l.contains("checkpoint written"))
+        .and_then(|l| log_field(l, "version"))
+        .unwrap_or_else(|| panic!("no checkpoint written after the SIGTERM:\n{}", &logs[at_stop..]));
+    project.run(&["start", "learner"]).expect("compose start learner");
+    project.wait("the started learner answers", Duration::from_secs(60), |_| true);
+    let logs = project.run(&["logs", "--no-color", "learner"]).unwrap_or_default();
+    let resumed = logs
+        .lines()
+        .rfind(|l| l.contains("resuming from checkpoint"))
+        .and_then(|l| log_field(l, "version"))
+        .expect("the started learner resumed");
+    assert_eq!(resumed, written, "resumed from another checkpoint than the one SIGTERM wrote");
+    eprintln!("SIGTERM wrote checkpoint {written}; the started learner resumed from it");
 
     let name = project.name.clone();
     drop(project);

@@ -85,3 +85,17 @@ fn build_script_names_the_failed_step() {
     assert!(err.contains("glibc 2.17 is older than 2.34"), "{err}");
     assert!(err.contains("the step \"checking that glibc is at least 2.34\" failed"), "{err}");
 }
+
+/// The config files the repository ships (the cluster's and the docs') pass every rule over
+/// every task's preset they could be layered on.
+#[test]
+fn shipped_config_files_validate() {
+    use pushback_common::config::Config;
+    use pushback_common::task::Task;
+    for file in ["deploy/pushback.toml", "docs/model-v1.toml"] {
+        let text = std::fs::read_to_string(repo_root().join(file)).expect("the file is in the repository");
+        for task in Task::ALL {
+            Config::from_toml_layered(&text, task).unwrap_or_else(|e| panic!("{file} over {task}: {e}"));
+        }
+    }
+}

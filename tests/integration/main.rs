@@ -8,6 +8,7 @@ mod deploy_checks;
 mod faults;
 mod in_process;
 mod layering;
+mod limits;
 mod resume;
 mod security;
 mod train;

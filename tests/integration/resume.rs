@@ -150,6 +150,27 @@ fn init_from_warm_starts_and_refuses_other_shapes() {
     assert!(count(&dst_bag) > count(&src_bag), "the statistics continue from the source's");
     assert_eq!(adam_steps(&dst, &dst_m), adam_steps(&src, &src_m), "a fresh Adam took as many steps");
 
+    // Before any update, a warm-started learner broadcasts exactly the source's tensors: every
+    // weight and every normalisation statistic, bit for bit.
+    let (_learner, url) = start_learner(&dir.join("dst2"), &["--steps", "100000000", "--init-from", src_s]);
+    let sent = crate::common::rt().block_on(async {
+        let (mut client, _, id) = crate::common::fake_actor(&url).await;
+        let mut w = client
+            .subscribe_weights(pushback_common::proto::SubscribeWeightsRequest { actor_id: id })
+            .await
+            .expect("subscribe")
+            .into_inner();
+        let first = w.message().await.expect("the weights stream").expect("the current weights");
+        assert_eq!(first.policy_version, 0);
+        TensorBag::from_bytes(&first.safetensors).expect("safetensors")
+    });
+    let names: Vec<&String> = sent.0.keys().collect();
+    assert!(names.iter().any(|n| n.starts_with("pi.")) && names.iter().any(|n| n.starts_with("vf.")), "{names:?}");
+    assert!(names.iter().any(|n| n.starts_with("obs_rms.")), "{names:?}");
+    for (name, t) in &sent.0 {
+        assert_eq!(Some(t), src_bag.0.get(name), "{name} differs from the source checkpoint's");
+    }
+
     let cfg32 = write_config(&dir, "[ppo]\nhidden = 32\n");
     let out = Command::new(bin("pushback"))
         .args(["local", "--no-progress", "--run"])
@@ -258,4 +279,87 @@ fn checkpoints_that_do_not_load_are_refused_not_silently_replaced() {
     assert!(err.contains("none loads") && err.contains("ckpt-0000000050.json"), "{err}");
     assert!(manifest.exists(), "the unloadable checkpoint was removed");
     assert!(!ckpts.join("ckpt-0000000051.safetensors.tmp").exists(), "the stale temp file is still there");
+}
+
+/// Iterations of progress.csv, in file order.
+fn iterations(run: &std::path::Path) -> Vec<u64> {
+    let (h, rows) = read_csv(&run.join("progress.csv"));
+    column(&h, &rows, "iteration").iter().map(|i| i.parse().expect("an iteration number")).collect()
+}
+
+/// A learner killed before its first checkpoint starts over at version 0; the rows it logged
+/// used to stay, so progress.csv counted iterations 1, 2, 3, 1, 2. Its logs now go back to the
+/// checkpoint on every start, none included.
+#[test]
+fn a_kill_before_the_first_checkpoint_leaves_no_duplicate_progress_rows() {
+    let dir = temp_dir("kill-early");
+    let run = dir.join("run");
+    let cfg = write_config(&dir, "[learner]\ncheckpoint_every = 100000\n");
+    let args = ["--steps", "100000000", "--config", cfg.to_str().expect("utf-8")];
+    for rows in [3, 2] {
+        let (mut learner, url) = start_learner(&run, &args);
+        let actor = start_actor(&url, 2);
+        let t0 = Instant::now();
+        while std::fs::read_to_string(run.join("progress.csv")).map(|t| t.lines().count()).unwrap_or(0) <= rows {
+            assert!(t0.elapsed() < Duration::from_secs(120), "no progress rows");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        learner.signal("KILL");
+        assert!(learner.wait_gone(Duration::from_secs(10)));
+        actor.signal("KILL");
+        assert!(!run.join("checkpoints").read_dir().is_ok_and(|mut d| d.next().is_some()), "a checkpoint was written");
+    }
+    let it = iterations(&run);
+    assert!(it.len() >= 2 && it[0] == 1, "{it:?}");
+    assert!(it.windows(2).all(|w| w[1] == w[0] + 1), "iterations repeat or skip: {it:?}");
+    let (h, rows) = read_csv(&run.join("episodes.csv"));
+    let ts: Vec<u64> = column(&h, &rows, "timesteps").iter().map(|t| t.parse().unwrap()).collect();
+    assert!(ts.windows(2).all(|w| w[0] <= w[1]), "episodes.csv went back in time");
+}
+
+/// `--fresh` over a finished run moves it into `aside-*/` and trains anew; resuming with other
+/// settings says which keys changed and leaves `config.toml` as the run started.
+#[test]
+fn fresh_sets_the_old_run_aside_and_a_resume_reports_its_config_changes() {
+    let dir = temp_dir("fresh");
+    let run = dir.join("run");
+    let run_s = run.to_str().expect("utf-8");
+    let common = ["--actors", "1", "--envs-per-actor", "2"];
+    let run_local = |args: &[&str]| {
+        let out = Command::new(bin("pushback"))
+            .args(["local", "--no-progress"])
+            .args(common)
+            .args(args)
+            .env("RUST_LOG", "warn")
+            .env("NO_COLOR", "1")
+            .output()
+            .expect("running pushback local");
+        (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned())
+    };
+    let (code, err) = run_local(&["--steps", "2048", "--run", run_s]);
+    assert_eq!(code, Some(0), "{err}");
+    let first = newest_manifest(&run);
+    let (code, err) = run_local(&["--steps", "2048", "--run", run_s]);
+    assert_eq!(code, Some(2), "a second run over a finished one is refused: {err}");
+    assert!(err.contains("--fresh"), "{err}");
+
+    let (code, err) = run_local(&["--steps", "2048", "--run", run_s, "--fresh"]);
+    assert_eq!(code, Some(0), "{err}");
+    let aside: Vec<_> = std::fs::read_dir(&run)
+        .unwrap()
+        .filter_map(Result::ok)
+        .filter(|e| e.file_name().to_string_lossy().starts_with("aside-"))
+        .map(|e| e.path())
+        .collect();
+    assert_eq!(aside.len(), 1, "{aside:?}");
+    assert_eq!(newest_manifest(&aside[0]), first, "the old checkpoints are kept aside, untouched");
+    assert!(aside[0].join("progress.csv").exists() && aside[0].join("config.toml").exists());
+    assert_eq!(iterations(&run)[0], 1, "the fresh run logs from iteration 1");
+
+    let saved = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    let (code, err) = run_local(&["--steps", "4096", "--resume", run_s]);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(err.contains("differs") && err.contains("total_timesteps: 2048 -> 4096"), "{err}");
+    assert_eq!(std::fs::read_to_string(run.join("config.toml")).unwrap(), saved, "config.toml was rewritten");
+    assert_eq!(newest_manifest(&run)["timesteps"].as_u64(), Some(4096));
 }

@@ -186,8 +186,12 @@ fn make_certs(dir: &Path) -> bool {
         match Command::new("openssl").args(args).current_dir(dir).output() {
             Ok(o) if o.status.success() => {}
             Ok(o) => panic!("openssl {args:?} failed: {}", String::from_utf8_lossy(&o.stderr)),
+            // CI installs openssl and sets PUSHBACK_REQUIRE_TLS=1: there the test never skips.
+            Err(e) if std::env::var("PUSHBACK_REQUIRE_TLS").as_deref() == Ok("1") => {
+                panic!("PUSHBACK_REQUIRE_TLS=1 but openssl cannot run ({e})")
+            }
             Err(e) => {
-                eprintln!("skipping the TLS test: openssl cannot run ({e})");
+                eprintln!("skipping the TLS test: openssl cannot run ({e}); PUSHBACK_REQUIRE_TLS=1 makes this fail");
                 return false;
             }
         }

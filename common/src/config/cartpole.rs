@@ -1,5 +1,7 @@
 //! The cart-pole smoke-test env.
 
+use super::ConfigError;
+use super::checks::*;
 use serde::{Deserialize, Serialize};
 
 /// Cart-pole parameters (units in names or docs).
@@ -50,5 +52,25 @@ impl Default for CartPoleConfig {
             time_limit_steps: 500,
             init_range: 0.05,
         }
+    }
+}
+
+impl CartPoleConfig {
+    pub fn validate(&self, at: &str) -> Result<(), ConfigError> {
+        steps_divide(at, self.physics_dt, self.control_dt)?;
+        for (key, x) in [
+            ("cart_mass", self.cart_mass),
+            ("pole_mass", self.pole_mass),
+            ("pole_half_length", self.pole_half_length),
+            ("max_speed", self.max_speed),
+            ("max_force", self.max_force),
+            ("angle_limit_deg", self.angle_limit_deg),
+            ("x_limit", self.x_limit),
+        ] {
+            positive(at, key, x.into())?;
+        }
+        non_negative(at, "motor_damping", self.motor_damping.into())?;
+        non_negative(at, "init_range", self.init_range.into())?;
+        at_least_one(at, "time_limit_steps", self.time_limit_steps.into())
     }
 }

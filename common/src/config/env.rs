@@ -1,6 +1,6 @@
 //! The env section of the config: every environment's parameters, sent to actors as TOML.
 
-use super::{CartPoleConfig, HumanoidConfig, NaoConfig};
+use super::{CartPoleConfig, ConfigError, HumanoidConfig, NaoConfig};
 use crate::task::Task;
 use serde::{Deserialize, Serialize};
 
@@ -68,5 +68,19 @@ impl EnvConfig {
     /// hash.
     pub fn canonical_toml(&self) -> String {
         toml::to_string(self).expect("env config is plain data and always serialises")
+    }
+}
+
+impl EnvConfig {
+    /// Every env's rules, the tasks' tables included (a resumed or warm-started run may switch
+    /// to any of them).
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.cartpole.validate("env.cartpole")?;
+        self.nao.validate("env.nao")?;
+        for task in Task::ALL.into_iter().filter(|t| *t != Task::Cartpole) {
+            let h = self.humanoid(task).expect("every task but the cart-pole has a humanoid table");
+            h.validate(&format!("env.{task}"))?;
+        }
+        Ok(())
     }
 }

@@ -1,6 +1,8 @@
 //! One config type for every humanoid task (`stand`, `walk` and the paper's `jpl`, `wsc`,
 //! `ranp`, `ras`, `rau`); each task has its own table (`[env.ras]`, …) filled from its preset.
 
+use super::ConfigError;
+use super::checks::*;
 use super::{PushConfig, PushDirection, WalkCommand, WalkConfig};
 use crate::task::Task;
 use serde::{Deserialize, Serialize};
@@ -224,5 +226,47 @@ impl HumanoidConfig {
                 ..base
             },
         }
+    }
+}
+
+impl HumanoidConfig {
+    /// `at` is the task's table, e.g. `env.ras`.
+    pub fn validate(&self, at: &str) -> Result<(), ConfigError> {
+        self.command.validate(&field(at, "command"))?;
+        self.engine.validate(&field(at, "engine"))?;
+        let ranges = field(at, "action.ranges");
+        let r = &self.action.ranges;
+        for (key, x) in [
+            ("hip_yaw", r.hip_yaw),
+            ("hip_roll", r.hip_roll),
+            ("hip_pitch", r.hip_pitch),
+            ("ankle_pitch", r.ankle_pitch),
+            ("ankle_roll", r.ankle_roll),
+        ] {
+            range(&ranges, key, x)?;
+        }
+        self.reward.validate(&field(at, "reward"))?;
+        self.push.validate(&field(at, "push"))?;
+        at_least_one(at, "time_limit_steps", self.time_limit_steps.into())
+    }
+}
+
+impl RewardConfig {
+    fn validate(&self, at: &str) -> Result<(), ConfigError> {
+        // Bounded per-step rewards: the wire's |reward| bound must never refuse a valid env.
+        within(at, "factor", self.factor.into(), 0.0, 1e4)?;
+        let term = |key: &str, t: RewardTerm| {
+            finite(at, &format!("{key}.target"), t.target.into())?;
+            non_negative(at, &format!("{key}.c"), t.c.into())
+        };
+        term("com_height", self.com_height)?;
+        for (i, t) in self.gyro.iter().enumerate() {
+            term(&format!("gyro[{i}]"), *t)?;
+        }
+        for (i, t) in self.acc.iter().enumerate() {
+            term(&format!("acc[{i}]"), *t)?;
+        }
+        non_negative(at, "speed_gate.c", self.speed_gate.c.into())?;
+        positive(at, "speed_gate.window_s", self.speed_gate.window_s.into())
     }
 }

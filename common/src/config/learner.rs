@@ -1,5 +1,7 @@
 //! Learner-side settings.
 
+use super::ConfigError;
+use super::checks::*;
 use serde::{Deserialize, Serialize};
 
 /// Largest gRPC message either side encodes or decodes, in bytes.
@@ -80,5 +82,57 @@ impl LearnerConfig {
             Some(t) => t as usize,
             None => machine_cores().saturating_sub(local_actors as usize).max(1),
         }
+    }
+}
+
+impl LearnerConfig {
+    /// The section's rules (`sync_timeout_s` < `stall_timeout_s`: a sync round that waits its
+    /// full timeout must not look stalled).
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let at = "learner";
+        at_least_one(at, "checkpoint_every", self.checkpoint_every)?;
+        at_least_one(at, "keep_checkpoints", self.keep_checkpoints as u64)?;
+        at_least_one(at, "queue_batches", self.queue_batches as u64)?;
+        at_least_one(at, "max_actors", self.max_actors.into())?;
+        at_least_one(at, "max_envs_per_actor", self.max_envs_per_actor.into())?;
+        at_least_one(at, "max_refused_updates", self.max_refused_updates.into())?;
+        positive(at, "sync_timeout_s", self.sync_timeout_s)?;
+        within(at, "sync_timeout_s", self.sync_timeout_s, 0.0, 86_400.0)?;
+        within(at, "queue_wait_s", self.queue_wait_s, 0.0, 3_600.0)?;
+        positive(at, "sync_quorum", self.sync_quorum)?;
+        within(at, "sync_quorum", self.sync_quorum, 0.0, 1.0)?;
+        if !(1024..=MAX_MESSAGE_BYTES).contains(&self.max_message_bytes) {
+            return Err(ConfigError {
+                field: field(at, "max_message_bytes"),
+                reason: format!(
+                    "is {}, it must be in 1024..={MAX_MESSAGE_BYTES} (the build's cap)",
+                    self.max_message_bytes
+                ),
+            });
+        }
+        if !(self.stall_timeout_s > self.sync_timeout_s && self.stall_timeout_s <= 604_800.0) {
+            return Err(ConfigError {
+                field: field(at, "stall_timeout_s"),
+                reason: format!(
+                    "is {}, it must be longer than learner.sync_timeout_s ({}) and at most 604800 seconds (a week)",
+                    self.stall_timeout_s, self.sync_timeout_s
+                ),
+            });
+        }
+        if let Some(t) = self.threads {
+            if t == 0 {
+                return Err(ConfigError {
+                    field: field(at, "threads"),
+                    reason: "must be at least 1 (leave it unset to use the machine's cores)".into(),
+                });
+            }
+            if t as usize > machine_cores() {
+                return Err(ConfigError {
+                    field: field(at, "threads"),
+                    reason: format!("is {t}, more than the {} cores this machine has", machine_cores()),
+                });
+            }
+        }
+        Ok(())
     }
 }

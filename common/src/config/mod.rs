@@ -5,6 +5,8 @@
 //! `mujoco()`), which the paper used, unless a field says otherwise.
 
 mod cartpole;
+mod checks;
+mod diff;
 mod env;
 mod eval_task;
 mod humanoid;
@@ -15,6 +17,8 @@ mod push;
 mod walk;
 
 pub use cartpole::*;
+pub use checks::{MAX_ACT_DIM, MAX_OBS_DIM};
+pub use diff::diff;
 pub use env::*;
 pub use humanoid::*;
 pub use learner::*;
@@ -24,6 +28,7 @@ pub use push::*;
 pub use walk::*;
 
 use crate::task::Task;
+use checks::*;
 use serde::{Deserialize, Serialize};
 
 /// How actors and learner take turns.
@@ -136,12 +141,22 @@ impl Default for Config {
     }
 }
 
-/// A config that fails [`Config::validate`], with the field and the reason.
+/// A config that fails [`Config::validate`], with the field (its dotted path) and the reason.
 #[derive(Debug, thiserror::Error, PartialEq)]
 #[error("config field `{field}`: {reason}")]
 pub struct ConfigError {
-    pub field: &'static str,
+    pub field: String,
     pub reason: String,
+}
+
+/// Why a TOML document did not give a config: it does not parse into one, or the config it
+/// gives breaks a rule.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum LayerError {
+    #[error("{0}")]
+    Toml(String),
+    #[error(transparent)]
+    Invalid(#[from] ConfigError),
 }
 
 impl Config {
@@ -187,14 +202,21 @@ impl Config {
     }
 
     /// Layers a TOML document over the preset of the task it names (or `default_task`).
-    pub fn from_toml_layered(text: &str, default_task: Task) -> Result<Config, String> {
+    pub fn from_toml_layered(text: &str, default_task: Task) -> Result<Config, LayerError> {
         Config::preset(default_task).layered(text)
     }
 
-    /// This config with a TOML document layered over it: the document's keys replace this
-    /// config's, tables merge key by key. A document naming another task starts from that
+    /// This config with a TOML document layered over it, validated: the document's keys replace
+    /// this config's, tables merge key by key. A document naming another task starts from that
     /// task's preset instead of this config.
-    pub fn layered(self, text: &str) -> Result<Config, String> {
+    pub fn layered(self, text: &str) -> Result<Config, LayerError> {
+        let config = self.layered_unchecked(text).map_err(LayerError::Toml)?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// [`Config::layered`] without the rules, for tests that build a bad config on purpose.
+    pub fn layered_unchecked(self, text: &str) -> Result<Config, String> {
         let over: toml::Table = toml::from_str(text).map_err(|e| e.to_string())?;
         let base = match over.get("task") {
             Some(t) => {
@@ -231,19 +253,24 @@ impl Config {
         split.max(self.ppo.min_rollout_steps as usize).max(1)
     }
 
+    /// Every section's rules (finite numbers, positive where they must be, physics steps that
+    /// divide the control step, weights that fit a message), then those across sections.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let err = |field, reason: &str| Err(ConfigError { field, reason: reason.into() });
+        self.ppo.validate()?;
+        self.learner.validate()?;
+        self.env.validate()?;
+        self.distill.validate()?;
         let p = &self.ppo;
-        if p.n_steps == 0 {
-            return err("ppo.n_steps", "must be at least 1");
-        }
-        if p.num_minibatches == 0 {
-            return err("ppo.num_minibatches", "must be at least 1");
-        }
-        if p.min_rollout_steps == 0 || p.min_rollout_steps > p.n_steps {
+        at_least_one("", "envs_per_actor", self.envs_per_actor.into())?;
+        at_least_one("", "actors", self.actors.into())?;
+        at_least_one("", "total_timesteps", self.total_timesteps)?;
+        if self.envs_per_actor > self.learner.max_envs_per_actor {
             return Err(ConfigError {
-                field: "ppo.min_rollout_steps",
-                reason: format!("is {}, it must be in 1..=ppo.n_steps ({})", p.min_rollout_steps, p.n_steps),
+                field: "envs_per_actor".into(),
+                reason: format!(
+                    "is {}, more than learner.max_envs_per_actor ({})",
+                    self.envs_per_actor, self.learner.max_envs_per_actor
+                ),
             });
         }
         let actor_batch = u64::from(p.n_steps) * u64::from(self.envs_per_actor);
@@ -251,7 +278,7 @@ impl Config {
             && u64::from(b) < actor_batch
         {
             return Err(ConfigError {
-                field: "ppo.batch_steps",
+                field: "ppo.batch_steps".into(),
                 reason: format!(
                     "is {b}, smaller than one actor's batch (ppo.n_steps {} × envs_per_actor {} = {actor_batch})",
                     p.n_steps, self.envs_per_actor
@@ -260,98 +287,22 @@ impl Config {
         }
         if u64::from(p.num_minibatches) > self.batch_steps() as u64 {
             return Err(ConfigError {
-                field: "ppo.num_minibatches",
+                field: "ppo.num_minibatches".into(),
                 reason: format!("is {}, more than the {} steps of an update", p.num_minibatches, self.batch_steps()),
             });
-        }
-        if p.update_epochs == 0 {
-            return err("ppo.update_epochs", "must be at least 1");
-        }
-        if !(0.0..=1.0).contains(&p.gamma) {
-            return err("ppo.gamma", "must be in [0, 1]");
-        }
-        if !(0.0..=1.0).contains(&p.gae_lambda) {
-            return err("ppo.gae_lambda", "must be in [0, 1]");
-        }
-        if !positive(p.clip_coef) {
-            return err("ppo.clip_coef", "must be positive");
-        }
-        if !positive(p.learning_rate) {
-            return err("ppo.learning_rate", "must be positive");
-        }
-        if !positive(p.max_grad_norm) {
-            return err("ppo.max_grad_norm", "must be positive");
-        }
-        if p.hidden == 0 || p.hidden > 4096 {
-            return err("ppo.hidden", "must be in 1..=4096");
-        }
-        if !positive(p.obs_clip) {
-            return err("ppo.obs_clip", "must be positive");
-        }
-        if !positive(p.reward_clip) {
-            return err("ppo.reward_clip", "must be positive");
-        }
-        if self.envs_per_actor == 0 {
-            return err("envs_per_actor", "must be at least 1");
-        }
-        if self.envs_per_actor > self.learner.max_envs_per_actor {
-            return err("envs_per_actor", "exceeds learner.max_envs_per_actor");
-        }
-        if self.total_timesteps == 0 {
-            return err("total_timesteps", "must be at least 1");
-        }
-        if self.learner.keep_checkpoints == 0 {
-            return err("learner.keep_checkpoints", "must be at least 1");
-        }
-        if self.learner.queue_batches == 0 {
-            return err("learner.queue_batches", "must be at least 1");
-        }
-        if !(positive(self.learner.sync_timeout_s) && self.learner.sync_timeout_s <= 86_400.0) {
-            return err("learner.sync_timeout_s", "must be in (0, 86400] seconds (never wait forever)");
-        }
-        if !(self.learner.queue_wait_s >= 0.0 && self.learner.queue_wait_s <= 3_600.0) {
-            return err("learner.queue_wait_s", "must be in [0, 3600] seconds");
-        }
-        if !(self.learner.sync_quorum > 0.0 && self.learner.sync_quorum <= 1.0) {
-            return err("learner.sync_quorum", "must be in (0, 1]");
-        }
-        if self.learner.max_message_bytes < 1024 || self.learner.max_message_bytes > MAX_MESSAGE_BYTES {
-            return err("learner.max_message_bytes", "must be in 1024..=67108864 (the build's cap)");
-        }
-        if self.learner.max_refused_updates == 0 {
-            return err("learner.max_refused_updates", "must be at least 1");
-        }
-        if !(self.learner.stall_timeout_s > self.learner.sync_timeout_s && self.learner.stall_timeout_s <= 604_800.0) {
-            return err(
-                "learner.stall_timeout_s",
-                "must be longer than learner.sync_timeout_s and at most 604800 seconds (a week)",
-            );
-        }
-        if let Some(t) = self.learner.threads {
-            if t == 0 {
-                return err("learner.threads", "must be at least 1 (leave it unset to use the machine's cores)");
-            }
-            if t as usize > machine_cores() {
-                return Err(ConfigError {
-                    field: "learner.threads",
-                    reason: format!("is {t}, more than the {} cores this machine has", machine_cores()),
-                });
-            }
-        }
-        if self.learner.max_actors == 0 {
-            return err("learner.max_actors", "must be at least 1");
-        }
-        let c = &self.env.cartpole;
-        if !(c.physics_dt > 0.0 && c.control_dt >= c.physics_dt) {
-            return err("env.cartpole.physics_dt", "needs 0 < physics_dt <= control_dt");
         }
         Ok(())
     }
 }
 
-/// True for finite or infinite positive numbers, false for zero, negatives and NaN.
-fn positive(x: f64) -> bool {
-    x > 0.0
+impl DistillConfig {
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let at = "distill";
+        non_negative(at, "margin", self.margin)?;
+        non_negative(at, "weight", self.weight)?;
+        positive(at, "learning_rate", self.learning_rate)?;
+        at_least_one(at, "minibatch", self.minibatch as u64)
+    }
 }
 
 fn merge(mut base: toml::Table, over: toml::Table) -> toml::Table {
@@ -371,6 +322,14 @@ fn merge(mut base: toml::Table, over: toml::Table) -> toml::Table {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The rule a document layered over `task`'s preset breaks.
+    fn refused(text: &str, task: Task) -> ConfigError {
+        match Config::from_toml_layered(text, task) {
+            Err(LayerError::Invalid(e)) => e,
+            other => panic!("{text:?} should break a rule, got {other:?}"),
+        }
+    }
 
     #[test]
     fn default_validates_and_round_trips() {
@@ -397,9 +356,9 @@ mod tests {
 
     #[test]
     fn learner_threads_must_be_between_one_and_the_machines_cores() {
-        let mut c = Config::from_toml_layered("[learner]\nthreads = 0\n", Task::Ras).unwrap();
-        let e = c.validate().unwrap_err();
+        let e = refused("[learner]\nthreads = 0\n", Task::Ras);
         assert_eq!(e.field, "learner.threads");
+        let mut c = Config::preset(Task::Ras);
         assert!(e.reason.contains("at least 1"), "{}", e.reason);
         c.learner.threads = Some(machine_cores() as u32 + 1);
         let e = c.validate().unwrap_err();
@@ -427,15 +386,68 @@ mod tests {
 
     #[test]
     fn bad_update_sizes_are_refused_naming_the_setting() {
-        let c = Config::from_toml_layered("[ppo]\nbatch_steps = 1000\n", Task::Ras).unwrap();
-        let e = c.validate().unwrap_err();
+        let e = refused("[ppo]\nbatch_steps = 1000\n", Task::Ras);
         assert_eq!(e.field, "ppo.batch_steps");
         assert!(e.reason.contains("smaller than one actor's batch") && e.reason.contains("2048"), "{}", e.reason);
         for floor in [0, 513] {
-            let c = Config::from_toml_layered(&format!("[ppo]\nmin_rollout_steps = {floor}\n"), Task::Ras).unwrap();
-            assert_eq!(c.validate().unwrap_err().field, "ppo.min_rollout_steps", "floor {floor}");
+            let e = refused(&format!("[ppo]\nmin_rollout_steps = {floor}\n"), Task::Ras);
+            assert_eq!(e.field, "ppo.min_rollout_steps", "floor {floor}");
         }
-        let c = Config::from_toml_layered("[ppo]\nnum_minibatches = 5000\n", Task::Ras).unwrap();
-        assert_eq!(c.validate().unwrap_err().field, "ppo.num_minibatches");
+        assert_eq!(refused("[ppo]\nnum_minibatches = 5000\n", Task::Ras).field, "ppo.num_minibatches");
+    }
+
+    #[test]
+    fn every_section_refuses_nan_infinity_and_impossible_values_naming_the_field() {
+        let cases = [
+            ("[ppo]\nclip_coef = inf\n", "ppo.clip_coef"),
+            ("[ppo]\nlearning_rate = nan\n", "ppo.learning_rate"),
+            ("[ppo]\nadam_eps = 0.0\n", "ppo.adam_eps"),
+            ("[ppo]\nadam_eps = 1.0\n", "ppo.adam_eps"),
+            ("[ppo]\nhidden = 4096\n", "ppo.hidden"),
+            ("[ppo]\nent_coef = -inf\n", "ppo.ent_coef"),
+            ("[learner]\nsync_timeout_s = inf\n", "learner.sync_timeout_s"),
+            ("[learner]\ncheckpoint_every = 0\n", "learner.checkpoint_every"),
+            ("[env.nao]\nphysics_dt = 0.015\n", "env.nao.physics_dt"),
+            ("[env.nao]\nleg_torque_limit = inf\n", "env.nao.leg_torque_limit"),
+            ("[env.nao]\nfriction = -1.0\n", "env.nao.friction"),
+            ("[env.cartpole]\ncontrol_dt = 0.0\n", "env.cartpole.control_dt"),
+            ("[env.ras.push]\nspeed = nan\n", "env.ras.push.speed"),
+            ("[env.rau.push]\nrestitution = 1.5\n", "env.rau.push.restitution"),
+            ("[env.walk.engine]\nstep_period = 0.0\n", "env.walk.engine.step_period"),
+            ("[env.walk.engine]\npreview_horizon = 1e9\n", "env.walk.engine.preview_horizon"),
+            ("[env.jpl.action.ranges]\nankle_pitch = [0.3, -0.3]\n", "env.jpl.action.ranges.ankle_pitch"),
+            ("[env.ras.reward.speed_gate]\nc = 100.0\nwindow_s = 0.0\n", "env.ras.reward.speed_gate.window_s"),
+            ("[env.wsc]\ntime_limit_steps = 0\n", "env.wsc.time_limit_steps"),
+            ("[distill]\nlearning_rate = inf\n", "distill.learning_rate"),
+            ("actors = 0\n", "actors"),
+        ];
+        for (text, field) in cases {
+            let e = refused(text, Task::Ras);
+            assert_eq!(e.field, field, "{text:?}: {e}");
+            assert!(!e.reason.is_empty());
+        }
+        // The same rules hold for configs built in code.
+        let mut c = Config::preset(Task::Walk);
+        c.env.nao.control_dt = f32::INFINITY;
+        assert_eq!(c.validate().unwrap_err().field, "env.nao.control_dt");
+    }
+
+    #[test]
+    fn the_largest_hidden_size_that_passes_fits_one_message() {
+        let mut c = Config::preset(Task::Ras);
+        c.ppo.hidden = 2048;
+        c.validate().unwrap();
+        assert!(weights_bytes(2048) < MAX_MESSAGE_BYTES as u64);
+        let first_refused = (1..=8192u32).find(|&h| weights_bytes(h.into()) > MAX_MESSAGE_BYTES as u64).unwrap();
+        c.ppo.hidden = first_refused;
+        assert_eq!(c.validate().unwrap_err().field, "ppo.hidden");
+        assert!((2700..2900).contains(&first_refused), "{first_refused}: the message says about 2,800");
+    }
+
+    #[test]
+    fn every_preset_validates() {
+        for task in Task::ALL {
+            Config::preset(task).validate().unwrap_or_else(|e| panic!("{task}: {e}"));
+        }
     }
 }

@@ -1,5 +1,7 @@
 //! The simulated robot: physics step, motors, sensors, falls.
 
+use super::ConfigError;
+use super::checks::*;
 use serde::{Deserialize, Serialize};
 
 /// How much of each arm is simulated (the legs always have all 12 DOFs).
@@ -133,5 +135,35 @@ impl NaoConfig {
             armature: 0.0,
             ..NaoConfig::default()
         }
+    }
+}
+
+impl NaoConfig {
+    pub fn validate(&self, at: &str) -> Result<(), ConfigError> {
+        steps_divide(at, self.physics_dt, self.control_dt)?;
+        at_least_one(at, "solver_iterations", self.solver_iterations as u64)?;
+        at_least_one(at, "pgs_iterations", self.pgs_iterations as u64)?;
+        for (key, x) in [
+            ("armature", self.armature),
+            ("friction", self.friction),
+            ("leg_stiffness", self.leg_stiffness),
+            ("leg_damping", self.leg_damping),
+            ("arm_stiffness", self.arm_stiffness),
+            ("arm_damping", self.arm_damping),
+            ("reset_noise_deg", self.reset_noise_deg),
+            ("sensor_noise", self.sensor_noise),
+        ] {
+            non_negative(at, key, x.into())?;
+        }
+        for (key, x) in [
+            ("leg_torque_limit", self.leg_torque_limit),
+            ("arm_torque_limit", self.arm_torque_limit),
+            ("max_joint_speed_deg", self.max_joint_speed_deg),
+            ("fall_height", self.fall_height),
+        ] {
+            positive(at, key, x.into())?;
+        }
+        positive(at, "fall_tilt_deg", self.fall_tilt_deg.into())?;
+        within(at, "fall_tilt_deg", self.fall_tilt_deg.into(), 0.0, 180.0)
     }
 }

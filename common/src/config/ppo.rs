@@ -1,5 +1,7 @@
 //! PPO hyperparameters.
 
+use super::checks::*;
+use super::{ConfigError, MAX_MESSAGE_BYTES};
 use serde::{Deserialize, Serialize};
 
 /// PPO hyperparameters, named as in CleanRL / Baselines.
@@ -95,5 +97,49 @@ impl Default for PpoConfig {
             norm_reward: true,
             reward_clip: 10.0,
         }
+    }
+}
+
+impl PpoConfig {
+    /// The section's own rules; [`super::Config::validate`] adds those that need other sections.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let at = "ppo";
+        at_least_one(at, "n_steps", self.n_steps.into())?;
+        at_least_one(at, "num_minibatches", self.num_minibatches.into())?;
+        if self.min_rollout_steps == 0 || self.min_rollout_steps > self.n_steps {
+            return Err(ConfigError {
+                field: "ppo.min_rollout_steps".into(),
+                reason: format!("is {}, it must be in 1..=ppo.n_steps ({})", self.min_rollout_steps, self.n_steps),
+            });
+        }
+        at_least_one(at, "update_epochs", self.update_epochs.into())?;
+        within(at, "gamma", self.gamma, 0.0, 1.0)?;
+        within(at, "gae_lambda", self.gae_lambda, 0.0, 1.0)?;
+        positive(at, "clip_coef", self.clip_coef)?;
+        non_negative(at, "vf_coef", self.vf_coef)?;
+        non_negative(at, "ent_coef", self.ent_coef)?;
+        positive(at, "learning_rate", self.learning_rate)?;
+        // ε guards Adam's division by √v̂; at 1 or more it is no longer Adam.
+        positive(at, "adam_eps", self.adam_eps)?;
+        within(at, "adam_eps", self.adam_eps, 0.0, 0.1)?;
+        positive(at, "max_grad_norm", self.max_grad_norm)?;
+        if let Some(kl) = self.target_kl {
+            positive(at, "target_kl", kl)?;
+        }
+        let bytes = weights_bytes(self.hidden.into());
+        if self.hidden == 0 || bytes > MAX_MESSAGE_BYTES as u64 {
+            return Err(ConfigError {
+                field: "ppo.hidden".into(),
+                reason: format!(
+                    "is {}, it must be at least 1 and small enough that the weights fit one gRPC message \
+                     ({bytes} bytes against {MAX_MESSAGE_BYTES}; at most about 2,800 units)",
+                    self.hidden
+                ),
+            });
+        }
+        // Actions live in [−1, 1]: a std of e² ≈ 7.4 is already noise, e⁻²⁰ none at all.
+        within(at, "log_std_init", self.log_std_init, -20.0, 2.0)?;
+        positive(at, "obs_clip", self.obs_clip)?;
+        positive(at, "reward_clip", self.reward_clip)
     }
 }

@@ -1,5 +1,7 @@
 //! The ball pusher.
 
+use super::ConfigError;
+use super::checks::*;
 use serde::{Deserialize, Serialize};
 
 /// Where the ball comes from (see `env::pusher`; α is the ball velocity's angle to the walking
@@ -57,5 +59,16 @@ impl Default for PushConfig {
             direction: PushDirection::Back,
             restitution: 0.8,
         }
+    }
+}
+
+impl PushConfig {
+    pub fn validate(&self, at: &str) -> Result<(), ConfigError> {
+        positive(at, "ball_mass", self.ball_mass.into())?;
+        positive(at, "ball_radius", self.ball_radius.into())?;
+        // The ball flies `distance` at `speed`; at 0 m/s it would never arrive.
+        positive(at, "speed", self.speed.into())?;
+        positive(at, "distance", self.distance.into())?;
+        within(at, "restitution", self.restitution.into(), 0.0, 1.0)
     }
 }

@@ -1,5 +1,7 @@
 //! The walking engine and its command.
 
+use super::ConfigError;
+use super::checks::*;
 use serde::{Deserialize, Serialize};
 
 /// A walking command in the robot's frame (the walking engine clamps it to its limits).
@@ -110,5 +112,63 @@ impl Default for WalkConfig {
             stab_roll_gain: 0.0,
             stab_roll_rate_gain: 0.05,
         }
+    }
+}
+
+impl WalkCommand {
+    pub fn validate(&self, at: &str) -> Result<(), ConfigError> {
+        finite(at, "vx", self.vx.into())?;
+        finite(at, "vy", self.vy.into())?;
+        finite(at, "omega", self.omega.into())
+    }
+}
+
+impl WalkConfig {
+    pub fn validate(&self, at: &str) -> Result<(), ConfigError> {
+        positive(at, "step_period", self.step_period.into())?;
+        // A step of only double support never lifts a foot.
+        within(at, "double_support_ratio", self.double_support_ratio.into(), 0.0, 0.95)?;
+        for (key, x) in [
+            ("com_height", self.com_height),
+            ("foot_separation", self.foot_separation),
+            ("max_acceleration", self.max_acceleration),
+            ("max_angular_acceleration", self.max_angular_acceleration),
+            ("preview_jerk_weight", self.preview_jerk_weight),
+        ] {
+            positive(at, key, x.into())?;
+        }
+        for (key, x) in [
+            ("step_height", self.step_height),
+            ("max_vx", self.max_vx),
+            ("max_vy", self.max_vy),
+            ("max_omega", self.max_omega),
+            ("heading_gain", self.heading_gain),
+            ("start_stop_duration", self.start_stop_duration),
+            ("pose_ramp", self.pose_ramp),
+        ] {
+            non_negative(at, key, x.into())?;
+        }
+        if !(self.min_vx.is_finite() && self.min_vx <= 0.0) {
+            return Err(ConfigError {
+                field: field(at, "min_vx"),
+                reason: format!("is {}, it must be finite and at most 0 (the fastest backward speed)", self.min_vx),
+            });
+        }
+        // The preview gains are solved over the horizon's control steps at every reset.
+        positive(at, "preview_horizon", self.preview_horizon.into())?;
+        within(at, "preview_horizon", self.preview_horizon.into(), 0.0, 10.0)?;
+        for (key, x) in [
+            ("zmp_offset_x", self.zmp_offset_x),
+            ("zmp_inset_y", self.zmp_inset_y),
+            ("torso_pitch", self.torso_pitch),
+            ("arm_swing", self.arm_swing),
+            ("stab_pitch_gain", self.stab_pitch_gain),
+            ("stab_pitch_rate_gain", self.stab_pitch_rate_gain),
+            ("stab_roll_gain", self.stab_roll_gain),
+            ("stab_roll_rate_gain", self.stab_roll_rate_gain),
+        ] {
+            finite(at, key, x.into())?;
+        }
+        Ok(())
     }
 }

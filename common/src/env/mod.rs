@@ -117,6 +117,17 @@ mod tests {
     use super::*;
     use crate::config::Config;
 
+    /// Config validation sizes the weights for these bounds (`ppo.hidden`'s limit).
+    #[test]
+    fn every_task_fits_the_observation_and_action_bounds_validation_assumes() {
+        let env = EnvConfig::default();
+        for task in Task::ALL {
+            let spec = spec_for(task, &env);
+            assert!(spec.obs_dim() <= crate::config::MAX_OBS_DIM, "{task}: obs {}", spec.obs_dim());
+            assert!(spec.act_dim() <= crate::config::MAX_ACT_DIM, "{task}: act {}", spec.act_dim());
+        }
+    }
+
     /// Every preset's spec hash, pinned: a change here makes existing checkpoints refuse to
     /// resume and actors of other builds refuse to connect, so it must be deliberate (bump
     /// `DYNAMICS_VERSION` or change the config on purpose, then update these values).

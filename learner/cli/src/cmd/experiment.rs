@@ -31,7 +31,6 @@ pub async fn run(a: ExperimentArgs) -> anyhow::Result<()> {
         bail!("--repeats must be at least 1");
     }
     let base = a.config.resolve(None)?;
-    base.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
     let opts = ExperimentOptions {
         base,
         repeats: a.repeats,

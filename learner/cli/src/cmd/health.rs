@@ -5,6 +5,7 @@
 use anyhow::{Context, bail};
 use clap::Args;
 use pushback_common::connect_args::ConnectArgs;
+use pushback_common::proto::{self, monitor_client::MonitorClient};
 use std::time::Duration;
 use tonic_health::pb::{HealthCheckRequest, health_check_response::ServingStatus, health_client::HealthClient};
 
@@ -32,13 +33,26 @@ pub async fn run(a: HealthArgs) -> anyhow::Result<()> {
             .check(HealthCheckRequest { service: a.service.clone() })
             .await
             .map_err(|s| anyhow::anyhow!("health check of {} failed: {:?}: {}", a.url, s.code(), s.message()))?;
-        anyhow::Ok(r.into_inner().status())
+        let status = r.into_inner().status();
+        // The reason travels in the Monitor's status (grpc.health.v1 has no field for it); a
+        // monitor that does not answer leaves the verdict without one.
+        let mut reason = String::new();
+        if status != ServingStatus::Serving {
+            let mut monitor = MonitorClient::with_interceptor(connect.channel().await?, connect.interceptor());
+            if let Ok(s) = monitor.status(proto::StatusRequest {}).await {
+                reason = s.into_inner().unhealthy;
+            }
+        }
+        anyhow::Ok((status, reason))
     };
-    let status = tokio::time::timeout(limit, check)
+    let (status, reason) = tokio::time::timeout(limit, check)
         .await
         .map_err(|_| anyhow::anyhow!("no health answer from {} within {:.1} s", a.url, a.timeout))??;
     if status != ServingStatus::Serving {
-        bail!("{} reports {}", a.url, status.as_str_name());
+        if reason.is_empty() {
+            bail!("{} reports {}", a.url, status.as_str_name());
+        }
+        bail!("{} reports {}: {reason}", a.url, status.as_str_name());
     }
     println!("SERVING");
     Ok(())

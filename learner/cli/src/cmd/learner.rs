@@ -42,6 +42,11 @@ pub struct LearnerArgs {
     /// 127.0.0.1:9464).
     #[arg(long, env = "PUSHBACK_METRICS_LISTEN", num_args = 0..=1, default_missing_value = super::METRICS_DEFAULT)]
     pub metrics_listen: Option<SocketAddr>,
+    /// Start over even if the run directory holds a run: its config, checkpoints and logs are
+    /// moved into `aside-<UTC stamp>/` inside it first (without it the learner resumes, and
+    /// refuses checkpoints it cannot load).
+    #[arg(long, env = "PUSHBACK_FRESH")]
+    pub fresh: bool,
     #[command(flatten)]
     pub config: ConfigArgs,
 }
@@ -67,7 +72,7 @@ pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
     let security = a.security()?;
     let run = RunDir::new(&a.run);
     let saved = run.config_file();
-    let base = (run.started() && a.config.preset.config.is_none()).then_some(saved.as_path());
+    let base = (run.started() && !a.fresh && a.config.preset.config.is_none()).then_some(saved.as_path());
     let cfg = a.config.resolve(base)?;
     let learner = Learner::start(LearnerOptions {
         cfg,
@@ -75,7 +80,7 @@ pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
         listen: a.listen,
         min_actors: a.min_actors,
         local_actors: 0,
-        resume: ResumePolicy::Auto,
+        resume: if a.fresh { ResumePolicy::Fresh } else { ResumePolicy::Auto },
         security,
         init_from: a.config.init_from.clone(),
         metrics_listen: a.metrics_listen,

@@ -23,6 +23,10 @@ pub struct LocalArgs {
     /// state and normalisation statistics.
     #[arg(long)]
     pub resume: Option<PathBuf>,
+    /// With --run: start over in a directory that holds a run, moving its config, checkpoints
+    /// and logs into `aside-<UTC stamp>/` inside it first.
+    #[arg(long, requires = "run")]
+    pub fresh: bool,
     /// No progress bar (a line per update on stderr instead is available via RUST_LOG=info).
     #[arg(long)]
     pub no_progress: bool,
@@ -36,7 +40,7 @@ pub struct LocalArgs {
 pub async fn run(a: LocalArgs) -> anyhow::Result<()> {
     let (run_dir, resume) = match (&a.resume, &a.run) {
         (Some(dir), _) => (RunDir::new(dir), ResumePolicy::Require),
-        (None, Some(dir)) => (RunDir::new(dir), ResumePolicy::Refuse),
+        (None, Some(dir)) => (RunDir::new(dir), if a.fresh { ResumePolicy::Fresh } else { ResumePolicy::Refuse }),
         (None, None) => {
             let task = a.config.preset.task.map(|t| t.name()).unwrap_or("cartpole");
             (RunDir::timestamped(task), ResumePolicy::Refuse)

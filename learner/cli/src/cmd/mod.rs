@@ -43,8 +43,8 @@ pub struct PresetArgs {
 }
 
 impl PresetArgs {
-    /// The config: `base` (a resumed run's saved `config.toml`) or the task's preset (cart-pole
-    /// by default), then the `--config` file; `--task` must agree with the result.
+    /// The config, validated: `base` (a resumed run's saved `config.toml`) or the task's preset
+    /// (cart-pole by default), then the `--config` file; `--task` must agree with the result.
     pub fn resolve(&self, base: Option<&Path>) -> anyhow::Result<Config> {
         let mut cfg = match base {
             Some(p) => load_layered(Config::preset(Task::Cartpole), p)?,
@@ -58,6 +58,7 @@ impl PresetArgs {
         {
             anyhow::bail!("--task {t} differs from the config's task {}", cfg.task);
         }
+        cfg.validate()?;
         Ok(cfg)
     }
 }
@@ -96,6 +97,7 @@ impl ConfigArgs {
         if let Some(m) = self.mode {
             cfg.mode = m;
         }
+        cfg.validate()?;
         Ok(cfg)
     }
 }

@@ -38,12 +38,24 @@ fn status_json(s: &proto::StatusSnapshot) -> serde_json::Value {
             "policy_version": s.policy_version,
             "connected_actors": s.connected_actors,
             "training_done": s.training_done,
+            "unhealthy": s.unhealthy,
             "uptime_seconds": s.uptime_seconds,
             "unauthenticated_requests": s.unauthenticated_requests,
             "dropped_batches": s.dropped_batches.iter().map(|d| (d.reason.clone(), json!(d.count))).collect::<serde_json::Map<_, _>>(),
             "last_update": s.last_update.as_ref().map(metrics_json),
         }
     })
+}
+
+/// " · done", " · NOT SERVING: <why>" or nothing.
+fn state_suffix(s: &proto::StatusSnapshot) -> String {
+    if s.training_done {
+        " · done".to_string()
+    } else if s.unhealthy.is_empty() {
+        String::new()
+    } else {
+        format!(" · NOT SERVING: {}", s.unhealthy)
+    }
 }
 
 fn status_line(s: &proto::StatusSnapshot) -> String {
@@ -54,7 +66,7 @@ fn status_line(s: &proto::StatusSnapshot) -> String {
         s.total_timesteps,
         s.policy_version,
         s.connected_actors,
-        if s.training_done { " · done" } else { "" }
+        state_suffix(s)
     )
 }
 
@@ -83,7 +95,7 @@ fn draw(s: &proto::StatusSnapshot, m: Option<&proto::UpdateMetrics>) {
         s.total_timesteps,
         m.map_or(s.policy_version, |m| m.policy_version),
         m.map_or(s.connected_actors, |m| m.connected_actors),
-        if s.training_done { " · done" } else { "" }
+        state_suffix(s)
     );
     if let Some(m) = m {
         let rows = [
