@@ -184,6 +184,21 @@ impl LearnerCore {
         (Ingest::Queued, episodes)
     }
 
+    /// Remembers the episodes of `ledger` (in its order) but those of the `k`-th fresh batch
+    /// where `rejected(k)`.
+    fn remember_unless(&mut self, ledger: &[(bool, Vec<EpisodeRecord>)], rejected: impl Fn(usize) -> bool) {
+        let mut k = 0;
+        for (fresh, episodes) in ledger {
+            if *fresh {
+                k += 1;
+                if rejected(k - 1) {
+                    continue;
+                }
+            }
+            self.remember(episodes);
+        }
+    }
+
     fn remember(&mut self, episodes: &[EpisodeRecord]) {
         for e in episodes {
             if self.window.len() == EPISODE_WINDOW {
@@ -248,14 +263,18 @@ impl LearnerCore {
         };
         // Fixed order (actor, version) keeps updates deterministic whatever the arrival order.
         batches.sort_by_key(|b| (b.actor_id, b.policy_version));
-        for b in &batches {
-            self.remember(&b.episodes);
-        }
+        // Episodes enter the statistics in this order once the outcome is known: those of
+        // stale batches and of batches trained on, never those of refused or quarantined ones.
+        let ledger: Vec<(bool, Vec<EpisodeRecord>)> =
+            batches.iter().map(|b| (self.lag(b) <= bound, b.episodes.clone())).collect();
         batches.retain(|b| self.lag(b) <= bound);
         let lr = self.learning_rate();
         let seed = Seed(self.cfg.seed).derive(self.iteration).0;
         let refusal = match self.try_update(&batches, lr, seed)? {
-            Ok((rollout, stats)) => return Ok(self.applied(&batches, &rollout, stats, partial, Vec::new(), lr)),
+            Ok((rollout, stats)) => {
+                self.remember_unless(&ledger, |_| false);
+                return Ok(self.applied(&batches, &rollout, stats, partial, Vec::new(), lr));
+            }
             Err(r) => r,
         };
         let mut suspect = Vec::with_capacity(batches.len());
@@ -264,15 +283,17 @@ impl LearnerCore {
         }
         let (actors, held) = (actors_of(&batches), batches.len());
         let (mut bad, mut good) = (Vec::new(), Vec::new());
-        for (b, s) in batches.into_iter().zip(suspect) {
-            if s { bad.push(b) } else { good.push(b) }
+        for (b, s) in batches.into_iter().zip(suspect.iter()) {
+            if *s { bad.push(b) } else { good.push(b) }
         }
         if !bad.is_empty()
             && !good.is_empty()
             && let Ok((rollout, stats)) = self.try_update(&good, lr, seed)?
         {
+            self.remember_unless(&ledger, |k| suspect[k]);
             return Ok(self.applied(&good, &rollout, stats, partial, bad, lr));
         }
+        self.remember_unless(&ledger, |_| true);
         self.refused_in_a_row += 1;
         self.version = self.version.next();
         Ok(UpdateOutcome::Refused(RefusedUpdate {
@@ -531,6 +552,8 @@ mod tests {
         let r = applied(c.update(false).unwrap());
         assert_eq!((r.quarantined.clone(), r.quarantined_batches), (vec![ActorId(2)], 1));
         assert_eq!((r.batches, r.steps, r.version), (1, 16, PolicyVersion(1)));
+        let stats = c.episode_stats();
+        assert_eq!(stats.length_mean, 10.0, "the quarantined batch's 20-step episode is not in the statistics");
 
         // Nothing but poison: refused, nothing trained, the version still moves on.
         poisoned.policy_version = PolicyVersion(1);
@@ -544,6 +567,7 @@ mod tests {
         }
         assert_eq!(c.timesteps, 16);
         assert_eq!(c.ppo.snapshot().unwrap(), before, "a refused update changed the policy");
+        assert_eq!(c.episode_stats().length_mean, 10.0, "a refused batch's episodes are not in the statistics");
         // A clean round resets the count.
         c.ingest(batch(1, 3, &c.cfg));
         assert_eq!(applied(c.update(false).unwrap()).quarantined_batches, 0);
