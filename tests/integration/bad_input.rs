@@ -310,3 +310,79 @@ fn a_trainer_stuck_while_batches_wait_turns_health_not_serving() {
         assert!(err.contains("NOT_SERVING") && err.contains("stall_timeout_s"), "{err}");
     });
 }
+
+/// A batch whose rewards explode (every one 9·10⁵, inside the wire's bound) with reward
+/// normalisation off: the value loss reaches ~10¹⁶, yet the update that takes it is finite or
+/// refused, never applied with a NaN; the broadcast weights stay finite and a sound batch
+/// trains after it.
+#[test]
+fn an_exploding_reward_batch_leaves_every_broadcast_weight_finite() {
+    let dir = temp_dir("explode");
+    let n_steps = Config::default().ppo.n_steps;
+    let cfg = write_config(&dir, &format!("envs_per_actor = 1\n[ppo]\nbatch_steps = {n_steps}\nnorm_reward = false\n"));
+    let cfg_arg = cfg.to_str().expect("a UTF-8 path");
+    let (_learner, url) =
+        start_learner(&dir.join("run"), &["--steps", "100000000", "--mode", "async", "--config", cfg_arg]);
+    rt().block_on(async {
+        let (mut client, spec, actor) = fake_actor(&url).await;
+        let mut weights = client
+            .subscribe_weights(proto::SubscribeWeightsRequest { actor_id: actor })
+            .await
+            .expect("subscribe")
+            .into_inner();
+        let mut b = batch_at(actor, 0, &spec);
+        b.rewards.iter_mut().for_each(|r| *r = 9e5);
+        upload(&mut client, b).await.expect("a batch inside the bounds is accepted");
+        let v1 = loop {
+            let w = weights.message().await.expect("the weights stream").expect("weights");
+            if w.policy_version >= 1 {
+                break w;
+            }
+        };
+        let bag = pushback_common::tensors::TensorBag::from_bytes(&v1.safetensors).expect("safetensors");
+        bag.check_finite().expect("every broadcast tensor is finite");
+        let s = status(&url).await;
+        let refused = s.dropped_batches.iter().find(|d| d.reason == "non_finite_update").map_or(0, |d| d.count);
+        match s.last_update {
+            Some(m) => {
+                for (name, x) in
+                    [("policy_loss", m.policy_loss), ("value_loss", m.value_loss), ("grad_norm", m.grad_norm)]
+                {
+                    assert!(x.is_finite(), "an applied update with {name} = {x}");
+                }
+            }
+            None => assert_eq!(refused, 1, "neither applied nor refused: {s:?}"),
+        }
+        upload(&mut client, batch_at(actor, v1.policy_version, &spec)).await.expect("accepted");
+        let m = wait_until(&url, Duration::from_secs(60), |m| m.policy_version > v1.policy_version && m.timesteps > 0)
+            .await;
+        assert!(m.value_loss.is_finite() && m.grad_norm.is_finite(), "{m:?}");
+    });
+}
+
+/// `pushback eval` and `report` on inputs that are not what they need: exit 2 and a sentence.
+#[test]
+fn eval_and_report_refuse_unknown_policies_and_foreign_files_with_exit_2() {
+    let dir = temp_dir("eval-bad");
+    let run = |args: &[&str]| {
+        let out = std::process::Command::new(bin("pushback")).args(args).output().expect("running pushback");
+        (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned())
+    };
+    let (code, err) = run(&["eval", "--policy", "no-such-policy", "--steps", "100"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("neither `baseline` nor a run directory"), "{err}");
+    let (code, err) = run(&["eval", "--policy", "baseline", "--until-falls", "0"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--until-falls must be at least 1"), "{err}");
+    let empty = dir.join("empty.json");
+    std::fs::write(&empty, "").unwrap();
+    let foreign = dir.join("foreign.json");
+    std::fs::write(&foreign, r#"{"hello": "world"}"#).unwrap();
+    for f in [&empty, &foreign] {
+        let out_dir = dir.join("report");
+        let (code, err) =
+            run(&["report", "--policy", &format!("x={}", f.display()), "--out", out_dir.to_str().expect("utf-8")]);
+        assert_eq!(code, Some(2), "{err}");
+        assert!(err.contains("is not a pushback eval result"), "{err}");
+    }
+}

@@ -57,6 +57,8 @@ pub struct Humanoid {
     /// Forward distance walked this episode (torso displacement along the heading, step by
     /// step), m.
     travelled: f32,
+    /// `travelled` and the control steps after the start ramp (`Env::walking`).
+    walked: (f32, u32),
     /// The torso's forward speed, averaged over the speed gate's window, m/s.
     speed_avg: f32,
 }
@@ -107,6 +109,7 @@ impl Humanoid {
             hits: Vec::new(),
             goal: pose,
             travelled: 0.0,
+            walked: (0.0, 0),
             speed_avg: 0.0,
         };
         s.reset(Seed(0));
@@ -228,6 +231,7 @@ impl Env for Humanoid {
         self.prev_vel = Vector::ZERO;
         self.steps = 0;
         self.travelled = 0.0;
+        self.walked = (0.0, 0);
         // A fresh episode starts at the commanded speed: the gate judges what the robot does.
         self.speed_avg = self.commanded_speed();
         self.refresh_obs();
@@ -280,6 +284,8 @@ impl Env for Humanoid {
             let started =
                 self.steps as f32 * self.cfg.control_dt > engine.pose_ramp + engine.start_stop_duration + ramp;
             if started {
+                self.walked.0 += forward;
+                self.walked.1 += 1;
                 let window = self.task.reward.speed_gate.window_s.max(self.cfg.control_dt);
                 self.speed_avg += (forward / self.cfg.control_dt - self.speed_avg) * (self.cfg.control_dt / window);
             }
@@ -360,6 +366,10 @@ impl Env for Humanoid {
 
     fn travelled(&self) -> f32 {
         self.travelled
+    }
+
+    fn walking(&self) -> (f32, u32) {
+        self.walked
     }
 
     fn push_impulse_total(&self) -> f32 {

@@ -55,6 +55,12 @@ pub trait Env: Send {
     fn travelled(&self) -> f32 {
         0.0
     }
+    /// The part of this episode spent walking: (forward distance, control steps) after the
+    /// start ramp (pose blend, first weight shift, acceleration to the command). A fall's
+    /// restart ramp is not walking, so a speed over these does not count each fall twice.
+    fn walking(&self) -> (f32, u32) {
+        (0.0, 0)
+    }
 }
 
 /// A drawable snapshot in world coordinates (m, z up): the robot as line segments (joint to

@@ -8,7 +8,7 @@ use pushback_common::config::Config;
 use pushback_common::ids::Seed;
 use pushback_common::task::{EvalTask, Task};
 use pushback_lab::eval::verdict::verdict;
-use pushback_lab::eval::{EvalOptions, EvalReport, PolicyChoice, evaluate, steps_per_fall_cell};
+use pushback_lab::eval::{EvalOptions, EvalReport, PolicyChoice, evaluate};
 use pushback_lab::render::{Style, filmstrip_picks, render_episode, write_filmstrip, write_gif};
 use pushback_learner::run_dir::{ResumePolicy, RunDir};
 use pushback_learner::run_policy::RunPolicy;
@@ -94,6 +94,7 @@ pub async fn run(a: DemoArgs) -> anyhow::Result<()> {
             resamples: 2000,
             progress: !a.no_progress,
             push_speed: None,
+            until_falls: None,
         })
     };
     let baseline = eval(PolicyChoice::Baseline(Box::new(Config::preset(Task::Walk))))?;
@@ -102,13 +103,13 @@ pub async fn run(a: DemoArgs) -> anyhow::Result<()> {
     write_json(&out.join("eval.json"), &policy)?;
     let (b, p) = (&baseline.results[0], &policy.results[0]);
     println!("\nT_S, a ball from behind every few seconds, {} control steps of 20 ms each:", a.eval_steps);
-    println!("  {:<24} {:<40} walking speed", "", "steps per fall [95% CI]");
+    println!("  {:<24} {:<58} walking speed while up", "", "steps per fall [95% interval]");
     for (name, r) in [("walking engine alone", b), ("walking engine + policy", p)] {
         println!(
-            "  {name:<24} {:<40} {:.3} m/s ({:.0} % of the command)",
-            steps_per_fall_cell(&r.steps_per_fall),
-            r.walking_speed,
-            100.0 * r.walking_speed / r.commanded_speed
+            "  {name:<24} {:<58} {:.3} m/s ({:.0} % of the command)",
+            r.figure(2000).cell(),
+            r.speed_for_rule(),
+            100.0 * r.speed_for_rule() / r.commanded_speed
         );
     }
     println!("  {}", verdict(b, p));

@@ -6,7 +6,7 @@ use super::PresetArgs;
 use anyhow::{Context, bail};
 use clap::Args;
 use pushback_common::task::{EvalTask, Task};
-use pushback_lab::eval::{EvalOptions, EvalReport, PolicyChoice, Robustness, evaluate, steps_per_fall_cell};
+use pushback_lab::eval::{EvalOptions, EvalReport, PolicyChoice, Robustness, evaluate};
 use std::path::PathBuf;
 
 #[derive(Args, Debug)]
@@ -20,8 +20,15 @@ pub struct EvalArgs {
     #[arg(long, value_delimiter = ',', default_value = "sagittal,right,left,uniform")]
     pub task: Vec<EvalTask>,
     /// Control steps per task (the paper: 5,000,000).
-    #[arg(long)]
-    pub steps: u64,
+    #[arg(long, required_unless_present = "until_falls", conflicts_with = "until_falls")]
+    pub steps: Option<u64>,
+    /// Run each task until this many falls (the flag alone: 20) or --max-steps, whichever
+    /// comes first; deterministic for a seed. A task without a fall ran --max-steps.
+    #[arg(long, num_args = 0..=1, default_missing_value = "20")]
+    pub until_falls: Option<u64>,
+    /// With --until-falls: the most steps a task runs.
+    #[arg(long, default_value_t = 1_000_000, requires = "until_falls")]
+    pub max_steps: u64,
     /// Seed of the episodes and of the bootstrap.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -48,8 +55,12 @@ pub struct EvalArgs {
 }
 
 pub fn run(a: EvalArgs) -> anyhow::Result<()> {
-    if a.steps == 0 {
-        bail!("--steps must be at least 1");
+    let steps = match (a.steps, a.until_falls) {
+        (Some(n), _) => n,
+        (None, _) => a.max_steps,
+    };
+    if steps == 0 {
+        bail!("--steps and --max-steps must be at least 1");
     }
     let policy = if a.policy == "baseline" {
         let preset = PresetArgs { task: Some(Task::Walk), config: a.config.clone() };
@@ -57,6 +68,13 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     } else {
         if a.config.is_some() {
             bail!("--config applies to the baseline; a run directory brings its own config.toml");
+        }
+        let dir = std::path::Path::new(&a.policy);
+        if !dir.join("config.toml").is_file() {
+            bail!(
+                "--policy {}: neither `baseline` nor a run directory (one holds config.toml and checkpoints/)",
+                a.policy
+            );
         }
         PolicyChoice::Run(PathBuf::from(&a.policy))
     };
@@ -66,7 +84,8 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     let mut opts = EvalOptions {
         policy,
         tasks: a.task.clone(),
-        steps: a.steps,
+        steps,
+        until_falls: a.until_falls,
         seed: a.seed,
         workers: a.workers,
         streams: a.streams,
@@ -92,20 +111,31 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
 
 fn print_report(report: &EvalReport) {
     println!(
-        "{:<5} {:>34} {:>6} {:>26} {:>9} {:>17} {:>8}",
-        "task", "steps per fall [95% CI]", "falls", "mean ended ep. [95% CI]", "episodes", "speed (of cmd)", "N·s/hit"
+        "{:<5} {:>58} {:>6} {:>26} {:>9} {:>22} {:>8}",
+        "task",
+        "steps per fall [95% CI]",
+        "falls",
+        "mean ended ep. [95% CI]",
+        "episodes",
+        "m/s up (of cmd) / all",
+        "N·s/hit"
     );
     for r in &report.results {
         let mean = match r.mean_timesteps {
             Some(m) => format!("{:.1} [{:.1}, {:.1}]", m.mean, m.low, m.high),
             None => "no episode ended".into(),
         };
-        let speed =
-            format!("{:.3} m/s ({:.0}%)", r.walking_speed, 100.0 * r.walking_speed / r.commanded_speed.max(1e-9));
+        // While up and past the start ramp (what the 80 % rule judges), then over all the time.
+        let speed = format!(
+            "{:.3} ({:.0}%) / {:.3}",
+            r.speed_for_rule(),
+            100.0 * r.speed_for_rule() / r.commanded_speed.max(1e-9),
+            r.walking_speed
+        );
         println!(
-            "{:<5} {:>34} {:>6} {:>26} {:>9} {:>17} {:>8.2}",
+            "{:<5} {:>58} {:>6} {:>26} {:>9} {:>22} {:>8.2}",
             r.label,
-            steps_per_fall_cell(&r.steps_per_fall),
+            r.figure(2000).cell(),
             r.steps_per_fall.falls,
             mean,
             r.episodes,

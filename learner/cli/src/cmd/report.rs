@@ -12,8 +12,9 @@ pub struct ReportArgs {
     /// Experiment directories whose learning curves to draw.
     pub dirs: Vec<PathBuf>,
     /// A Table 1 column: NAME=DIR (an experiment with session-*/eval.json, a directory with
-    /// eval.json, or an eval JSON file). Repeat for each column; without any, every DIR with
-    /// eval results is a column.
+    /// eval.json, or an eval JSON file). Repeat for each column, or with the same NAME to add
+    /// sessions to a column (one eval JSON per session); without any, every DIR with eval
+    /// results is a column.
     #[arg(long = "policy", value_parser = named_path)]
     pub policies: Vec<(String, PathBuf)>,
     /// A robustness curve: NAME=FILE from `pushback eval --push-speeds … --out FILE`.

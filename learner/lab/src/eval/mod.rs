@@ -3,6 +3,8 @@
 //! task for a fixed step budget; mean timesteps per episode with a 95% bootstrap CI. The
 //! report is what `pushback eval --out` writes and `pushback report` reads.
 
+pub mod paired;
+pub mod rate;
 pub mod stats;
 pub mod stream;
 pub mod verdict;
@@ -21,7 +23,16 @@ use stats::{MeanCi, StepsPerFall, bootstrap_mean_ci, steps_per_fall};
 use std::path::PathBuf;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
-use stream::{Episodes, run_stream};
+use stream::{Episodes, Stream};
+
+/// A stream and the env it runs in, kept across `until_falls` rounds.
+type StreamSlot = (Box<dyn pushback_common::env::Env>, Stream);
+
+/// `until_falls`: a stream's share is run in about this many rounds (between which the falls
+/// are counted), …
+const UNTIL_FALLS_ROUNDS: u64 = 50;
+/// … of at least this many steps per stream.
+const MIN_ROUND_STEPS: u64 = 500;
 
 /// What acts.
 #[derive(Clone, Debug)]
@@ -48,8 +59,11 @@ impl PolicyChoice {
 pub struct EvalOptions {
     pub policy: PolicyChoice,
     pub tasks: Vec<EvalTask>,
-    /// Control steps per task.
+    /// Control steps per task: the budget, or with `until_falls` the most a task may run.
     pub steps: u64,
+    /// Stop a task once this many falls are seen (checked between rounds of every stream,
+    /// so the result does not depend on the workers), or at `steps`.
+    pub until_falls: Option<u64>,
     /// Seed of the episodes and of the bootstrap.
     pub seed: u64,
     /// Worker threads (`None`: one per core). Results do not depend on it.
@@ -81,10 +95,38 @@ pub struct TaskResult {
     /// no longer walking shows here.
     pub walking_speed: f64,
     pub commanded_speed: f64,
+    /// Forward distance ÷ time over the time the robot was up and past each episode's start
+    /// ramp, m/s: the speed a fall's restart does not dilute. The 80 % rule uses it (0 in
+    /// reports written before it was measured; `walking_speed_for_rule` falls back).
+    #[serde(default)]
+    pub speed_while_walking: f64,
     /// Every ended episode's length, the terminations by kind, the unfinished episodes (cut off
     /// by the budget, not counted as falls), steps and hits.
     #[serde(flatten)]
     pub detail: Episodes,
+}
+
+impl TaskResult {
+    /// The speed the 80 % rule judges: while walking (`speed_while_walking`), or the overall
+    /// one for reports that predate it.
+    pub fn speed_for_rule(&self) -> f64 {
+        if self.detail.walking_steps > 0 { self.speed_while_walking } else { self.walking_speed }
+    }
+
+    /// Walks at least 80 % of the commanded speed while up.
+    pub fn walks(&self) -> bool {
+        self.speed_for_rule() >= 0.8 * self.commanded_speed
+    }
+
+    /// Steps per fall as reports give it (`rate::Figure`): Garwood below 20 falls, a bootstrap
+    /// over the streams above (seeded by the task), a one-sided bound without a fall. Reports
+    /// written before the streams were recorded fall back to the totals.
+    pub fn figure(&self, resamples: usize) -> rate::Figure {
+        if self.detail.streams.is_empty() {
+            return rate::Figure::from_counts(self.detail.steps, u64::from(self.detail.terminated));
+        }
+        rate::Figure::from_streams(&self.detail.streams, resamples, self.task as u64 + 1)
+    }
 }
 
 /// What `--out` holds (and `pushback report --baseline` reads).
@@ -95,6 +137,10 @@ pub struct EvalReport {
     pub push_speed: f64,
     pub seed: u64,
     pub steps_per_task: u64,
+    /// `--until-falls`: tasks stopped at this many falls, `steps_per_task` being the most
+    /// they could run (`None`: every task ran `steps_per_task`).
+    #[serde(default)]
+    pub until_falls: Option<u64>,
     pub streams: usize,
     pub results: Vec<TaskResult>,
 }
@@ -106,18 +152,6 @@ pub struct Robustness {
     pub reports: Vec<EvalReport>,
 }
 
-/// "812.3 [640.2, 1033.0]", "812.3 [640.2, ∞)" or "≥ 33333 (no fall in 100000 steps)".
-pub fn steps_per_fall_cell(s: &StepsPerFall) -> String {
-    match (s.value, s.lower_bound) {
-        (Some(v), _) => match s.high {
-            Some(h) => format!("{v:.1} [{:.1}, {h:.1}]", s.low),
-            None => format!("{v:.1} [{:.1}, ∞)", s.low),
-        },
-        (None, Some(b)) => format!("≥ {b:.0} (no fall in {} steps)", s.steps),
-        (None, None) => "—".into(),
-    }
-}
-
 /// Runs every requested task; deterministic for a seed whatever the worker count.
 pub fn evaluate(a: &EvalOptions) -> anyhow::Result<EvalReport> {
     if a.steps == 0 {
@@ -125,6 +159,9 @@ pub fn evaluate(a: &EvalOptions) -> anyhow::Result<EvalReport> {
     }
     if a.streams == 0 {
         bail!("--streams must be at least 1");
+    }
+    if a.until_falls == Some(0) {
+        bail!("--until-falls must be at least 1");
     }
     let (cfg, snapshot) = match &a.policy {
         PolicyChoice::Baseline(cfg) => ((**cfg).clone(), None),
@@ -163,43 +200,66 @@ pub fn evaluate(a: &EvalOptions) -> anyhow::Result<EvalReport> {
         // Stream k gets an equal share; the first (steps mod streams) get one more.
         let share = |k: usize| a.steps / a.streams as u64 + u64::from((k as u64) < a.steps % a.streams as u64);
         let task_seed = Seed(a.seed).derive(task as u64 + 1);
-        let next = AtomicUsize::new(0);
-        let slots: Mutex<Vec<Option<Episodes>>> = Mutex::new(vec![None; a.streams]);
-        std::thread::scope(|scope| {
-            for _ in 0..workers.min(a.streams) {
-                scope.spawn(|| {
-                    let mut env = make_env(task_kind, &env_cfg);
-                    let mut policy = snapshot.as_ref().map(|p| InferencePolicy::new(p.snapshot.clone()));
-                    let mut value = [0.0f32];
-                    loop {
-                        let k = next.fetch_add(1, Ordering::Relaxed);
-                        if k >= a.streams {
-                            break;
+        // Every stream keeps its env and episode across rounds. A round advances each
+        // unfinished stream by `chunk` steps; the fall count is looked at only between rounds.
+        let chunk = match a.until_falls {
+            Some(_) => (share(0) / UNTIL_FALLS_ROUNDS).max(MIN_ROUND_STEPS),
+            None => u64::MAX,
+        };
+        let slots: Vec<Mutex<Option<StreamSlot>>> = (0..a.streams).map(|_| Mutex::new(None)).collect();
+        loop {
+            let next = AtomicUsize::new(0);
+            std::thread::scope(|scope| {
+                for _ in 0..workers.min(a.streams) {
+                    scope.spawn(|| {
+                        let mut policy = snapshot.as_ref().map(|p| InferencePolicy::new(p.snapshot.clone()));
+                        let mut value = [0.0f32];
+                        loop {
+                            let k = next.fetch_add(1, Ordering::Relaxed);
+                            if k >= a.streams {
+                                break;
+                            }
+                            let mut slot = slots[k].lock().expect("no worker panics while holding a stream");
+                            let (env, stream) = slot.get_or_insert_with(|| {
+                                (make_env(task_kind, &env_cfg), Stream::new(task_seed.derive(k as u64)))
+                            });
+                            let budget = chunk.min(share(k) - stream.steps());
+                            let mut ticks = 0u64;
+                            let mut act = |obs: &[f32], action: &mut [f32]| {
+                                match policy.as_mut() {
+                                    Some(p) => p.forward(obs, action, &mut value),
+                                    None => action.fill(0.0),
+                                }
+                                ticks += 1;
+                                if ticks.is_multiple_of(1000) {
+                                    bar.inc(1000);
+                                }
+                            };
+                            stream.advance(env.as_mut(), budget, &mut act);
+                            bar.inc(ticks % 1000);
                         }
-                        let mut ticks = 0u64;
-                        let mut act = |obs: &[f32], action: &mut [f32]| {
-                            match policy.as_mut() {
-                                Some(p) => p.forward(obs, action, &mut value),
-                                None => action.fill(0.0),
-                            }
-                            ticks += 1;
-                            if ticks.is_multiple_of(1000) {
-                                bar.inc(1000);
-                            }
-                        };
-                        let eps = run_stream(env.as_mut(), task_seed.derive(k as u64), share(k), &mut act);
-                        bar.inc(ticks % 1000);
-                        slots.lock().expect("no worker panics while holding the lock")[k] = Some(eps);
-                    }
-                });
+                    });
+                }
+            });
+            let (mut falls, mut left) = (0u64, false);
+            for (k, slot) in slots.iter().enumerate() {
+                let slot = slot.lock().expect("workers are done");
+                let (_, stream) = slot.as_ref().expect("every stream ran");
+                falls += u64::from(stream.falls());
+                left |= stream.steps() < share(k);
             }
-        });
+            if !left || a.until_falls.is_some_and(|k| falls >= k) {
+                break;
+            }
+        }
         let mut all = Episodes::default();
-        for e in slots.into_inner().expect("workers are done").into_iter().flatten() {
-            all.merge(&e);
+        for slot in slots {
+            let (env, stream) = slot.into_inner().expect("workers are done").expect("every stream ran");
+            all.merge(&stream.finish(env.as_ref()));
         }
         let xs: Vec<f64> = all.lengths.iter().map(|&l| f64::from(l)).collect();
         let seconds = all.steps as f64 * f64::from(cfg.env.nao.control_dt);
+        let walking_seconds = all.walking_steps as f64 * f64::from(cfg.env.nao.control_dt);
         results.push(TaskResult {
             task,
             label: task.label().into(),
@@ -209,6 +269,7 @@ pub fn evaluate(a: &EvalOptions) -> anyhow::Result<EvalReport> {
             impulse_per_hit: if all.hits > 0 { all.impulse / all.hits as f64 } else { 0.0 },
             walking_speed: if seconds > 0.0 { all.travelled / seconds } else { 0.0 },
             commanded_speed: f64::from(humanoid.command.vx),
+            speed_while_walking: if walking_seconds > 0.0 { all.walked / walking_seconds } else { 0.0 },
             detail: all,
         });
     }
@@ -218,6 +279,7 @@ pub fn evaluate(a: &EvalOptions) -> anyhow::Result<EvalReport> {
         push_speed: f64::from(humanoid.push.speed),
         seed: a.seed,
         steps_per_task: a.steps,
+        until_falls: a.until_falls,
         streams: a.streams,
         results,
     })
@@ -238,6 +300,7 @@ mod tests {
             resamples: 200,
             progress: false,
             push_speed: None,
+            until_falls: None,
         }
     }
 
@@ -257,6 +320,39 @@ mod tests {
         }
     }
 
+    /// `--until-falls`: the same result with one and two workers, stopped at a round
+    /// boundary once the falls are in, with every stream run equally far; and a stream run in
+    /// slices is the stream run through.
+    #[test]
+    fn until_falls_stops_deterministically_and_slices_change_nothing() {
+        let mut a = args(1);
+        a.tasks = vec![EvalTask::Sagittal];
+        a.steps = 400_000;
+        a.until_falls = Some(5);
+        let one = evaluate(&a).unwrap();
+        a.workers = Some(2);
+        let two = evaluate(&a).unwrap();
+        let key = |r: &EvalReport| serde_json::to_string(&r.results).unwrap();
+        assert_eq!(key(&one), key(&two));
+        let d = &one.results[0].detail;
+        assert!(d.terminated >= 5, "stopped before 5 falls: {}", d.terminated);
+        assert!(d.steps < 400_000, "ran the whole budget: {} steps", d.steps);
+        assert!(d.streams.iter().all(|s| s.0 == d.streams[0].0), "streams ran unequally: {:?}", d.streams);
+        assert_eq!(one.until_falls, Some(5));
+
+        let cfg = Config::preset(Task::Walk);
+        let env_cfg = EvalTask::Sagittal.apply(Task::Walk, &cfg.env).unwrap();
+        let mut zero = |_: &[f32], out: &mut [f32]| out.fill(0.0);
+        let mut env = make_env(Task::Walk, &env_cfg);
+        let through = stream::run_stream(env.as_mut(), Seed(9), 1500, &mut zero);
+        let mut env = make_env(Task::Walk, &env_cfg);
+        let mut sliced = Stream::new(Seed(9));
+        for n in [1, 499, 700, 300] {
+            sliced.advance(env.as_mut(), n, &mut zero);
+        }
+        assert_eq!(sliced.finish(env.as_ref()), through);
+    }
+
     /// The default push strength makes the walking engine fall in finite time on every task
     /// (mean 200–10,000 steps); a 10 m/s ball is survived at least 5× longer.
     #[test]
@@ -273,6 +369,15 @@ mod tests {
             assert!(r.detail.terminated >= 3, "{}: only {} falls", r.label, r.detail.terminated);
             assert!((200.0..=10_000.0).contains(&m.mean), "{}: mean {m:?}", r.label);
             means.insert(r.task, m.mean);
+            // Each fall's restart ramp slows the overall speed, not the speed while walking.
+            assert!(r.detail.walking_steps < r.detail.steps, "{}: the ramps count as walking", r.label);
+            assert!(
+                r.speed_while_walking > r.walking_speed,
+                "{}: {} against {}",
+                r.label,
+                r.speed_while_walking,
+                r.walking_speed
+            );
         }
         let mut weak = Config::preset(Task::Walk);
         weak.env.walk.push.speed = 10.0;

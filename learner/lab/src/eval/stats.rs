@@ -37,20 +37,8 @@ pub fn steps_per_fall(streams: &[(u64, u32)], resamples: usize, seed: u64) -> St
         let bound = steps as f64 / 3.0;
         return StepsPerFall { steps, falls, value: None, low: bound, high: None, lower_bound: Some(bound) };
     }
-    let n = streams.len();
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut draws: Vec<f64> = (0..resamples.max(1))
-        .map(|_| {
-            let (mut s, mut f) = (0u64, 0u64);
-            for _ in 0..n {
-                let k = rng.random_range(0..n);
-                s += streams[k].0;
-                f += u64::from(streams[k].1);
-            }
-            if f == 0 { f64::INFINITY } else { s as f64 / f as f64 }
-        })
-        .collect();
-    draws.sort_by(f64::total_cmp);
+    let units: Vec<(u64, u64)> = streams.iter().map(|s| (s.0, u64::from(s.1))).collect();
+    let draws = super::rate::resampled_ratios(&units, resamples, seed);
     let at = |q: f64| draws[((q * (draws.len() - 1) as f64).round() as usize).min(draws.len() - 1)];
     let high = Some(at(0.975)).filter(|h| h.is_finite());
     StepsPerFall { steps, falls, value: Some(steps as f64 / falls as f64), low: at(0.025), high, lower_bound: None }

@@ -3,6 +3,7 @@
 //! the commanded speed.
 
 use super::TaskResult;
+use super::rate::Figure;
 
 /// The outcome of comparing a policy with the baseline on one task.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -15,11 +16,18 @@ pub enum Verdict {
     Overlap,
 }
 
+/// Bootstrap resamples of the figures a verdict compares.
+const RESAMPLES: usize = 2000;
+
 pub fn verdict(baseline: &TaskResult, policy: &TaskResult) -> Verdict {
-    let p = &policy.steps_per_fall;
-    let floor = p.value.map_or_else(|| p.floor(), |_| p.low);
-    let ceiling = baseline.steps_per_fall.high.unwrap_or(f64::INFINITY);
-    let walks = policy.walking_speed >= 0.8 * policy.commanded_speed;
+    // The policy's pessimistic end (interval low end, or its one-sided bound) against the
+    // baseline's optimistic one (a baseline that never fell has no finite ceiling).
+    let floor = policy.figure(RESAMPLES).floor();
+    let ceiling = match baseline.figure(RESAMPLES) {
+        Figure::Estimate { high, .. } => high.unwrap_or(f64::INFINITY),
+        Figure::Bound { .. } => f64::INFINITY,
+    };
+    let walks = policy.walks();
     match (floor > ceiling, walks) {
         (true, true) => Verdict::Beats { factor: floor / ceiling },
         (true, false) => Verdict::TooSlow,

@@ -13,8 +13,9 @@ pub mod curve;
 pub mod plot;
 pub mod table;
 
+use crate::eval::rate::Figure;
 use crate::eval::stats::MeanCi;
-use crate::eval::{EvalReport, Robustness, steps_per_fall_cell};
+use crate::eval::{EvalReport, Robustness};
 use anyhow::Context;
 use curve::build_curve;
 use pushback_common::task::{EvalTask, Task};
@@ -66,8 +67,13 @@ pub fn write_report(a: &ReportOptions) -> anyhow::Result<()> {
             }
         }
     } else {
+        // A name given again adds sessions to its column (e.g. one eval JSON per session).
         for (name, path) in &a.policies {
-            columns.push(read_column(name, path)?);
+            let c = read_column(name, path)?;
+            match columns.iter_mut().find(|x| x.name == *name) {
+                Some(x) => x.sessions.extend(c.sessions),
+                None => columns.push(c),
+            }
         }
     }
     if !columns.is_empty() {
@@ -79,9 +85,12 @@ pub fn write_report(a: &ReportOptions) -> anyhow::Result<()> {
             .and_then(|t| baseline.as_ref().and_then(|b| b.results.iter().find(|r| r.task == t)))
             .map(|r| {
                 if curve.metric == "steps_per_fall" {
-                    let s = &r.steps_per_fall;
-                    let v = s.value.unwrap_or_else(|| s.floor());
-                    MeanCi { mean: v, low: s.low, high: s.high.unwrap_or(v) }
+                    match r.figure(a.resamples) {
+                        Figure::Estimate { value, low, high, .. } => {
+                            MeanCi { mean: value, low, high: high.unwrap_or(value) }
+                        }
+                        Figure::Bound { at_least, .. } => MeanCi { mean: at_least, low: at_least, high: at_least },
+                    }
                 } else {
                     r.mean_timesteps.unwrap_or(MeanCi { mean: 0.0, low: 0.0, high: 0.0 })
                 }
@@ -111,7 +120,10 @@ fn write_robustness(a: &ReportOptions) -> anyhow::Result<()> {
             .with_context(|| format!("{} is not a pushback eval --push-speeds result", path.display()))?;
         curves.push((name.clone(), r));
     }
-    let mut md = String::from("Steps per fall against ball speed (95% bootstrap intervals; \"≥\": lower bound).\n");
+    let mut md = String::from(
+        "Steps per fall against ball speed (two-sided 95 %: Garwood below 20 falls, a bootstrap over \
+         streams above; \"≥\": no fall, a one-sided 95 % lower bound).\n",
+    );
     for task in EvalTask::ALL {
         // Robustness runs often cover one task; print only the tasks that were measured.
         if !curves.iter().any(|(_, c)| c.reports.iter().any(|r| r.results.iter().any(|x| x.task == task))) {
@@ -134,7 +146,7 @@ fn write_robustness(a: &ReportOptions) -> anyhow::Result<()> {
                         .iter()
                         .find(|r| r.push_speed == v)
                         .and_then(|r| r.results.iter().find(|x| x.task == task))
-                        .map_or("—".into(), |x| steps_per_fall_cell(&x.steps_per_fall))
+                        .map_or("—".into(), |x| table::figure(x, a.resamples).cell())
                 })
                 .collect();
             md += &format!("| {v} | {} |\n", cells.join(" | "));
@@ -170,9 +182,10 @@ mod tests {
         }
         let result = |spf: f64| {
             format!(
-                "{{\"task\":\"sagittal\",\"label\":\"T_S\",\"mean_timesteps\":{{\"mean\":{spf},\"low\":1,\"high\":2}},\"steps_per_fall\":{{\"steps\":6000,\"falls\":3,\"value\":{spf},\"low\":{},\"high\":{},\"lower_bound\":null}},\"episodes\":3,\"impulse_per_hit\":2.5,\"walking_speed\":0.22,\"commanded_speed\":0.25,\"lengths\":[1,2,3],\"terminated\":3,\"truncated\":0,\"non_finite\":0,\"unfinished\":[],\"steps\":6000,\"hits\":1}}",
+                "{{\"task\":\"sagittal\",\"label\":\"T_S\",\"mean_timesteps\":{{\"mean\":{spf},\"low\":1,\"high\":2}},\"steps_per_fall\":{{\"steps\":6000,\"falls\":3,\"value\":{spf},\"low\":{},\"high\":{},\"lower_bound\":null}},\"episodes\":3,\"impulse_per_hit\":2.5,\"walking_speed\":0.22,\"commanded_speed\":0.25,\"lengths\":[1,2,3],\"terminated\":{},\"truncated\":0,\"non_finite\":0,\"unfinished\":[],\"steps\":6000,\"hits\":1}}",
                 spf - 10.0,
-                spf + 10.0
+                spf + 10.0,
+                (6000.0 / spf) as u32
             )
         };
         let eval = |spf: f64| {
@@ -195,15 +208,19 @@ mod tests {
         })
         .unwrap();
         let md = std::fs::read_to_string(out.join("table1.md")).unwrap();
-        assert!(md.contains("| T_S | 300.0 [290.0, 310.0] | 500.0 [490.0, 510.0] |"), "{md}");
+        // The cells come from the counts (6,000 steps; 20 and 12 falls), with exact intervals.
+        assert!(
+            md.contains("| T_S | 300 [194, 491] (Garwood, 20 falls) | 500 [286, 968] (Garwood, 12 falls) |"),
+            "{md}"
+        );
         assert!(md.contains("| T_R | — | — |"));
-        assert!(md.contains("0.220 (88%)"), "{md}");
+        assert!(md.contains("0.220* (88%)"), "{md}");
         let json: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(out.join("table1.json")).unwrap()).unwrap();
         assert_eq!(json["columns"][1], "ras-exp");
         let csv = std::fs::read_to_string(out.join("table1.csv")).unwrap();
         assert_eq!(csv.lines().count(), 5);
-        assert!(csv.lines().nth(1).unwrap().starts_with("T_S,300.000,290.000,310.000,0.220,500.000"), "{csv}");
+        assert_eq!(csv.lines().nth(1).unwrap(), "T_S,6000,20,300.000,0.220,6000,12,500.000,0.220", "{csv}");
         let svg = std::fs::read_to_string(out.join("curve-ras-exp.svg")).unwrap();
         assert!(svg.contains("<svg") && svg.contains("<polyline") && svg.trim_end().ends_with("</svg>"));
         // A figure a reader can take in: title, labelled axes, legend.

@@ -1,12 +1,13 @@
 //! Table 1: one row per evaluation task, one column per policy. A column is one or more
-//! sessions' `pushback eval` reports; its cell shows the mean over sessions of steps per fall
-//! (95% bootstrap interval over sessions) beside the best session's own figure and interval.
-//! The best session is the one with the highest geometric mean of steps per fall over the
-//! tasks (lower bounds where it never fell), so a column's pick is fixed before looking at any
-//! one task.
+//! sessions' `pushback eval` reports; its cell shows the pooled steps per fall (every session's
+//! steps ÷ every session's falls, `eval::rate`) with the sessions' spread, beside the best
+//! session's own figure and interval. The best session is the one with the highest geometric
+//! mean over the tasks of its pessimistic figure (interval low end, or bound), so a column's
+//! pick is fixed before looking at any one task and one fall never outranks none.
 
-use crate::eval::stats::{MeanCi, StepsPerFall, bootstrap_mean_ci};
-use crate::eval::{EvalReport, TaskResult, steps_per_fall_cell};
+use crate::eval::paired::{Paired, sign_test};
+use crate::eval::rate::{Figure, Pooled, pool};
+use crate::eval::{EvalReport, TaskResult};
 use anyhow::{Context, bail};
 use pushback_common::task::EvalTask;
 use pushback_learner::run_dir::{ExperimentDir, RunDir};
@@ -27,14 +28,16 @@ pub fn read_eval(p: &Path) -> anyhow::Result<EvalReport> {
 /// `path`: an eval JSON file, a directory holding `eval.json`, or an experiment directory whose
 /// `session-*/eval.json` are its sessions.
 pub fn read_column(name: &str, path: &Path) -> anyhow::Result<Column> {
-    let one = |p: PathBuf| -> anyhow::Result<Column> {
-        Ok(Column { name: name.into(), sessions: vec![(name.into(), read_eval(&p)?)] })
+    // A lone file's session is named after the file (`ras-session-3-eval`), a run's after it.
+    let one = |p: PathBuf, label: &Path| -> anyhow::Result<Column> {
+        let label = label.file_stem().map_or_else(|| name.to_string(), |s| s.to_string_lossy().into_owned());
+        Ok(Column { name: name.into(), sessions: vec![(label, read_eval(&p)?)] })
     };
     if path.is_file() {
-        return one(path.to_path_buf());
+        return one(path.to_path_buf(), path);
     }
     if RunDir::new(path).eval_json().is_file() {
-        return one(RunDir::new(path).eval_json());
+        return one(RunDir::new(path).eval_json(), path);
     }
     let sessions = ExperimentDir::runs_with(path, RunDir::eval_json)?;
     if sessions.is_empty() {
@@ -53,33 +56,35 @@ pub fn read_column(name: &str, path: &Path) -> anyhow::Result<Column> {
     Ok(Column { name: name.into(), sessions })
 }
 
-/// A session's figure for a task: steps per fall, or its lower bound when it never fell.
-fn figure(r: &TaskResult) -> f64 {
-    r.steps_per_fall.value.unwrap_or_else(|| r.steps_per_fall.floor())
+/// A session's figure for a task.
+pub(crate) fn figure(r: &TaskResult, resamples: usize) -> Figure {
+    r.figure(resamples)
 }
 
 /// One Table 1 cell.
 #[derive(Debug, Serialize)]
 pub struct Cell {
     pub sessions: usize,
-    /// Mean over sessions of steps per fall, with a 95% bootstrap interval over sessions (one
-    /// session: its own figure and interval).
-    pub mean: MeanCi,
-    /// Some session never fell: the mean is a lower bound.
-    pub lower_bound: bool,
-    /// The column's best session and its own estimate.
+    /// All sessions' steps ÷ all their falls, and how the sessions spread.
+    pub pooled: Pooled,
+    /// The column's best session and its own figure.
     pub best_session: String,
-    pub best: StepsPerFall,
-    /// Walking speed, m/s, mean over sessions, and the command.
+    pub best: Figure,
+    /// Walking speed while up and past the start ramp (the overall speed for older reports),
+    /// m/s: the best session's, the sessions' pooled (steps-weighted) one, and the command.
+    pub best_speed: f64,
     pub walking_speed: f64,
     pub commanded_speed: f64,
+    /// The best session against the baseline column, stream by stream (same pushes), when
+    /// there is a baseline and their streams pair up.
+    pub paired: Option<Paired>,
+    /// Every session measured the speed while up; else the overall speed stands in.
+    pub speed_while_up: bool,
 }
 
-impl Cell {
-    /// Walks at least 80 % of the commanded speed.
-    pub fn walks(&self) -> bool {
-        self.walking_speed >= 0.8 * self.commanded_speed
-    }
+/// Walks at least 80 % of the commanded speed.
+fn walks(speed: f64, commanded: f64) -> bool {
+    speed >= 0.8 * commanded
 }
 
 #[derive(Debug, Serialize)]
@@ -90,16 +95,19 @@ pub struct Table {
     pub rows: Vec<(String, Vec<Option<Cell>>)>,
 }
 
-fn best_session(c: &Column) -> usize {
+/// The session with the highest geometric mean over the tasks of its pessimistic figure (the
+/// interval's low end, or the bound), so one fall never outranks none.
+fn best_session(c: &Column, resamples: usize) -> usize {
     let score = |r: &EvalReport| {
-        let logs: Vec<f64> = r.results.iter().map(|t| figure(t).max(1.0).ln()).collect();
+        let logs: Vec<f64> = r.results.iter().map(|t| figure(t, resamples).floor().max(1.0).ln()).collect();
         logs.iter().sum::<f64>() / logs.len().max(1) as f64
     };
     (0..c.sessions.len()).max_by(|&a, &b| score(&c.sessions[a].1).total_cmp(&score(&c.sessions[b].1))).unwrap_or(0)
 }
 
 pub fn build_table(columns: &[Column], resamples: usize) -> Table {
-    let best: Vec<usize> = columns.iter().map(best_session).collect();
+    let best: Vec<usize> = columns.iter().map(|c| best_session(c, resamples)).collect();
+    let baseline = columns.iter().find(|c| c.name == "baseline").and_then(|c| c.sessions.first());
     let rows = EvalTask::ALL
         .iter()
         .map(|task| {
@@ -110,22 +118,27 @@ pub fn build_table(columns: &[Column], resamples: usize) -> Table {
                     let results: Vec<&TaskResult> =
                         c.sessions.iter().filter_map(|(_, r)| r.results.iter().find(|x| x.task == *task)).collect();
                     let best_r = c.sessions[b].1.results.iter().find(|x| x.task == *task)?;
-                    let figures: Vec<f64> = results.iter().map(|r| figure(r)).collect();
-                    let mean = if results.len() == 1 {
-                        let s = &results[0].steps_per_fall;
-                        MeanCi { mean: figures[0], low: s.low, high: s.high.unwrap_or(f64::INFINITY) }
-                    } else {
-                        bootstrap_mean_ci(&figures, resamples, *task as u64)?
+                    let paired = baseline
+                        .filter(|_| c.name != "baseline")
+                        .and_then(|(_, r)| r.results.iter().find(|x| x.task == *task))
+                        .and_then(|base| sign_test(&base.detail.streams, &best_r.detail.streams));
+                    let figures: Vec<Figure> = results.iter().map(|r| figure(r, resamples)).collect();
+                    // Pooled over sessions, each weighted by the steps its speed was measured over.
+                    let weight = |r: &TaskResult| {
+                        (if r.detail.walking_steps > 0 { r.detail.walking_steps } else { r.detail.steps }) as f64
                     };
-                    let n = results.len() as f64;
+                    let steps: f64 = results.iter().map(|r| weight(r)).sum();
+                    let speed = results.iter().map(|r| r.speed_for_rule() * weight(r)).sum::<f64>();
                     Some(Cell {
                         sessions: results.len(),
-                        mean,
-                        lower_bound: results.iter().any(|r| r.steps_per_fall.value.is_none()),
+                        pooled: pool(&figures, resamples, *task as u64),
                         best_session: c.sessions[b].0.clone(),
-                        best: best_r.steps_per_fall,
-                        walking_speed: results.iter().map(|r| r.walking_speed).sum::<f64>() / n,
+                        best: figure(best_r, resamples),
+                        best_speed: best_r.speed_for_rule(),
+                        walking_speed: if steps > 0.0 { speed / steps } else { 0.0 },
                         commanded_speed: best_r.commanded_speed,
+                        paired,
+                        speed_while_up: results.iter().all(|r| r.detail.walking_steps > 0),
                     })
                 })
                 .collect();
@@ -135,41 +148,47 @@ pub fn build_table(columns: &[Column], resamples: usize) -> Table {
     Table { columns: columns.iter().map(|c| c.name.clone()).collect(), rows }
 }
 
-fn interval(m: &MeanCi) -> String {
-    if m.high.is_finite() { format!("[{:.0}, {:.0}]", m.low, m.high) } else { format!("[{:.0}, ∞)", m.low) }
-}
-
 fn cell_md(c: &Option<Cell>) -> String {
     let Some(c) = c else { return "—".into() };
-    let slow = if c.walks() { "" } else { " ⚠ <80% speed" };
+    // Each flag follows the figure whose speed it qualifies.
+    let flag = |speed: f64| if walks(speed, c.commanded_speed) { "" } else { " ⚠ <80% speed" };
+    let paired = c.paired.map_or(String::new(), |p| format!(" · paired vs baseline {}", p.cell()));
     if c.sessions == 1 {
-        return format!("{}{slow}", steps_per_fall_cell(&c.best));
+        return format!("{}{}{paired}", c.best.cell(), flag(c.best_speed));
     }
     format!(
-        "{}{:.0} {} ({} sessions) · best {}: {}{slow}",
-        if c.lower_bound { "≥ " } else { "" },
-        c.mean.mean,
-        interval(&c.mean),
-        c.sessions,
+        "{}{} · best {}: {}{}{paired}",
+        c.pooled.cell(),
+        flag(c.walking_speed),
         c.best_session,
-        steps_per_fall_cell(&c.best)
+        c.best.cell(),
+        flag(c.best_speed)
     )
 }
 
 pub fn write_table(out: &Path, t: &Table) -> anyhow::Result<()> {
     let header =
         |title: &str| format!("| {title} | {} |\n|{}\n", t.columns.join(" | "), " --- |".repeat(t.columns.len() + 1));
-    let mut md = "Steps per fall (all steps ÷ falls; 95% bootstrap intervals; \"≥\": a lower bound, the \
-                  rule of three, where nothing fell). Multi-session columns: the mean over sessions, \
-                  then the best session (highest geometric mean over the tasks).\n\n"
+    let mut md = "Steps per fall (all steps ÷ falls). Intervals are two-sided 95 %: exact Poisson \
+                  (Garwood) below 20 falls, a bootstrap over the evaluation's streams above. \"≥\": no \
+                  fall, a one-sided 95 % lower bound (steps ÷ 3.0). Multi-session columns pool every \
+                  session's steps and falls (never a mean of per-session ratios), then show the \
+                  sessions' spread (two: each session's figure; three or more: a bootstrap over \
+                  sessions) and the best session (highest geometric mean over the tasks of its \
+                  interval's low end or bound). ⚠ follows the figure whose walking speed while up is \
+                  below 80 % of the command. \"paired vs baseline W–T–L\": the best session against the \
+                  baseline stream by stream (every evaluation gives both the same pushes; stream k has the \
+                  same seed in both): streams where its fall rate was lower, equal and higher, with the \
+                  exact two-sided sign test's p.\n\n"
         .to_string();
     md += &header("task");
-    let mut speed_md = header("walking speed, m/s (of commanded)");
+    let mut speed_md =
+        header("walking speed while up, m/s (of commanded; * overall speed: reports before it was measured)");
     let mut csv = format!(
         "task,{}\n",
         t.columns
             .iter()
-            .flat_map(|c| [format!("{c}_mean"), format!("{c}_low"), format!("{c}_high"), format!("{c}_speed")])
+            .flat_map(|c| [format!("{c}_steps"), format!("{c}_falls"), format!("{c}_pooled"), format!("{c}_speed")])
             .collect::<Vec<_>>()
             .join(",")
     );
@@ -179,7 +198,9 @@ pub fn write_table(out: &Path, t: &Table) -> anyhow::Result<()> {
             .iter()
             .map(|c| match c {
                 Some(c) => {
-                    format!("{:.3} ({:.0}%)", c.walking_speed, 100.0 * c.walking_speed / c.commanded_speed.max(1e-9))
+                    let star = if c.speed_while_up { "" } else { "*" };
+                    let share = 100.0 * c.walking_speed / c.commanded_speed.max(1e-9);
+                    format!("{:.3}{star} ({share:.0}%)", c.walking_speed)
                 }
                 None => "—".into(),
             })
@@ -188,7 +209,16 @@ pub fn write_table(out: &Path, t: &Table) -> anyhow::Result<()> {
         let nums: Vec<String> = cells
             .iter()
             .flat_map(|c| match c {
-                Some(c) => [c.mean.mean, c.mean.low, c.mean.high, c.walking_speed].map(|v| format!("{v:.3}")),
+                Some(c) => {
+                    let f = &c.pooled.figure;
+                    // The pooled column is empty where nothing fell: a bound is not a rate.
+                    let rate = if f.falls() > 0 {
+                        format!("{:.3}", f.steps() as f64 / f.falls() as f64)
+                    } else {
+                        String::new()
+                    };
+                    [f.steps().to_string(), f.falls().to_string(), rate, format!("{:.3}", c.walking_speed)]
+                }
                 None => [(); 4].map(|_| String::new()),
             })
             .collect();
