@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
-# The four policies of Table 1 (π_S, π_U, π_TL, π_IL), retrained from the campaign's seeds and
-# budgets (scripts/campaign.sh): the best session of each column of the committed campaign, so
-# on this machine they are the campaign's policies bit for bit (training is deterministic for a
-# seed in sync mode; compare progress.csv with docs/experiments/campaign/*-progress.csv). Their
-# newest checkpoints and configs go to models/<name>/, where `pushback eval --policy
-# models/pi_il` loads them. Resumable: finished steps are skipped.
+# The four policies of Table 1 (π_S, π_U, π_TL, π_IL), one session each, trained with the seeds
+# and budgets of the committed campaign's best sessions (scripts/campaign.sh: RAS seed 14, RAU
+# seed 21, the fine-tune seed 51 from that π_U, π_IL distilled with seed 2). Training is
+# deterministic for a seed on one machine, but this build is not the campaign's: the #22 loss
+# split reorders float sums (first update's losses agree to ~1e-8) and the episode window's
+# order was fixed after the campaign, so these are new sessions at those seeds, not the
+# campaign's policies. Their newest checkpoints and configs go to models/<name>/, where
+# `pushback eval --policy models/pi_il` loads them. Resumable: finished steps are skipped.
 #   bash scripts/final-policies.sh WORK_DIR
 set -euo pipefail
 work=${1:?usage: final-policies.sh WORK_DIR}

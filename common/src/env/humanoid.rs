@@ -57,8 +57,10 @@ pub struct Humanoid {
     /// Forward distance walked this episode (torso displacement along the heading, step by
     /// step), m.
     travelled: f32,
-    /// `travelled` and the control steps after the start ramp (`Env::walking`).
+    /// `travelled` and the control steps after the start ramp (`Env::walking`), and the last
+    /// [`FALL_STEPS`] steps' forward distances, taken back out when the episode ends in a fall.
     walked: (f32, u32),
+    recent: std::collections::VecDeque<f32>,
     /// The torso's forward speed, averaged over the speed gate's window, m/s.
     speed_avg: f32,
 }
@@ -110,6 +112,7 @@ impl Humanoid {
             goal: pose,
             travelled: 0.0,
             walked: (0.0, 0),
+            recent: std::collections::VecDeque::with_capacity(FALL_STEPS),
             speed_avg: 0.0,
         };
         s.reset(Seed(0));
@@ -232,6 +235,7 @@ impl Env for Humanoid {
         self.steps = 0;
         self.travelled = 0.0;
         self.walked = (0.0, 0);
+        self.recent.clear();
         // A fresh episode starts at the commanded speed: the gate judges what the robot does.
         self.speed_avg = self.commanded_speed();
         self.refresh_obs();
@@ -286,6 +290,10 @@ impl Env for Humanoid {
             if started {
                 self.walked.0 += forward;
                 self.walked.1 += 1;
+                if self.recent.len() == FALL_STEPS {
+                    self.recent.pop_front();
+                }
+                self.recent.push_back(forward);
                 let window = self.task.reward.speed_gate.window_s.max(self.cfg.control_dt);
                 self.speed_avg += (forward / self.cfg.control_dt - self.speed_avg) * (self.cfg.control_dt / window);
             }
@@ -300,6 +308,13 @@ impl Env for Humanoid {
         } else {
             None
         };
+        if end == Some(EpisodeEnd::Terminated) {
+            // The second before a fall is the push throwing the robot and the fall itself, not
+            // walking: a hard push from behind would otherwise count as fast walking.
+            self.walked.0 -= self.recent.iter().sum::<f32>();
+            self.walked.1 -= self.recent.len() as u32;
+            self.recent.clear();
+        }
         let reward = match end {
             Some(EpisodeEnd::Terminated) => 0.0,
             _ => {
@@ -376,6 +391,9 @@ impl Env for Humanoid {
         self.hits.iter().map(|h| h.impulse.length()).sum()
     }
 }
+
+/// Control steps (1 s) before a fall that `Env::walking` does not count as walking.
+const FALL_STEPS: usize = 50;
 
 /// The stance pose of a task.
 fn stance(p: InitialPose) -> JointVec {

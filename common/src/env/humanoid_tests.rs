@@ -454,3 +454,34 @@ fn standing_still_does_not_pay_on_a_walking_task() {
     assert!(walking > 5.0, "walking earns {walking} per step");
     assert!(standing < 0.1 * walking, "standing still earns {standing} per step against {walking}");
 }
+
+/// `Env::walking` counts the steps after the start ramp and, in an episode ended by a fall,
+/// drops its last second: a hard push from behind throws the robot forward before it falls,
+/// which is not walking.
+#[test]
+fn walking_excludes_the_start_ramp_and_the_second_before_a_fall() {
+    let mut cfg = EnvConfig::default();
+    cfg.walk.push.enabled = true;
+    cfg.walk.push.speed = 80.0;
+    cfg.walk.push.wait_steps = 250;
+    let mut e = Humanoid::new(Task::Walk, &cfg);
+    e.reset(Seed(5));
+    let act = vec![0.0; e.spec().act_dim()];
+    let mut n = 0u32;
+    let walked_before_fall = loop {
+        n += 1;
+        let before = e.walking();
+        let out = e.step(&act);
+        if out.end == Some(EpisodeEnd::Terminated) {
+            break before;
+        }
+        assert!(n < 3000, "an 80 m/s ball from behind should topple the walking engine");
+    };
+    let (distance, steps) = e.walking();
+    assert!(n > 200, "fell after {n} steps, before the ramp and a second of walking");
+    // The ramp ends after 2 s (100 steps): pose blend 0.5, weight shift 0.5, 1 s to 0.25 m/s.
+    let counted_until_fall = walked_before_fall.1 + 1;
+    assert!((n - 101..=n - 99).contains(&counted_until_fall), "{counted_until_fall} of {n}");
+    assert_eq!(steps, counted_until_fall - 50, "the last 50 steps are taken back");
+    assert!(distance < walked_before_fall.0, "the fall's forward throw is taken back");
+}

@@ -56,8 +56,9 @@ pub trait Env: Send {
         0.0
     }
     /// The part of this episode spent walking: (forward distance, control steps) after the
-    /// start ramp (pose blend, first weight shift, acceleration to the command). A fall's
-    /// restart ramp is not walking, so a speed over these does not count each fall twice.
+    /// start ramp (pose blend, first weight shift, acceleration to the command) and, in an
+    /// episode that ended in a fall, before its last second (the push throwing the robot and
+    /// the fall). Neither a fall's restart ramp nor the fall itself counts as walking.
     fn walking(&self) -> (f32, u32) {
         (0.0, 0)
     }

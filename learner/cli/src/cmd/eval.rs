@@ -47,8 +47,12 @@ pub struct EvalArgs {
     pub resamples: usize,
     /// Comma-separated ball speeds (m/s): evaluate at each (a robustness curve); `--out` then
     /// holds every speed's report.
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', conflicts_with = "push_speed")]
     pub push_speeds: Vec<f32>,
+    /// One ball speed (m/s) for every push instead of the policy's (or the baseline's); `--out`
+    /// holds one report, as without it.
+    #[arg(long)]
+    pub push_speed: Option<f32>,
     /// TOML layered over the walk preset (for `baseline`) to change the robot, engine or pushes.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -78,8 +82,8 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         }
         PolicyChoice::Run(PathBuf::from(&a.policy))
     };
-    if let Some(v) = a.push_speeds.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
-        bail!("--push-speeds: {v} is not a positive speed");
+    if let Some(v) = a.push_speeds.iter().chain(&a.push_speed).find(|v| !(v.is_finite() && **v > 0.0)) {
+        bail!("--push-speeds/--push-speed: {v} is not a positive speed");
     }
     let mut opts = EvalOptions {
         policy,
@@ -91,7 +95,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         streams: a.streams,
         resamples: a.resamples,
         progress: true,
-        push_speed: None,
+        push_speed: a.push_speed,
     };
     if a.push_speeds.is_empty() {
         let report = evaluate(&opts)?;

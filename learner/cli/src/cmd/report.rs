@@ -17,6 +17,10 @@ pub struct ReportArgs {
     /// results is a column.
     #[arg(long = "policy", value_parser = named_path)]
     pub policies: Vec<(String, PathBuf)>,
+    /// NAME=PATH: the same sessions of column NAME evaluated on another seed, used only to
+    /// choose its best session (repeat like --policy); the column's figures stay its own.
+    #[arg(long, value_parser = named_path)]
+    pub select: Vec<(String, PathBuf)>,
     /// A robustness curve: NAME=FILE from `pushback eval --push-speeds … --out FILE`.
     #[arg(long, value_parser = named_path)]
     pub robustness: Vec<(String, PathBuf)>,
@@ -45,6 +49,7 @@ pub fn run(a: ReportArgs) -> anyhow::Result<()> {
     write_report(&ReportOptions {
         dirs: a.dirs,
         policies: a.policies,
+        select: a.select,
         robustness: a.robustness,
         out: a.out.clone(),
         baseline: a.baseline,

@@ -29,6 +29,9 @@ pub struct ReportOptions {
     pub dirs: Vec<PathBuf>,
     /// Table 1's policy columns, by name. Empty: every curve directory with eval results.
     pub policies: Vec<(String, PathBuf)>,
+    /// Evaluations, by column name, that only choose the column's best session (the same
+    /// sessions on another seed); the figures stay the `policies`' ones.
+    pub select: Vec<(String, PathBuf)>,
     /// Robustness curves: `pushback eval --push-speeds --out` files, by name.
     pub robustness: Vec<(String, PathBuf)>,
     /// Output directory.
@@ -77,7 +80,18 @@ pub fn write_report(a: &ReportOptions) -> anyhow::Result<()> {
         }
     }
     if !columns.is_empty() {
-        write_table(&a.out, &build_table(&columns, a.resamples))?;
+        let mut selection: Vec<Column> = Vec::new();
+        for (name, path) in &a.select {
+            let c = read_column(name, path)?;
+            match selection.iter_mut().find(|x| x.name == *name) {
+                Some(x) => x.sessions.extend(c.sessions),
+                None => selection.push(c),
+            }
+        }
+        if let Some(s) = selection.iter().find(|s| !columns.iter().any(|c| c.name == s.name)) {
+            anyhow::bail!("--select {}: no --policy column of that name", s.name);
+        }
+        write_table(&a.out, &build_table(&columns, &selection, a.resamples)?)?;
     }
     for d in &a.dirs {
         let curve = build_curve(d, a.resamples)?;
@@ -201,6 +215,7 @@ mod tests {
         write_report(&ReportOptions {
             dirs: vec![exp.clone()],
             policies: vec![],
+            select: vec![],
             robustness: vec![],
             out: out.clone(),
             baseline: Some(base),

@@ -80,6 +80,8 @@ pub struct Cell {
     pub paired: Option<Paired>,
     /// Every session measured the speed while up; else the overall speed stands in.
     pub speed_while_up: bool,
+    /// The best session was chosen on another evaluation (`--select`).
+    pub selected_elsewhere: bool,
 }
 
 /// Walks at least 80 % of the commanded speed.
@@ -105,8 +107,24 @@ fn best_session(c: &Column, resamples: usize) -> usize {
     (0..c.sessions.len()).max_by(|&a, &b| score(&c.sessions[a].1).total_cmp(&score(&c.sessions[b].1))).unwrap_or(0)
 }
 
-pub fn build_table(columns: &[Column], resamples: usize) -> Table {
-    let best: Vec<usize> = columns.iter().map(|c| best_session(c, resamples)).collect();
+/// Table 1. A column with a `selection` (the same sessions evaluated on another seed, in the
+/// same order) has its best session chosen there and reported here, so the pick's luck on one
+/// evaluation does not inflate the reported figure (a winner's curse).
+pub fn build_table(columns: &[Column], selection: &[Column], resamples: usize) -> anyhow::Result<Table> {
+    let mut best = Vec::with_capacity(columns.len());
+    for c in columns {
+        best.push(match selection.iter().find(|s| s.name == c.name) {
+            Some(s) if s.sessions.len() != c.sessions.len() => bail!(
+                "--select {}: {} sessions, the column has {} (the same sessions, in the same order)",
+                c.name,
+                s.sessions.len(),
+                c.sessions.len()
+            ),
+            Some(s) => best_session(s, resamples),
+            None => best_session(c, resamples),
+        });
+    }
+    let selected_on = |c: &Column| selection.iter().any(|s| s.name == c.name);
     let baseline = columns.iter().find(|c| c.name == "baseline").and_then(|c| c.sessions.first());
     let rows = EvalTask::ALL
         .iter()
@@ -139,13 +157,14 @@ pub fn build_table(columns: &[Column], resamples: usize) -> Table {
                         commanded_speed: best_r.commanded_speed,
                         paired,
                         speed_while_up: results.iter().all(|r| r.detail.walking_steps > 0),
+                        selected_elsewhere: selected_on(c),
                     })
                 })
                 .collect();
             (task.label().to_string(), cells)
         })
         .collect();
-    Table { columns: columns.iter().map(|c| c.name.clone()).collect(), rows }
+    Ok(Table { columns: columns.iter().map(|c| c.name.clone()).collect(), rows })
 }
 
 fn cell_md(c: &Option<Cell>) -> String {
@@ -157,9 +176,10 @@ fn cell_md(c: &Option<Cell>) -> String {
         return format!("{}{}{paired}", c.best.cell(), flag(c.best_speed));
     }
     format!(
-        "{}{} · best {}: {}{}{paired}",
+        "{}{} · best{} {}: {}{}{paired}",
         c.pooled.cell(),
         flag(c.walking_speed),
+        if c.selected_elsewhere { " (selected on --select)" } else { "" },
         c.best_session,
         c.best.cell(),
         flag(c.best_speed)
@@ -230,4 +250,42 @@ pub fn write_table(out: &Path, t: &Table) -> anyhow::Result<()> {
     std::fs::write(out.join("table1.csv"), csv)?;
     std::fs::write(out.join("table1.json"), serde_json::to_string_pretty(t)? + "\n")?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A one-task (T_S) eval report of `steps` and `falls` over one stream.
+    fn report(steps: u64, falls: u32) -> EvalReport {
+        let json = format!(
+            r#"{{"policy":"p","push_speed":53.0,"seed":1,"steps_per_task":{steps},"streams":1,"results":[{{"task":"sagittal","label":"T_S","mean_timesteps":null,"steps_per_fall":{{"steps":{steps},"falls":{falls},"value":null,"low":0,"high":null,"lower_bound":null}},"episodes":0,"impulse_per_hit":2.5,"walking_speed":0.25,"commanded_speed":0.25,"lengths":[],"terminated":{falls},"truncated":0,"non_finite":0,"unfinished":[],"steps":{steps},"hits":1,"streams":[[{steps},{falls}]]}}]}}"#
+        );
+        serde_json::from_str(&json).unwrap()
+    }
+
+    fn column(name: &str, sessions: &[(u64, u32)]) -> Column {
+        Column {
+            name: name.into(),
+            sessions: sessions.iter().enumerate().map(|(k, &(s, f))| (format!("session-{k}"), report(s, f))).collect(),
+        }
+    }
+
+    #[test]
+    fn one_fall_never_outranks_none_and_a_selection_seed_picks_the_best_session() {
+        let own = build_table(&[column("p", &[(60_000, 1), (60_000, 0)])], &[], 200).unwrap();
+        let cell = own.rows[0].1[0].as_ref().unwrap();
+        assert_eq!(cell.best_session, "session-1", "the session without a fall is the best");
+        assert!(!cell.selected_elsewhere);
+        // Chosen on another evaluation where session 0 did better, reported here.
+        let select = [column("p", &[(60_000, 0), (60_000, 5)])];
+        let t = build_table(&[column("p", &[(60_000, 1), (60_000, 0)])], &select, 200).unwrap();
+        let cell = t.rows[0].1[0].as_ref().unwrap();
+        assert_eq!(cell.best_session, "session-0");
+        assert!(cell.selected_elsewhere && cell_md(&t.rows[0].1[0]).contains("selected on --select"));
+        assert_eq!(cell.best, Figure::from_counts(60_000, 1), "the figure is the reported evaluation's");
+        let wrong = [column("p", &[(60_000, 0)])];
+        let e = build_table(&[column("p", &[(60_000, 1), (60_000, 0)])], &wrong, 200).unwrap_err();
+        assert!(e.to_string().contains("1 sessions, the column has 2"), "{e}");
+    }
 }
