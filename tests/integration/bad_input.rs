@@ -385,4 +385,16 @@ fn eval_and_report_refuse_unknown_policies_and_foreign_files_with_exit_2() {
         assert_eq!(code, Some(2), "{err}");
         assert!(err.contains("is not a pushback eval result"), "{err}");
     }
+    let map_dir = dir.join("map");
+    let map_out = map_dir.to_str().expect("utf-8");
+    let (code, err) = run(&["eval", "capability", "--policy", "baseline", "--directions", "0", "--out", map_out]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--directions is 0, it must be 1 to 360"), "{err}");
+    let (code, err) = run(&["eval", "capability", "--policy", "no-such-policy", "--out", map_out]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("neither `baseline` nor a run directory"), "{err}");
+    let (code, err) = run(&["eval", "capability", "--policy", "baseline", "--speeds", "50:20:10", "--out", map_out]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("FROM ≤ TO"), "{err}");
+    assert!(!map_dir.join("baseline.json").exists(), "a refused map wrote a result");
 }

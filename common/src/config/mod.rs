@@ -413,6 +413,7 @@ mod tests {
             ("[env.cartpole]\ncontrol_dt = 0.0\n", "env.cartpole.control_dt"),
             ("[env.ras.push]\nspeed = nan\n", "env.ras.push.speed"),
             ("[env.rau.push]\nrestitution = 1.5\n", "env.rau.push.restitution"),
+            ("[env.walk.push]\ndirection = { angle = 200.0 }\n", "env.walk.push.direction.angle"),
             ("[env.walk.engine]\nstep_period = 0.0\n", "env.walk.engine.step_period"),
             ("[env.walk.engine]\npreview_horizon = 1e9\n", "env.walk.engine.preview_horizon"),
             ("[env.jpl.action.ranges]\nankle_pitch = [0.3, -0.3]\n", "env.jpl.action.ranges.ankle_pitch"),

@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 
 /// Where the ball comes from (see `env::pusher`; α is the ball velocity's angle to the walking
 /// direction, counter-clockwise).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum PushDirection {
     /// α = 0°: from behind, pushing forward.
@@ -19,6 +19,9 @@ pub enum PushDirection {
     Left,
     /// α drawn uniformly from [−90°, 90°] after each hit (seeded).
     Uniform,
+    /// α fixed at this many degrees, −180..=180 (`direction = { angle = 22.5 }`): the
+    /// capability map's single-push trials.
+    Angle(f32),
 }
 
 /// The ball pusher.
@@ -44,6 +47,11 @@ pub struct PushConfig {
     pub direction: PushDirection,
     /// Ball restitution (bounciness), 0–1.
     pub restitution: f32,
+    /// Launches per episode; 0 = no limit. With 1, the first push comes after `wait_steps` plus
+    /// the jitter and the ball then stays parked (the capability map's single-push trials).
+    /// Left out of the TOML at 0, so configs (and spec hashes) from before it are unchanged.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub count: u32,
 }
 
 impl Default for PushConfig {
@@ -58,8 +66,13 @@ impl Default for PushConfig {
             wait_jitter_steps: 20,
             direction: PushDirection::Back,
             restitution: 0.8,
+            count: 0,
         }
     }
+}
+
+fn is_zero(n: &u32) -> bool {
+    *n == 0
 }
 
 impl PushConfig {
@@ -69,6 +82,9 @@ impl PushConfig {
         // The ball flies `distance` at `speed`; at 0 m/s it would never arrive.
         positive(at, "speed", self.speed.into())?;
         positive(at, "distance", self.distance.into())?;
+        if let PushDirection::Angle(a) = self.direction {
+            within(at, "direction.angle", a.into(), -180.0, 180.0)?;
+        }
         within(at, "restitution", self.restitution.into(), 0.0, 1.0)
     }
 }

@@ -237,7 +237,7 @@ fn weak_pushes_are_survived_and_strong_ones_topple() {
 #[test]
 fn measured_push_direction_matches_alpha() {
     use crate::config::PushDirection::*;
-    for dir in [Back, Front, Right, Left, Uniform] {
+    for dir in [Back, Front, Right, Left, Uniform, Angle(135.0), Angle(-22.5)] {
         let mut e = pushed(5.0, dir, 0.026);
         e.reset(Seed(12));
         let (hits, _) = run_pushes(&mut e, 1500);
@@ -256,6 +256,20 @@ fn measured_push_direction_matches_alpha() {
         if dir == Uniform {
             assert!(e.hits.windows(2).any(|w| w[0].alpha != w[1].alpha), "uniform α is redrawn after each hit");
         }
+    }
+}
+
+/// `count = 1`: one push after the wait, then the ball stays parked for the episode; the next
+/// episode pushes once again.
+#[test]
+fn a_push_count_of_one_pushes_once_per_episode() {
+    let mut e = pushed(5.0, crate::config::PushDirection::Angle(60.0), 0.026);
+    e.task.push.count = 1;
+    for seed in [13, 14] {
+        e.reset(Seed(seed));
+        let (hits, fell) = run_pushes(&mut e, 1000);
+        assert_eq!((hits, fell), (1, false), "seed {seed}");
+        assert!((e.hits[0].alpha.to_degrees() - 60.0).abs() < 1e-4);
     }
 }
 

@@ -39,9 +39,15 @@ impl Hit {
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Phase {
-    Parked { steps_left: u32 },
-    Approach { steps: u32 },
+    Parked {
+        steps_left: u32,
+    },
+    Approach {
+        steps: u32,
+    },
     Return,
+    /// `count` launches are spent: parked for the rest of the episode.
+    Done,
 }
 
 /// Where a parked ball waits (below the ground, colliding with nothing).
@@ -57,6 +63,7 @@ pub struct Pusher {
     contact: Vector,
     touched: bool,
     pub hits: u32,
+    launches: u32,
 }
 
 impl Pusher {
@@ -88,6 +95,7 @@ impl Pusher {
             contact: Vector::ZERO,
             touched: false,
             hits: 0,
+            launches: 0,
         };
         p.alpha = p.draw_alpha(rng);
         p
@@ -100,12 +108,13 @@ impl Pusher {
             PushDirection::Right => std::f32::consts::FRAC_PI_2,
             PushDirection::Left => -std::f32::consts::FRAC_PI_2,
             PushDirection::Uniform => rng.random_range(-90.0f32..=90.0).to_radians(),
+            PushDirection::Angle(deg) => deg.to_radians(),
         }
     }
 
     /// The ball is flying toward the robot (for renderers).
     pub fn active(&self) -> bool {
-        !matches!(self.phase, Phase::Parked { .. })
+        !matches!(self.phase, Phase::Parked { .. } | Phase::Done)
     }
 
     fn set_ball(&self, world: &mut PhysicsWorld, pos: Option<Vector>, vel: Vector, collide: bool) {
@@ -128,8 +137,9 @@ impl Pusher {
                 self.start = com - d * self.cfg.distance;
                 self.set_ball(world, Some(self.start), d * self.cfg.speed, true);
                 self.phase = Phase::Approach { steps: 0 };
+                self.launches += 1;
             }
-            Phase::Parked { .. } => {}
+            Phase::Parked { .. } | Phase::Done => {}
             Phase::Approach { .. } => {
                 let pos = world.bodies[self.ball].translation();
                 let aim = (com - pos).normalize_or_zero();
@@ -188,12 +198,17 @@ impl Pusher {
                 let pos = world.bodies[self.ball].translation();
                 if (self.start - pos).length() <= self.cfg.speed * control_dt {
                     self.set_ball(world, Some(PARK), Vector::ZERO, false);
+                    if self.cfg.count > 0 && self.launches >= self.cfg.count {
+                        self.phase = Phase::Done;
+                        return None;
+                    }
                     self.alpha = self.draw_alpha(rng);
                     let wait = self.cfg.wait_steps + rng.random_range(0..=self.cfg.wait_jitter_steps);
                     self.phase = Phase::Parked { steps_left: wait };
                 }
                 None
             }
+            Phase::Done => None,
         }
     }
 }

@@ -4,18 +4,21 @@
 
 use super::PresetArgs;
 use anyhow::{Context, bail};
-use clap::Args;
+use clap::{Args, Subcommand};
 use pushback_common::task::{EvalTask, Task};
 use pushback_lab::eval::{EvalOptions, EvalReport, PolicyChoice, Robustness, evaluate};
 use std::path::PathBuf;
 
 #[derive(Args, Debug)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
 pub struct EvalArgs {
+    #[command(subcommand)]
+    pub command: Option<EvalCommand>,
     /// `baseline` (the walking engine alone: the `walk` task with zero residuals) or a run
     /// directory of a walking task (its newest checkpoint acts with its mean action; its
     /// config.toml sets the robot, the action space and the push strength).
-    #[arg(long)]
-    pub policy: String,
+    #[arg(long, required = true)]
+    pub policy: Option<String>,
     /// Comma-separated evaluation tasks: sagittal, right, left, uniform (or T_S, T_R, T_L, T_U).
     #[arg(long, value_delimiter = ',', default_value = "sagittal,right,left,uniform")]
     pub task: Vec<EvalTask>,
@@ -58,7 +61,35 @@ pub struct EvalArgs {
     pub config: Option<PathBuf>,
 }
 
+#[derive(Subcommand, Debug)]
+pub enum EvalCommand {
+    /// The push-recovery capability map: single-push trials from every direction over a grid
+    /// of ball speeds; the impulse each policy recovers from half the time, as a table and a
+    /// polar figure.
+    Capability(super::capability::CapabilityArgs),
+}
+
+/// `baseline` (with `config` layered over the walk preset) or a run directory.
+pub(super) fn choose_policy(policy: &str, config: Option<&std::path::Path>) -> anyhow::Result<PolicyChoice> {
+    if policy == "baseline" {
+        let preset = PresetArgs { task: Some(Task::Walk), config: config.map(PathBuf::from) };
+        return Ok(PolicyChoice::Baseline(Box::new(preset.resolve(None)?)));
+    }
+    if config.is_some() {
+        bail!("--config applies to the baseline; a run directory brings its own config.toml");
+    }
+    let dir = std::path::Path::new(policy);
+    if !dir.join("config.toml").is_file() {
+        bail!("--policy {policy}: neither `baseline` nor a run directory (one holds config.toml and checkpoints/)");
+    }
+    Ok(PolicyChoice::Run(PathBuf::from(policy)))
+}
+
 pub fn run(a: EvalArgs) -> anyhow::Result<()> {
+    if let Some(EvalCommand::Capability(c)) = a.command {
+        return super::capability::run(c);
+    }
+    let policy = a.policy.clone().ok_or_else(|| anyhow::anyhow!("--policy is required"))?;
     let steps = match (a.steps, a.until_falls) {
         (Some(n), _) => n,
         (None, _) => a.max_steps,
@@ -66,22 +97,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     if steps == 0 {
         bail!("--steps and --max-steps must be at least 1");
     }
-    let policy = if a.policy == "baseline" {
-        let preset = PresetArgs { task: Some(Task::Walk), config: a.config.clone() };
-        PolicyChoice::Baseline(Box::new(preset.resolve(None)?))
-    } else {
-        if a.config.is_some() {
-            bail!("--config applies to the baseline; a run directory brings its own config.toml");
-        }
-        let dir = std::path::Path::new(&a.policy);
-        if !dir.join("config.toml").is_file() {
-            bail!(
-                "--policy {}: neither `baseline` nor a run directory (one holds config.toml and checkpoints/)",
-                a.policy
-            );
-        }
-        PolicyChoice::Run(PathBuf::from(&a.policy))
-    };
+    let policy = choose_policy(&policy, a.config.as_deref())?;
     if let Some(v) = a.push_speeds.iter().chain(&a.push_speed).find(|v| !(v.is_finite() && **v > 0.0)) {
         bail!("--push-speeds/--push-speed: {v} is not a positive speed");
     }

@@ -3,6 +3,8 @@
 #[cfg(feature = "lab")]
 pub mod bench;
 #[cfg(feature = "lab")]
+pub mod capability;
+#[cfg(feature = "lab")]
 pub mod demo;
 #[cfg(feature = "lab")]
 pub mod diagnose;

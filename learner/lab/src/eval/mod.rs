@@ -3,6 +3,7 @@
 //! task for a fixed step budget; mean timesteps per episode with a 95% bootstrap CI. The
 //! report is what `pushback eval --out` writes and `pushback report` reads.
 
+pub mod capability;
 pub mod paired;
 pub mod rate;
 pub mod stats;
@@ -152,6 +153,40 @@ pub struct Robustness {
     pub reports: Vec<EvalReport>,
 }
 
+/// The config that sets the robot and the pushes, and the checkpoint that acts (none for the
+/// baseline).
+pub(crate) fn load_policy(p: &PolicyChoice) -> anyhow::Result<(Config, Option<RunPolicy>)> {
+    Ok(match p {
+        PolicyChoice::Baseline(cfg) => ((**cfg).clone(), None),
+        PolicyChoice::Run(dir) => (RunDir::new(dir).load_config(Task::Walk)?, Some(RunPolicy::load(dir)?)),
+    })
+}
+
+/// One worker's acting function: the checkpoint's mean action, or the baseline's zero residuals.
+pub(crate) fn actor(snapshot: Option<&RunPolicy>) -> impl FnMut(&[f32], &mut [f32]) + use<> {
+    let mut policy = snapshot.map(|p| InferencePolicy::new(p.snapshot.clone()));
+    let mut value = [0.0f32];
+    move |obs, action| match policy.as_mut() {
+        Some(p) => p.forward(obs, action, &mut value),
+        None => action.fill(0.0),
+    }
+}
+
+/// The worker threads to use: `workers`, or one per core.
+pub(crate) fn worker_count(workers: Option<usize>) -> usize {
+    workers.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).max(1)
+}
+
+/// A progress bar over `total` `unit`s on stderr, or a hidden one.
+pub(crate) fn progress_bar(show: bool, total: u64, unit: &str) -> ProgressBar {
+    let bar = if show { ProgressBar::new(total) } else { ProgressBar::hidden() };
+    bar.set_style(
+        ProgressStyle::with_template(&format!("{{bar:40}} {{pos}}/{{len}} {unit} {{per_sec}} eta {{eta}}"))
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar
+}
+
 /// Runs every requested task; deterministic for a seed whatever the worker count.
 pub fn evaluate(a: &EvalOptions) -> anyhow::Result<EvalReport> {
     if a.steps == 0 {
@@ -163,14 +198,7 @@ pub fn evaluate(a: &EvalOptions) -> anyhow::Result<EvalReport> {
     if a.until_falls == Some(0) {
         bail!("--until-falls must be at least 1");
     }
-    let (cfg, snapshot) = match &a.policy {
-        PolicyChoice::Baseline(cfg) => ((**cfg).clone(), None),
-        PolicyChoice::Run(dir) => {
-            let cfg = RunDir::new(dir).load_config(Task::Walk)?;
-            (cfg, Some(RunPolicy::load(dir)?))
-        }
-    };
-    let mut cfg = cfg;
+    let (mut cfg, snapshot) = load_policy(&a.policy)?;
     let task_kind = cfg.task;
     let humanoid = cfg
         .env
@@ -181,14 +209,8 @@ pub fn evaluate(a: &EvalOptions) -> anyhow::Result<EvalReport> {
         humanoid.push.speed = v;
     }
     let humanoid = humanoid.clone();
-    let workers =
-        a.workers.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).max(1);
-    let total = a.steps * a.tasks.len() as u64;
-    let bar = if a.progress { ProgressBar::new(total) } else { ProgressBar::hidden() };
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} steps {per_sec} eta {eta}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
+    let workers = worker_count(a.workers);
+    let bar = progress_bar(a.progress, a.steps * a.tasks.len() as u64, "steps");
     let mut results = Vec::new();
     for &task in &a.tasks {
         let env_cfg = task.apply(task_kind, &cfg.env).map_err(anyhow::Error::msg)?;
@@ -212,8 +234,7 @@ pub fn evaluate(a: &EvalOptions) -> anyhow::Result<EvalReport> {
             std::thread::scope(|scope| {
                 for _ in 0..workers.min(a.streams) {
                     scope.spawn(|| {
-                        let mut policy = snapshot.as_ref().map(|p| InferencePolicy::new(p.snapshot.clone()));
-                        let mut value = [0.0f32];
+                        let mut acts = actor(snapshot.as_ref());
                         loop {
                             let k = next.fetch_add(1, Ordering::Relaxed);
                             if k >= a.streams {
@@ -226,10 +247,7 @@ pub fn evaluate(a: &EvalOptions) -> anyhow::Result<EvalReport> {
                             let budget = chunk.min(share(k) - stream.steps());
                             let mut ticks = 0u64;
                             let mut act = |obs: &[f32], action: &mut [f32]| {
-                                match policy.as_mut() {
-                                    Some(p) => p.forward(obs, action, &mut value),
-                                    None => action.fill(0.0),
-                                }
+                                acts(obs, action);
                                 ticks += 1;
                                 if ticks.is_multiple_of(1000) {
                                     bar.inc(1000);

@@ -9,6 +9,7 @@
 //! against ball speed per task. Writes OUT/table1.{md,csv,json}, OUT/curve-<name>.{svg,png,json}
 //! and OUT/robustness.{md,json,svg}.
 
+pub mod capability;
 pub mod curve;
 pub mod plot;
 pub mod table;
@@ -130,9 +131,23 @@ fn write_robustness(a: &ReportOptions) -> anyhow::Result<()> {
     let mut curves: Vec<(String, Robustness)> = Vec::new();
     for (name, path) in &a.robustness {
         let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        let r: Robustness = serde_json::from_str(&text)
-            .with_context(|| format!("{} is not a pushback eval --push-speeds result", path.display()))?;
-        curves.push((name.clone(), r));
+        // A `--push-speeds` result, or one speed's `eval --out` report: a name given again
+        // adds its speeds to the curve.
+        let r: Robustness = match serde_json::from_str::<Robustness>(&text) {
+            Ok(r) => r,
+            Err(_) => {
+                let one: EvalReport = serde_json::from_str(&text)
+                    .with_context(|| format!("{} is not a pushback eval (--push-speeds) result", path.display()))?;
+                Robustness { policy: one.policy.clone(), reports: vec![one] }
+            }
+        };
+        match curves.iter_mut().find(|c| c.0 == *name) {
+            Some(c) => c.1.reports.extend(r.reports),
+            None => curves.push((name.clone(), r)),
+        }
+    }
+    for (_, c) in &mut curves {
+        c.reports.sort_by(|a, b| a.push_speed.total_cmp(&b.push_speed));
     }
     let mut md = String::from(
         "Steps per fall against ball speed (two-sided 95 %: Garwood below 20 falls, a bootstrap over \
@@ -169,7 +184,7 @@ fn write_robustness(a: &ReportOptions) -> anyhow::Result<()> {
     std::fs::write(a.out.join("robustness.md"), md)?;
     let json: Vec<_> = curves.iter().map(|(n, r)| serde_json::json!({"name": n, "robustness": r})).collect();
     std::fs::write(a.out.join("robustness.json"), serde_json::to_string_pretty(&json)? + "\n")?;
-    let svg = plot::robustness(&curves, &a.out.join("robustness.png"))?;
+    let svg = plot::robustness(&curves, a.resamples, &a.out.join("robustness.png"))?;
     std::fs::write(a.out.join("robustness.svg"), svg)?;
     Ok(())
 }
@@ -212,11 +227,14 @@ mod tests {
         let base = root.join("baseline.json");
         std::fs::write(&base, eval(300.0)).unwrap();
         let out = root.join("report");
+        // Single-speed evaluations given under one name make one robustness curve.
+        let at60 = root.join("p-60.json");
+        std::fs::write(&at60, eval(400.0).replace("\"push_speed\":53.0", "\"push_speed\":60.0")).unwrap();
         write_report(&ReportOptions {
             dirs: vec![exp.clone()],
             policies: vec![],
             select: vec![],
-            robustness: vec![],
+            robustness: vec![("p".into(), at60), ("p".into(), exp.join("eval.json"))],
             out: out.clone(),
             baseline: Some(base),
             resamples: 200,
@@ -229,6 +247,11 @@ mod tests {
             "{md}"
         );
         assert!(md.contains("| T_R | — | — |"));
+        let robust = std::fs::read_to_string(out.join("robustness.md")).unwrap();
+        let rows: Vec<&str> = robust.lines().filter(|l| l.starts_with("| 53 |") || l.starts_with("| 60 |")).collect();
+        assert_eq!(rows.len(), 2, "{robust}");
+        assert!(rows[0].starts_with("| 53 | 500 [286, 968]"), "{robust}");
+        assert!(std::fs::read_to_string(out.join("robustness.svg")).unwrap().contains("bars: 95 % intervals"));
         assert!(md.contains("0.220* (88%)"), "{md}");
         let json: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(out.join("table1.json")).unwrap()).unwrap();

@@ -4,6 +4,7 @@
 
 use super::curve::Curve;
 use crate::eval::Robustness;
+use crate::eval::rate::Figure as Rate;
 use crate::eval::stats::MeanCi;
 use crate::render::write_rgb_png;
 use plotters::coord::Shift;
@@ -12,13 +13,13 @@ use pushback_common::task::EvalTask;
 use std::path::Path;
 use std::sync::Once;
 
-type DrawResult = Result<(), Box<dyn std::error::Error + Send + Sync>>;
+pub(super) type DrawResult = Result<(), Box<dyn std::error::Error + Send + Sync>>;
 
 const CURVE_SIZE: (u32, u32) = (800, 500);
 const ROBUST_SIZE: (u32, u32) = (1000, 720);
 const MEAN: RGBColor = RGBColor(31, 79, 160);
 const BASELINE: RGBColor = RGBColor(208, 128, 0);
-const PALETTE: [RGBColor; 6] = [
+pub(super) const PALETTE: [RGBColor; 6] = [
     RGBColor(208, 128, 0),
     RGBColor(31, 79, 160),
     RGBColor(42, 157, 58),
@@ -27,7 +28,7 @@ const PALETTE: [RGBColor; 6] = [
     RGBColor(68, 68, 68),
 ];
 
-fn register_fonts() {
+pub(super) fn register_fonts() {
     static ONCE: Once = Once::new();
     ONCE.call_once(|| {
         // The bytes are a valid TrueType font compiled in; a failure here is a build defect.
@@ -56,7 +57,7 @@ pub fn si(v: f64) -> String {
 }
 
 /// A figure that can be drawn on any plotters backend (SVG and bitmap here).
-trait Figure {
+pub(super) trait Figure {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult
     where
         DB::ErrorType: 'static;
@@ -73,19 +74,19 @@ impl Figure for LearningFigure<'_> {
     }
 }
 
-struct RobustnessFigure<'a>(&'a [(String, Robustness)]);
+struct RobustnessFigure<'a>(&'a [(String, Robustness)], usize);
 
 impl Figure for RobustnessFigure<'_> {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult
     where
         DB::ErrorType: 'static,
     {
-        draw_robustness(root, self.0)
+        draw_robustness(root, self.0, self.1)
     }
 }
 
 /// Draw `fig` into an SVG string (returned) and a PNG file of the same size.
-fn svg_and_png(size: (u32, u32), png: &Path, fig: &impl Figure) -> anyhow::Result<String> {
+pub(super) fn svg_and_png(size: (u32, u32), png: &Path, fig: &impl Figure) -> anyhow::Result<String> {
     register_fonts();
     let mut svg = String::new();
     {
@@ -179,33 +180,55 @@ where
 }
 
 /// Steps per fall against ball speed, one log-scale panel per evaluation task, a line per
-/// policy; hollow markers are lower bounds (nothing fell). The PNG goes to `png`.
-pub fn robustness(curves: &[(String, Robustness)], png: &Path) -> anyhow::Result<String> {
-    svg_and_png(ROBUST_SIZE, png, &RobustnessFigure(curves))
+/// policy with its 95 % intervals as bars; hollow markers are lower bounds (nothing fell). The
+/// PNG goes to `png`.
+pub fn robustness(curves: &[(String, Robustness)], resamples: usize, png: &Path) -> anyhow::Result<String> {
+    svg_and_png(ROBUST_SIZE, png, &RobustnessFigure(curves, resamples))
 }
 
-/// (ball speed, steps per fall or its lower bound, is a lower bound) of one policy on one task.
-fn robustness_points(r: &Robustness, task: EvalTask) -> Vec<(f64, f64, bool)> {
-    let mut pts: Vec<(f64, f64, bool)> = r
+/// A robustness point: ball speed, steps per fall (or its bound), the interval's ends (the top
+/// `None` when unbounded), and whether it is a bound.
+struct Point {
+    speed: f64,
+    value: f64,
+    low: f64,
+    high: Option<f64>,
+    bound: bool,
+}
+
+/// One policy's points on one task, by speed.
+fn robustness_points(r: &Robustness, task: EvalTask, resamples: usize) -> Vec<Point> {
+    let mut pts: Vec<Point> = r
         .reports
         .iter()
         .filter_map(|rep| {
             let x = rep.results.iter().find(|t| t.task == task)?;
-            let s = &x.steps_per_fall;
-            Some((rep.push_speed, s.value.unwrap_or_else(|| s.floor()).max(1.0), s.value.is_none()))
+            Some(match x.figure(resamples) {
+                Rate::Estimate { value, low, high, .. } => {
+                    Point { speed: rep.push_speed, value: value.max(1.0), low: low.max(1.0), high, bound: false }
+                }
+                Rate::Bound { at_least, .. } => {
+                    let v = at_least.max(1.0);
+                    Point { speed: rep.push_speed, value: v, low: v, high: None, bound: true }
+                }
+            })
         })
         .collect();
-    pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+    pts.sort_by(|a, b| a.speed.total_cmp(&b.speed));
     pts
 }
 
-fn draw_robustness<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, curves: &[(String, Robustness)]) -> DrawResult
+fn draw_robustness<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    curves: &[(String, Robustness)],
+    resamples: usize,
+) -> DrawResult
 where
     DB::ErrorType: 'static,
 {
     root.fill(&WHITE)?;
     let root = root.titled(
-        "Steps per fall against ball speed (hollow marker: lower bound, nothing fell)",
+        "Steps per fall against ball speed (bars: 95 % intervals; hollow: lower bound, nothing fell)",
         ("sans-serif", 22).into_font().style(FontStyle::Bold),
     )?;
     let speeds: Vec<f64> = curves.iter().flat_map(|c| c.1.reports.iter().map(|r| r.push_speed)).collect();
@@ -215,7 +238,7 @@ where
     // A panel per task that was measured (robustness runs are often one task).
     let tasks: Vec<EvalTask> = EvalTask::ALL
         .into_iter()
-        .filter(|t| curves.iter().any(|(_, r)| !robustness_points(r, *t).is_empty()))
+        .filter(|t| curves.iter().any(|(_, r)| !robustness_points(r, *t, resamples).is_empty()))
         .collect();
     let grid = match tasks.len() {
         0 | 1 => (1, 1),
@@ -223,11 +246,11 @@ where
         _ => (2, 2),
     };
     for (panel, &task) in root.split_evenly(grid).iter().zip(&tasks) {
-        let pts: Vec<_> = curves.iter().map(|(_, r)| robustness_points(r, task)).collect();
-        let ymax = pts.iter().flatten().map(|p| p.1).fold(10.0f64, f64::max);
+        let pts: Vec<_> = curves.iter().map(|(_, r)| robustness_points(r, task, resamples)).collect();
+        let ymax = pts.iter().flatten().map(|p| p.high.unwrap_or(p.value)).fold(10.0f64, f64::max);
         let ymax = 10f64.powf(ymax.log10().ceil()).max(ymax * 1.5);
         // The decade below the lowest point, so the lines use the panel's height.
-        let ymin = pts.iter().flatten().map(|p| p.1).fold(ymax, f64::min);
+        let ymin = pts.iter().flatten().map(|p| p.low).fold(ymax, f64::min);
         let ymin = 10f64.powf(ymin.max(1.0).log10().floor()).min(ymax / 10.0);
         let mut chart = ChartBuilder::on(panel)
             .caption(task.label(), ("sans-serif", 17))
@@ -249,14 +272,22 @@ where
             let color = PALETTE[j % PALETTE.len()];
             let stroke = color.stroke_width(2);
             chart
-                .draw_series(LineSeries::new(line.iter().map(|p| (p.0, p.1)), stroke))?
+                .draw_series(LineSeries::new(line.iter().map(|p| (p.speed, p.value)), stroke))?
                 .label(name.as_str())
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], stroke));
+            // A small offset per policy keeps the bars of one speed apart.
+            let dx = (j as f64 - (curves.len() as f64 - 1.0) / 2.0) * (xmax - xmin).max(1.0) * 0.008;
+            let bar = color.mix(0.6).stroke_width(2);
+            chart.draw_series(
+                line.iter().filter(|p| !p.bound).map(|p| {
+                    PathElement::new(vec![(p.speed + dx, p.low), (p.speed + dx, p.high.unwrap_or(ymax))], bar)
+                }),
+            )?;
             chart.draw_series(line.iter().map(|p| {
-                let style = if p.2 { WHITE.filled() } else { color.filled() };
-                Circle::new((p.0, p.1), 4, style)
+                let style = if p.bound { WHITE.filled() } else { color.filled() };
+                Circle::new((p.speed, p.value), 4, style)
             }))?;
-            chart.draw_series(line.iter().map(|p| Circle::new((p.0, p.1), 4, stroke)))?;
+            chart.draw_series(line.iter().map(|p| Circle::new((p.speed, p.value), 4, stroke)))?;
         }
         legend(&mut chart, SeriesLabelPosition::LowerLeft, 12)?;
     }
