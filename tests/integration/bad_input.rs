@@ -172,6 +172,9 @@ fn impossible_learner_settings_exit_2_naming_the_setting() {
         ("[ppo]\nbatch_steps = 1000\n", "ppo.batch_steps"),
         ("[ppo]\nmin_rollout_steps = 0\n", "ppo.min_rollout_steps"),
         ("[learner]\nmax_refused_updates = 0\n", "learner.max_refused_updates"),
+        // The action-space study's settings (issue #25): an empty joint set.
+        ("[env.ras.action]\njoints = []\n", "env.ras.action.joints"),
+        ("[env.ras.push]\ndirection = { angle = -181.0 }\n", "env.ras.push.direction.angle"),
     ] {
         let cfg = write_config(&dir, toml);
         let run = dir.join(field);

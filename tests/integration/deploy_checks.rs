@@ -92,10 +92,30 @@ fn build_script_names_the_failed_step() {
 fn shipped_config_files_validate() {
     use pushback_common::config::Config;
     use pushback_common::task::Task;
-    for file in ["deploy/pushback.toml", "docs/model-v1.toml"] {
+    for file in [
+        "deploy/pushback.toml",
+        "docs/model-v1.toml",
+        "docs/experiments/action-space/ankle.toml",
+        "docs/experiments/action-space/hips.toml",
+        "docs/experiments/action-space/hip.toml",
+        "docs/experiments/action-space/legs.toml",
+    ] {
         let text = std::fs::read_to_string(repo_root().join(file)).expect("the file is in the repository");
         for task in Task::ALL {
             Config::from_toml_layered(&text, task).unwrap_or_else(|e| panic!("{file} over {task}: {e}"));
         }
+    }
+    // The study's configs change the action space and nothing else: RAU's observation.
+    let rau = Config::preset(Task::Rau);
+    let obs = pushback_common::env::spec_for(Task::Rau, &rau.env).obs_dim();
+    for (set, actions) in [("ankle", 4), ("hips", 6), ("hip", 10), ("legs", 12)] {
+        let file = format!("docs/experiments/action-space/{set}.toml");
+        let text = std::fs::read_to_string(repo_root().join(&file)).expect("the file is in the repository");
+        let c = Config::from_toml_layered(&text, Task::Rau).unwrap();
+        let spec = pushback_common::env::spec_for(Task::Rau, &c.env);
+        assert_eq!((spec.obs_dim(), spec.act_dim()), (obs, actions), "{file}");
+        let mut same = c.clone();
+        same.env.rau.action = rau.env.rau.action.clone();
+        assert_eq!(same, rau, "{file} changes more than the action space");
     }
 }

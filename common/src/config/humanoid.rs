@@ -17,15 +17,76 @@ pub enum InitialPose {
     WalkReady,
 }
 
-/// Which joints the policy moves.
+/// A named set of leg joints the policy moves (both legs; per leg in this order).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
-pub enum ActionJoints {
+pub enum JointSet {
     /// Ankle strategy, 4: left ankle pitch, roll, right ankle pitch, roll.
     Ankle,
     /// Hip strategy, 10: per leg (left, then right) hip yaw, hip roll, hip pitch, ankle pitch,
     /// ankle roll.
     Hip,
+    /// The hips alone, 6: per leg hip yaw, roll, pitch (the action-space study).
+    Hips,
+    /// Every leg joint, 12: per leg hip yaw, roll, pitch, knee pitch, ankle pitch, roll.
+    Legs,
+}
+
+/// One leg joint; an action moves the left and the right leg's copy separately.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LegJoint {
+    HipYaw,
+    HipRoll,
+    HipPitch,
+    KneePitch,
+    AnklePitch,
+    AnkleRoll,
+}
+
+impl LegJoint {
+    /// The joint's name without its side (`crate::robot::JOINTS` prefixes `l_`/`r_`).
+    pub fn name(self) -> &'static str {
+        match self {
+            LegJoint::HipYaw => "hip_yaw",
+            LegJoint::HipRoll => "hip_roll",
+            LegJoint::HipPitch => "hip_pitch",
+            LegJoint::KneePitch => "knee_pitch",
+            LegJoint::AnklePitch => "ankle_pitch",
+            LegJoint::AnkleRoll => "ankle_roll",
+        }
+    }
+
+    /// Rolls and yaws of the right leg mirror the left's range.
+    pub fn mirrored(self) -> bool {
+        matches!(self, LegJoint::HipYaw | LegJoint::HipRoll | LegJoint::AnkleRoll)
+    }
+}
+
+/// Which joints the policy moves: a named set (`joints = "hip"`) or a list of leg joints
+/// (`joints = ["hip_roll", "ankle_roll"]`), each actuated on both legs, left leg first.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum ActionJoints {
+    Set(JointSet),
+    List(Vec<LegJoint>),
+}
+
+impl ActionJoints {
+    pub const ANKLE: ActionJoints = ActionJoints::Set(JointSet::Ankle);
+    pub const HIP: ActionJoints = ActionJoints::Set(JointSet::Hip);
+
+    /// The joints of one leg, in action order.
+    pub fn per_leg(&self) -> Vec<LegJoint> {
+        use LegJoint::*;
+        match self {
+            ActionJoints::Set(JointSet::Ankle) => vec![AnklePitch, AnkleRoll],
+            ActionJoints::Set(JointSet::Hip) => vec![HipYaw, HipRoll, HipPitch, AnklePitch, AnkleRoll],
+            ActionJoints::Set(JointSet::Hips) => vec![HipYaw, HipRoll, HipPitch],
+            ActionJoints::Set(JointSet::Legs) => vec![HipYaw, HipRoll, HipPitch, KneePitch, AnklePitch, AnkleRoll],
+            ActionJoints::List(list) => list.clone(),
+        }
+    }
 }
 
 /// How an action ŷ ∈ [−1, 1] becomes a joint target (paper eq. 1 and eq. 3).
@@ -49,11 +110,21 @@ pub struct JointRanges {
     pub hip_pitch: [f32; 2],
     pub ankle_pitch: [f32; 2],
     pub ankle_roll: [f32; 2],
+    /// Used only by joint sets with the knee; left out of the TOML at its default, so configs
+    /// (and spec hashes) from before it are unchanged.
+    #[serde(skip_serializing_if = "is_default_knee")]
+    pub knee_pitch: [f32; 2],
+}
+
+const KNEE_RESIDUAL: [f32; 2] = [-0.25, 0.25];
+
+fn is_default_knee(r: &[f32; 2]) -> bool {
+    *r == KNEE_RESIDUAL
 }
 
 impl JointRanges {
     /// Residual ranges: ±0.1 hip yaw, ±0.15 hip roll, ±0.25 hip pitch, ±0.25 ankle pitch, ±0.25
-    /// ankle roll (rad). ŷ = 0 leaves the nominal target unchanged.
+    /// ankle roll, ±0.25 knee pitch (rad). ŷ = 0 leaves the nominal target unchanged.
     pub fn residual() -> JointRanges {
         JointRanges {
             hip_yaw: [-0.1, 0.1],
@@ -61,6 +132,7 @@ impl JointRanges {
             hip_pitch: [-0.25, 0.25],
             ankle_pitch: [-0.25, 0.25],
             ankle_roll: [-0.25, 0.25],
+            knee_pitch: KNEE_RESIDUAL,
         }
     }
 
@@ -88,7 +160,7 @@ pub struct ActionConfig {
 
 impl Default for ActionConfig {
     fn default() -> Self {
-        ActionConfig { joints: ActionJoints::Ankle, mapping: ActionMapping::Residual, ranges: JointRanges::residual() }
+        ActionConfig { joints: ActionJoints::ANKLE, mapping: ActionMapping::Residual, ranges: JointRanges::residual() }
     }
 }
 
@@ -199,14 +271,14 @@ impl HumanoidConfig {
             push: PushConfig::default(),
             time_limit_steps: 3000,
         };
-        let hip = ActionConfig { joints: ActionJoints::Hip, ..ActionConfig::default() };
+        let hip = ActionConfig { joints: ActionJoints::HIP, ..ActionConfig::default() };
         let physics = RewardConfig { kind: RewardKind::Physics, ..RewardConfig::default() };
         match task {
             Task::Cartpole | Task::Stand => base,
             Task::Walk => HumanoidConfig { walk: true, pose: InitialPose::WalkReady, time_limit_steps: 15_000, ..base },
             Task::Jpl => HumanoidConfig {
                 action: ActionConfig {
-                    joints: ActionJoints::Ankle,
+                    joints: ActionJoints::ANKLE,
                     mapping: ActionMapping::Absolute,
                     ranges: JointRanges::absolute_ankles(),
                 },
@@ -242,8 +314,19 @@ impl HumanoidConfig {
             ("hip_pitch", r.hip_pitch),
             ("ankle_pitch", r.ankle_pitch),
             ("ankle_roll", r.ankle_roll),
+            ("knee_pitch", r.knee_pitch),
         ] {
             range(&ranges, key, x)?;
+        }
+        let joints = self.action.joints.per_leg();
+        if joints.is_empty() {
+            return Err(ConfigError {
+                field: field(at, "action.joints"),
+                reason: "is empty: the policy must move at least one leg joint".into(),
+            });
+        }
+        if let Some(j) = joints.iter().enumerate().find_map(|(i, j)| joints[..i].contains(j).then_some(j)) {
+            return Err(ConfigError { field: field(at, "action.joints"), reason: format!("lists {} twice", j.name()) });
         }
         self.reward.validate(&field(at, "reward"))?;
         self.push.validate(&field(at, "push"))?;

@@ -349,6 +349,15 @@ mod tests {
     #[test]
     fn unknown_fields_and_bad_values_are_refused() {
         assert!(Config::from_toml_layered("[ppo]\ngama = 0.9\n", Task::Cartpole).is_err());
+        // An unknown joint is not a joint set nor a list of leg joints.
+        assert!(Config::from_toml_layered("[env.rau.action]\njoints = [\"elbow_roll\"]\n", Task::Rau).is_err());
+        assert!(Config::from_toml_layered("[env.rau.action]\njoints = \"arms\"\n", Task::Rau).is_err());
+        // Named sets and lists parse, and the presets' tables are unchanged by the knee range.
+        let c = Config::from_toml_layered("[env.rau.action]\njoints = \"legs\"\n", Task::Rau).unwrap();
+        assert_eq!(c.env.rau.action.joints.per_leg().len(), 6);
+        let c = Config::from_toml_layered("[env.rau.action]\njoints = [\"ankle_roll\"]\n", Task::Rau).unwrap();
+        assert_eq!(c.env.rau.action.joints.per_leg(), [LegJoint::AnkleRoll]);
+        assert!(!Config::preset(Task::Rau).to_toml().contains("knee_pitch"));
         let mut c = Config::default();
         c.ppo.gamma = 1.5;
         assert_eq!(c.validate().unwrap_err().field, "ppo.gamma");
@@ -414,6 +423,9 @@ mod tests {
             ("[env.ras.push]\nspeed = nan\n", "env.ras.push.speed"),
             ("[env.rau.push]\nrestitution = 1.5\n", "env.rau.push.restitution"),
             ("[env.walk.push]\ndirection = { angle = 200.0 }\n", "env.walk.push.direction.angle"),
+            ("[env.rau.action]\njoints = []\n", "env.rau.action.joints"),
+            ("[env.rau.action]\njoints = [\"hip_roll\", \"hip_roll\"]\n", "env.rau.action.joints"),
+            ("[env.rau.action.ranges]\nknee_pitch = [0.3, -0.3]\n", "env.rau.action.ranges.knee_pitch"),
             ("[env.walk.engine]\nstep_period = 0.0\n", "env.walk.engine.step_period"),
             ("[env.walk.engine]\npreview_horizon = 1e9\n", "env.walk.engine.preview_horizon"),
             ("[env.jpl.action.ranges]\nankle_pitch = [0.3, -0.3]\n", "env.jpl.action.ranges.ankle_pitch"),

@@ -1,7 +1,7 @@
 //! Actions → joint targets: the paper's eq. 1 (absolute) and eq. 3 (residual) over the ankle
-//! (4) or hip (10) strategy's joints.
+//! (4) or hip (10) strategy's joints, or any set of leg joints (`ActionJoints`).
 
-use crate::config::{ActionConfig, ActionJoints, ActionMapping};
+use crate::config::{ActionConfig, ActionMapping, LegJoint};
 use crate::robot::{JointVec, joint_index};
 
 /// ŷ ∈ [−1, 1] (clamped; non-finite → 0) onto [lo, hi]: θmin + (ŷ + 1)(θmax − θmin)/2, computed as
@@ -30,19 +30,19 @@ pub struct ActionSpace {
 impl ActionSpace {
     pub fn new(cfg: &ActionConfig) -> ActionSpace {
         let r = &cfg.ranges;
-        let per_leg: &[(&str, [f32; 2], bool)] = match cfg.joints {
-            ActionJoints::Ankle => &[("ankle_pitch", r.ankle_pitch, false), ("ankle_roll", r.ankle_roll, true)],
-            ActionJoints::Hip => &[
-                ("hip_yaw", r.hip_yaw, true),
-                ("hip_roll", r.hip_roll, true),
-                ("hip_pitch", r.hip_pitch, false),
-                ("ankle_pitch", r.ankle_pitch, false),
-                ("ankle_roll", r.ankle_roll, true),
-            ],
+        let range = |j: LegJoint| match j {
+            LegJoint::HipYaw => r.hip_yaw,
+            LegJoint::HipRoll => r.hip_roll,
+            LegJoint::HipPitch => r.hip_pitch,
+            LegJoint::KneePitch => r.knee_pitch,
+            LegJoint::AnklePitch => r.ankle_pitch,
+            LegJoint::AnkleRoll => r.ankle_roll,
         };
+        let per_leg: Vec<(&str, [f32; 2], bool)> =
+            cfg.joints.per_leg().into_iter().map(|j| (j.name(), range(j), j.mirrored())).collect();
         let mut s = ActionSpace { joints: Vec::new(), names: Vec::new(), ranges: Vec::new(), mapping: cfg.mapping };
         for side in ["l", "r"] {
-            for &(joint, [lo, hi], mirrored) in per_leg {
+            for &(joint, [lo, hi], mirrored) in &per_leg {
                 let name = format!("{side}_{joint}");
                 s.joints.push(joint_index(&name));
                 s.names.push(name);
@@ -92,7 +92,7 @@ mod tests {
     #[test]
     fn eq3_adds_the_mapped_value_to_the_nominal_target() {
         let space = ActionSpace::new(&ActionConfig {
-            joints: ActionJoints::Hip,
+            joints: crate::config::ActionJoints::HIP,
             mapping: ActionMapping::Residual,
             ranges: JointRanges::residual(),
         });
@@ -118,7 +118,7 @@ mod tests {
     #[test]
     fn eq1_sets_joints_absolutely() {
         let space = ActionSpace::new(&ActionConfig {
-            joints: ActionJoints::Ankle,
+            joints: crate::config::ActionJoints::ANKLE,
             mapping: ActionMapping::Absolute,
             ranges: JointRanges::absolute_ankles(),
         });
@@ -127,6 +127,44 @@ mod tests {
         assert_eq!(goal[space.joints[0]], -0.35);
         assert_eq!(goal[space.joints[1]], 0.25);
         assert_eq!(goal[space.joints[2]], (-0.35f32 + 0.25) / 2.0);
+    }
+
+    /// The action-space study's sets (issue #25): named sets and lists give their joints on
+    /// both legs, left first; the knee is moved only by sets that list it.
+    #[test]
+    fn joint_sets_and_lists_actuate_their_joints_on_both_legs() {
+        use crate::config::{ActionJoints, JointSet, LegJoint};
+        let names = |joints: ActionJoints| {
+            ActionSpace::new(&ActionConfig {
+                joints,
+                mapping: ActionMapping::Residual,
+                ranges: JointRanges::residual(),
+            })
+            .names
+        };
+        assert_eq!(names(ActionJoints::ANKLE), ["l_ankle_pitch", "l_ankle_roll", "r_ankle_pitch", "r_ankle_roll"]);
+        assert_eq!(names(ActionJoints::HIP).len(), 10);
+        assert_eq!(
+            names(ActionJoints::Set(JointSet::Hips)),
+            ["l_hip_yaw", "l_hip_roll", "l_hip_pitch", "r_hip_yaw", "r_hip_roll", "r_hip_pitch"]
+        );
+        let legs = names(ActionJoints::Set(JointSet::Legs));
+        assert_eq!(legs.len(), 12);
+        assert!(legs.contains(&"l_knee_pitch".to_string()) && legs.contains(&"r_knee_pitch".to_string()));
+        let list = ActionJoints::List(vec![LegJoint::KneePitch, LegJoint::HipRoll]);
+        assert_eq!(names(list.clone()), ["l_knee_pitch", "l_hip_roll", "r_knee_pitch", "r_hip_roll"]);
+        let space = ActionSpace::new(&ActionConfig {
+            joints: list,
+            mapping: ActionMapping::Residual,
+            ranges: JointRanges::residual(),
+        });
+        let mut goal = [0.0; N_JOINTS];
+        space.apply(&[1.0, 0.0, -1.0, 0.0], &[0.5; N_JOINTS], &mut goal);
+        assert_eq!(goal[joint_index("l_knee_pitch")], 0.75);
+        assert_eq!(goal[joint_index("r_knee_pitch")], 0.25);
+        // The right hip roll mirrors the left's range; the knee pitch does not.
+        assert_eq!(space.ranges[3], [-0.15, 0.15]);
+        assert_eq!(space.ranges[2], [-0.25, 0.25]);
     }
 
     proptest! {
