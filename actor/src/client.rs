@@ -284,6 +284,19 @@ impl Actor {
                     let n_steps = if w.n_steps == 0 { rc.n_steps } else { w.n_steps } as usize;
                     tracing::info!(version = v.0, n_steps, "weights swapped");
                     policy = Some((v, InferencePolicy::new(snap), n_steps));
+                    // The push curriculum's ball speed (0: the env config's), from the next
+                    // launch of every env's ball.
+                    if w.push_speed != 0.0 {
+                        if !(w.push_speed.is_finite() && w.push_speed > 0.0) {
+                            return Err(Failure::Fatal(anyhow::anyhow!(
+                                "weights v{} carry the push speed {}, not a positive speed",
+                                w.policy_version,
+                                w.push_speed
+                            )));
+                        }
+                        let kept = self.kept.as_mut().expect("rollouts exist after registration");
+                        kept.rollouts.set_push_speed(w.push_speed);
+                    }
                 }
             }
             let (version, net, n_steps) = policy.as_mut().expect("the wait above ends only with weights");

@@ -93,6 +93,13 @@ impl Rollouts {
         self.slots.len()
     }
 
+    /// Every env's ball speed from its next launch on (`Env::set_push_speed`).
+    pub fn set_push_speed(&mut self, speed: f32) {
+        for s in &mut self.slots {
+            s.env.set_push_speed(speed);
+        }
+    }
+
     pub fn spec(&self) -> &crate::spec::EnvSpec {
         self.slots[0].env.spec()
     }

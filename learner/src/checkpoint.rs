@@ -24,6 +24,9 @@ pub struct Manifest {
     pub tensors_file: String,
     pub tensors_bytes: u64,
     pub tensors_fnv1a: u64,
+    /// The push curriculum's state (`None`: off, or a checkpoint from before it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub curriculum: Option<crate::curriculum::CurriculumState>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -164,6 +167,7 @@ mod tests {
             tensors_file: String::new(),
             tensors_bytes: 0,
             tensors_fnv1a: 0,
+            curriculum: None,
         }
     }
 

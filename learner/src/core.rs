@@ -2,6 +2,7 @@
 //! It does no I/O and reads no clock (callers pass `timed_out`), so it is tested without a
 //! network; the trainer thread drives it.
 
+use crate::curriculum::Curriculum;
 use crate::ppo::{CandleResult, Ppo, Refusal, TrainingSet, UpdateError, UpdateStats};
 use pushback_common::config::{Config, Mode};
 use pushback_common::ids::{ActorId, PolicyVersion, Seed};
@@ -108,6 +109,8 @@ pub struct LearnerCore {
     rollout_steps: usize,
     /// Updates refused in a row.
     refused_in_a_row: u32,
+    /// The push curriculum, when the run's task has one on (the server restores its state).
+    pub curriculum: Option<Curriculum>,
 }
 
 impl LearnerCore {
@@ -120,7 +123,6 @@ impl LearnerCore {
         ppo.set_minibatch_rows(Some(cfg.minibatch_rows()));
         LearnerCore {
             rollout_steps: cfg.ppo.n_steps as usize,
-            cfg,
             ppo,
             version,
             timesteps,
@@ -130,6 +132,18 @@ impl LearnerCore {
             total_episodes: 0,
             falls: VecDeque::new(),
             refused_in_a_row: 0,
+            curriculum: Curriculum::for_run(&cfg, None),
+            cfg,
+        }
+    }
+
+    /// The ball speed the current version's batches are pushed with, m/s: the curriculum's,
+    /// else the config's (0 for tasks without pushes).
+    pub fn push_speed(&self) -> f64 {
+        match (&self.curriculum, self.cfg.env.humanoid(self.cfg.task)) {
+            (Some(c), _) => f64::from(c.speed()),
+            (None, Some(h)) if h.push.enabled => f64::from(h.push.speed),
+            _ => 0.0,
         }
     }
 

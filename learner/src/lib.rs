@@ -7,6 +7,7 @@ pub mod admission;
 pub mod auth;
 pub mod checkpoint;
 pub mod core;
+pub mod curriculum;
 pub mod durable;
 pub mod health;
 pub mod metrics;

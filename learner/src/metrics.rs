@@ -100,6 +100,9 @@ pub struct UpdateRecord {
     pub steps_per_fall: f64,
     /// Falls in that window.
     pub falls_window: u64,
+    /// The ball's speed the update's batches were pushed with, m/s (the push curriculum's, or
+    /// the config's; 0 without pushes).
+    pub push_speed: f64,
     pub dropped_batches: DropCounts,
 }
 
@@ -142,6 +145,7 @@ pub const COLUMNS: &[Column] = columns![
     "charts/update_seconds" => update_seconds,
     "charts/steps_per_fall" => steps_per_fall,
     "charts/falls_window" => falls_window,
+    "curriculum/push_speed" => push_speed,
 ];
 
 /// The column whose monitor/proto key is `key` (panics on a typo: keys are constants).

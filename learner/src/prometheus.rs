@@ -39,6 +39,8 @@ pub struct PromMetrics {
     pub steps_per_second: FloatGauge,
     pub episode_length_mean: FloatGauge,
     pub steps_per_fall: FloatGauge,
+    /// The ball's speed in training (the push curriculum's), m/s.
+    pub push_speed: FloatGauge,
     pub connected_actors: Gauge,
     /// Threads each PPO update runs on (`learner.threads`).
     pub learner_threads: Gauge,
@@ -69,6 +71,7 @@ impl PromMetrics {
             steps_per_second: FloatGauge::default(),
             episode_length_mean: FloatGauge::default(),
             steps_per_fall: FloatGauge::default(),
+            push_speed: FloatGauge::default(),
             connected_actors: Gauge::default(),
             learner_threads: Gauge::default(),
             update_samples_per_second: FloatGauge::default(),
@@ -107,6 +110,11 @@ impl PromMetrics {
             "steps_per_fall",
             "Trained steps / falls over the last 10 updates (a lower bound when none fell)",
             m.steps_per_fall.clone(),
+        );
+        registry.register(
+            "push_speed_meters_per_second",
+            "The ball's speed in the last update's batches (the push curriculum's, or the config's)",
+            m.push_speed.clone(),
         );
         registry.register("connected_actors", "Actors with an open weight subscription", m.connected_actors.clone());
         registry.register("learner_threads", "Threads each PPO update runs on", m.learner_threads.clone());
@@ -152,6 +160,7 @@ impl PromMetrics {
         self.steps_per_second.set(r.steps_per_second);
         self.episode_length_mean.set(r.episode_length_mean);
         self.steps_per_fall.set(r.steps_per_fall);
+        self.push_speed.set(r.push_speed);
         self.update_seconds.observe(r.update_seconds);
     }
 

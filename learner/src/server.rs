@@ -139,8 +139,10 @@ impl Learner {
         let spec_hash = spec.hash();
         let pspec = PolicySpec { obs_dim: spec.obs_dim(), act_dim: spec.act_dim(), hidden: cfg.ppo.hidden as usize };
 
+        let mut restored_curriculum = None;
         let core = match (checkpoint::load_latest(&ckpt_dir), resume) {
             (Ok((m, bag)), ResumePolicy::Auto | ResumePolicy::Require) => {
+                restored_curriculum = m.curriculum;
                 if m.spec_hash != spec_hash || m.task != cfg.task {
                     bail!(
                         "checkpoint {} is for task {} (spec hash {:#x}), this run is task {} (spec hash {spec_hash:#x})",
@@ -178,6 +180,10 @@ impl Learner {
             },
         };
         let mut core = core;
+        core.curriculum = crate::curriculum::Curriculum::for_run(&cfg, restored_curriculum);
+        if let Some(c) = &core.curriculum {
+            tracing::info!(speed = c.speed(), "push curriculum on");
+        }
         // Rows logged after the checkpoint (all of them when none was written yet, e.g. a kill
         // before the first) describe updates and episodes this model never had: drop them so
         // the logs stay strictly increasing.

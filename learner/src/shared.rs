@@ -78,6 +78,8 @@ pub struct Weights {
     pub training_done: bool,
     /// Steps per env of every batch of this version.
     pub n_steps: usize,
+    /// The push curriculum's ball speed for this version's batches (`None`: the config's).
+    pub push_speed: Option<f32>,
 }
 
 /// Where training stands, as the trainer last left it.

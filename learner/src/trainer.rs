@@ -154,8 +154,19 @@ impl Trainer {
                 last_update = Instant::now();
                 let sps = report.steps as f64 / dt;
                 self.core.plan_rollout(&self.shared.live_actors());
+                let pushed_at = self.core.push_speed();
+                if let Some(c) = self.core.curriculum.as_mut()
+                    && let Some(v) = c.after_update(report.steps_per_fall())
+                {
+                    tracing::info!(
+                        speed = v,
+                        steps_per_fall = report.steps_per_fall(),
+                        "push curriculum: ball speed raised"
+                    );
+                }
                 self.publish_weights()?;
-                self.publish_metrics(&report, sps, live.len(), started.elapsed().as_secs_f64(), update_seconds)?;
+                let times = (sps, started.elapsed().as_secs_f64(), update_seconds);
+                self.publish_metrics(&report, times, live.len(), pushed_at)?;
                 let every = self.core.cfg.learner.checkpoint_every.max(1);
                 if report.iteration % every == 0 && !self.core.done() {
                     self.checkpoint()?;
@@ -197,19 +208,21 @@ impl Trainer {
             safetensors: snap.to_bytes().into(),
             training_done: self.core.done(),
             n_steps: self.core.rollout_steps(),
+            push_speed: self.core.curriculum.as_ref().map(|c| c.speed()),
         };
         self.shared.version.store(self.core.version.0, Ordering::Release);
         self.shared.weights.send_replace(Arc::new(update));
         Ok(())
     }
 
+    /// `times`: env steps/s, seconds since start, seconds of the update; `pushed_at`: the ball
+    /// speed the update's batches had.
     fn publish_metrics(
         &mut self,
         r: &UpdateReport,
-        sps: f64,
+        (sps, elapsed, update_seconds): (f64, f64, f64),
         live: usize,
-        elapsed: f64,
-        update_seconds: f64,
+        pushed_at: f64,
     ) -> anyhow::Result<()> {
         let ep = self.core.episode_stats();
         let record = UpdateRecord {
@@ -233,6 +246,7 @@ impl Trainer {
             partial: r.partial,
             steps_per_fall: r.steps_per_fall(),
             falls_window: r.falls_window,
+            push_speed: pushed_at,
             dropped_batches: self.shared.drops(),
         };
         record.log();
@@ -267,6 +281,7 @@ impl Trainer {
             tensors_file: String::new(),
             tensors_bytes: 0,
             tensors_fnv1a: 0,
+            curriculum: self.core.curriculum.as_ref().map(|c| c.state()),
         };
         let p = checkpoint::save(&self.checkpoint_dir, &state, manifest, self.core.cfg.learner.keep_checkpoints)
             .context("writing checkpoint")?;

@@ -54,6 +54,7 @@ impl From<&Weights> for proto::WeightsUpdate {
             safetensors: w.safetensors.clone(),
             training_done: w.training_done,
             n_steps: w.n_steps as u32,
+            push_speed: w.push_speed.unwrap_or(0.0),
         }
     }
 }
@@ -88,6 +89,7 @@ impl From<&UpdateRecord> for proto::UpdateMetrics {
             time_elapsed: r.time_elapsed,
             steps_per_fall: r.steps_per_fall,
             falls_window: r.falls_window,
+            push_speed: r.push_speed,
         }
     }
 }
@@ -130,6 +132,7 @@ impl From<&proto::UpdateMetrics> for UpdateRecord {
             partial: m.partial,
             steps_per_fall: m.steps_per_fall,
             falls_window: m.falls_window,
+            push_speed: m.push_speed,
             dropped_batches,
         }
     }
@@ -150,6 +153,7 @@ mod tests {
             steps_per_second: 2048.5,
             partial: true,
             falls_window: 2,
+            push_speed: 44.0,
             dropped_batches: [(DropReason::Stale, 2), (DropReason::QueueFull, 1)].into_iter().collect(),
             ..Default::default()
         };

@@ -175,6 +175,8 @@ fn impossible_learner_settings_exit_2_naming_the_setting() {
         // The action-space study's settings (issue #25): an empty joint set.
         ("[env.ras.action]\njoints = []\n", "env.ras.action.joints"),
         ("[env.ras.push]\ndirection = { angle = -181.0 }\n", "env.ras.push.direction.angle"),
+        // A push curriculum that starts above its ceiling.
+        ("[env.ras.push.curriculum]\nstart = 80.0\nceiling = 70.0\n", "env.ras.push.curriculum.start"),
     ] {
         let cfg = write_config(&dir, toml);
         let run = dir.join(field);

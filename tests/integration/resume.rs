@@ -363,3 +363,34 @@ fn fresh_sets_the_old_run_aside_and_a_resume_reports_its_config_changes() {
     assert_eq!(std::fs::read_to_string(run.join("config.toml")).unwrap(), saved, "config.toml was rewritten");
     assert_eq!(newest_manifest(&run)["timesteps"].as_u64(), Some(4096));
 }
+
+/// The push curriculum over gRPC: the learner raises the ball's speed as the policy survives
+/// (logged per update in progress.csv), sends it with the weights, keeps it in the checkpoint,
+/// and a resumed run goes on from it.
+#[test]
+fn the_push_curriculum_rises_is_checkpointed_and_resumes() {
+    let dir = temp_dir("curriculum");
+    let cfg = write_config(
+        &dir,
+        "[env.rau.push.curriculum]\nenabled = true\nstart = 30.0\nceiling = 50.0\nstep = 5.0\n\
+         promote_steps_per_fall = 10.0\nmin_updates = 2\n",
+    );
+    let run = dir.join("run");
+    let (run_s, cfg_s) = (run.to_str().expect("utf-8"), cfg.to_str().expect("utf-8"));
+    // RAU's preset: 2 actors × 4 envs × 512 steps = 4,096 steps per update.
+    let mut p = local(&["--task", "rau", "--config", cfg_s, "--steps", "24576", "--run", run_s]);
+    assert_eq!(p.wait_exit(Duration::from_secs(180)), Some(0));
+    let speeds = |run: &std::path::Path| -> Vec<f64> {
+        let (h, rows) = read_csv(&run.join("progress.csv"));
+        column(&h, &rows, "curriculum/push_speed").iter().map(|v| v.parse().unwrap()).collect()
+    };
+    // Two updates at each speed (the window refills), then a step of 5 m/s.
+    assert_eq!(speeds(&run), [30.0, 30.0, 35.0, 35.0, 40.0, 40.0]);
+    let m = newest_manifest(&run);
+    assert_eq!(m["curriculum"]["speed"].as_f64(), Some(45.0), "{m}");
+    assert_eq!(m["curriculum"]["since"].as_u64(), Some(0), "{m}");
+    let mut r = local(&["--resume", run_s, "--steps", "32768"]);
+    assert_eq!(r.wait_exit(Duration::from_secs(180)), Some(0));
+    assert_eq!(speeds(&run), [30.0, 30.0, 35.0, 35.0, 40.0, 40.0, 45.0, 45.0]);
+    assert_eq!(newest_manifest(&run)["curriculum"]["speed"].as_f64(), Some(50.0));
+}

@@ -424,6 +424,8 @@ mod tests {
             ("[env.rau.push]\nrestitution = 1.5\n", "env.rau.push.restitution"),
             ("[env.walk.push]\ndirection = { angle = 200.0 }\n", "env.walk.push.direction.angle"),
             ("[env.rau.action]\njoints = []\n", "env.rau.action.joints"),
+            ("[env.rau.push.curriculum]\nstart = 80.0\nceiling = 70.0\n", "env.rau.push.curriculum.start"),
+            ("[env.rau.push.curriculum]\nmin_updates = 0\n", "env.rau.push.curriculum.min_updates"),
             ("[env.rau.action]\njoints = [\"hip_roll\", \"hip_roll\"]\n", "env.rau.action.joints"),
             ("[env.rau.action.ranges]\nknee_pitch = [0.3, -0.3]\n", "env.rau.action.ranges.knee_pitch"),
             ("[env.walk.engine]\nstep_period = 0.0\n", "env.walk.engine.step_period"),

@@ -52,6 +52,66 @@ pub struct PushConfig {
     /// Left out of the TOML at 0, so configs (and spec hashes) from before it are unchanged.
     #[serde(skip_serializing_if = "is_zero")]
     pub count: u32,
+    /// A push-strength curriculum over training (the paper's future work); off by default and
+    /// then left out of the TOML.
+    #[serde(skip_serializing_if = "PushCurriculum::is_off")]
+    pub curriculum: PushCurriculum,
+}
+
+/// The ball's speed during training starts at `start` and rises by `step` (up to `ceiling`)
+/// whenever the policy's training steps per fall over the learner's fall window reaches
+/// `promote_steps_per_fall`, at most once every `min_updates` updates (so the window has
+/// refilled at the new speed before it is judged again). The learner decides, for every actor
+/// at once, and sends the speed with the weights; `speed` is then the evaluation's, not the
+/// training's. Global and adaptive, like legged_gym's terrain levels but for the whole run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PushCurriculum {
+    pub enabled: bool,
+    /// m/s.
+    pub start: f32,
+    /// m/s.
+    pub ceiling: f32,
+    /// m/s per promotion.
+    pub step: f32,
+    /// Training steps per fall (`charts/steps_per_fall`) that earn a promotion.
+    pub promote_steps_per_fall: f64,
+    /// Updates at one speed before the next promotion can come.
+    pub min_updates: u32,
+}
+
+impl Default for PushCurriculum {
+    fn default() -> Self {
+        PushCurriculum {
+            enabled: false,
+            start: 40.0,
+            ceiling: 70.0,
+            step: 2.0,
+            promote_steps_per_fall: 4000.0,
+            min_updates: 10,
+        }
+    }
+}
+
+impl PushCurriculum {
+    fn is_off(&self) -> bool {
+        !self.enabled
+    }
+
+    pub fn validate(&self, at: &str) -> Result<(), ConfigError> {
+        positive(at, "start", self.start.into())?;
+        positive(at, "ceiling", self.ceiling.into())?;
+        positive(at, "step", self.step.into())?;
+        positive(at, "promote_steps_per_fall", self.promote_steps_per_fall)?;
+        at_least_one(at, "min_updates", self.min_updates.into())?;
+        if self.start > self.ceiling {
+            return Err(ConfigError {
+                field: field(at, "start"),
+                reason: format!("is {} m/s, above the ceiling of {} m/s", self.start, self.ceiling),
+            });
+        }
+        Ok(())
+    }
 }
 
 impl Default for PushConfig {
@@ -67,6 +127,7 @@ impl Default for PushConfig {
             direction: PushDirection::Back,
             restitution: 0.8,
             count: 0,
+            curriculum: PushCurriculum::default(),
         }
     }
 }
@@ -85,6 +146,7 @@ impl PushConfig {
         if let PushDirection::Angle(a) = self.direction {
             within(at, "direction.angle", a.into(), -180.0, 180.0)?;
         }
-        within(at, "restitution", self.restitution.into(), 0.0, 1.0)
+        within(at, "restitution", self.restitution.into(), 0.0, 1.0)?;
+        self.curriculum.validate(&field(at, "curriculum"))
     }
 }

@@ -390,6 +390,13 @@ impl Env for Humanoid {
     fn push_impulse_total(&self) -> f32 {
         self.hits.iter().map(|h| h.impulse.length()).sum()
     }
+
+    fn set_push_speed(&mut self, speed: f32) {
+        self.task.push.speed = speed;
+        if let Some(p) = self.pusher.as_mut() {
+            p.set_speed(speed);
+        }
+    }
 }
 
 /// Control steps (1 s) before a fall that `Env::walking` does not count as walking.

@@ -259,6 +259,35 @@ fn measured_push_direction_matches_alpha() {
     }
 }
 
+/// The push curriculum's speed reaches the next launch, also when it is set while the ball
+/// is still flying back, and a reset keeps it: the impulse grows with it.
+#[test]
+fn a_new_push_speed_takes_effect_from_the_next_launch() {
+    let mut e = pushed(5.0, crate::config::PushDirection::Back, 0.026);
+    e.reset(Seed(15));
+    assert_eq!(run_pushes_until(&mut e, 1), 1);
+    let weak = e.hits[0].impulse.length();
+    // The ball is on its way back now.
+    e.set_push_speed(15.0);
+    assert_eq!(run_pushes_until(&mut e, 2), 2);
+    let strong = e.hits[1].impulse.length();
+    assert!((strong / weak - 3.0).abs() < 0.3, "{weak} N·s at 5 m/s, {strong} N·s at 15 m/s");
+    e.reset(Seed(15));
+    assert_eq!(run_pushes_until(&mut e, 1), 1);
+    assert!((e.hits[0].impulse.length() / strong - 1.0).abs() < 0.1);
+}
+
+/// Steps (at most 1,000) until `n` hits this episode; the hits.
+fn run_pushes_until(e: &mut Humanoid, n: usize) -> usize {
+    for _ in 0..1000 {
+        if e.hits.len() >= n {
+            break;
+        }
+        e.step(&[0.0; 4]);
+    }
+    e.hits.len()
+}
+
 /// `count = 1`: one push after the wait, then the ball stays parked for the episode; the next
 /// episode pushes once again.
 #[test]

@@ -62,6 +62,9 @@ pub trait Env: Send {
     fn walking(&self) -> (f32, u32) {
         (0.0, 0)
     }
+    /// Sets the ball's speed from the next launch on (the learner's push curriculum); envs
+    /// without a pusher ignore it.
+    fn set_push_speed(&mut self, _speed: f32) {}
 }
 
 /// A drawable snapshot in world coordinates (m, z up): the robot as line segments (joint to

@@ -64,6 +64,8 @@ pub struct Pusher {
     touched: bool,
     pub hits: u32,
     launches: u32,
+    /// A speed set while the ball was in flight, taken when it parks.
+    next_speed: Option<f32>,
 }
 
 impl Pusher {
@@ -96,6 +98,7 @@ impl Pusher {
             touched: false,
             hits: 0,
             launches: 0,
+            next_speed: None,
         };
         p.alpha = p.draw_alpha(rng);
         p
@@ -109,6 +112,15 @@ impl Pusher {
             PushDirection::Left => -std::f32::consts::FRAC_PI_2,
             PushDirection::Uniform => rng.random_range(-90.0f32..=90.0).to_radians(),
             PushDirection::Angle(deg) => deg.to_radians(),
+        }
+    }
+
+    /// The speed of the next launch on (a ball in flight keeps its own).
+    pub fn set_speed(&mut self, speed: f32) {
+        if matches!(self.phase, Phase::Parked { .. } | Phase::Done) {
+            self.cfg.speed = speed;
+        } else {
+            self.next_speed = Some(speed);
         }
     }
 
@@ -198,6 +210,9 @@ impl Pusher {
                 let pos = world.bodies[self.ball].translation();
                 if (self.start - pos).length() <= self.cfg.speed * control_dt {
                     self.set_ball(world, Some(PARK), Vector::ZERO, false);
+                    if let Some(v) = self.next_speed.take() {
+                        self.cfg.speed = v;
+                    }
                     if self.cfg.count > 0 && self.launches >= self.cfg.count {
                         self.phase = Phase::Done;
                         return None;

@@ -296,6 +296,7 @@ fn write_run(a: &DistillOptions, cfg: &Config, student: &Ppo, record: Record) ->
         tensors_file: String::new(),
         tensors_bytes: 0,
         tensors_fnv1a: 0,
+        curriculum: None,
     };
     let state = student.state().context("reading the student's weights")?;
     checkpoint::save(&run.checkpoints(), &state, manifest, 1).context("writing the student's checkpoint")?;
@@ -324,6 +325,7 @@ mod tests {
             tensors_file: String::new(),
             tensors_bytes: 0,
             tensors_fnv1a: 0,
+            curriculum: None,
         };
         checkpoint::save(&dir.join("checkpoints"), &ppo.state().unwrap(), manifest, 1).unwrap();
         dir.to_path_buf()
