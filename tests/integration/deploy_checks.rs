@@ -99,6 +99,7 @@ fn shipped_config_files_validate() {
         "docs/experiments/action-space/hips.toml",
         "docs/experiments/action-space/hip.toml",
         "docs/experiments/action-space/legs.toml",
+        "docs/experiments/curriculum/rau-curriculum.toml",
     ] {
         let text = std::fs::read_to_string(repo_root().join(file)).expect("the file is in the repository");
         for task in Task::ALL {
