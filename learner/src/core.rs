@@ -137,8 +137,7 @@ impl LearnerCore {
         }
     }
 
-    /// The ball speed the current version's batches are pushed with, m/s: the curriculum's,
-    /// else the config's (0 for tasks without pushes).
+    /// This version's ball speed, m/s: the curriculum's, else the config's (0 without pushes).
     pub fn push_speed(&self) -> f64 {
         match (&self.curriculum, self.cfg.env.humanoid(self.cfg.task)) {
             (Some(c), _) => f64::from(c.speed()),
