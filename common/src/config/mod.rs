@@ -352,6 +352,13 @@ mod tests {
         // An unknown joint is not a joint set nor a list of leg joints.
         assert!(Config::from_toml_layered("[env.rau.action]\njoints = [\"elbow_roll\"]\n", Task::Rau).is_err());
         assert!(Config::from_toml_layered("[env.rau.action]\njoints = \"arms\"\n", Task::Rau).is_err());
+        // Profiles by name; the default one stays out of the TOML (spec hashes keep).
+        let e = Config::from_toml_layered("[env.nao]\nprofile = \"nao-v6\"\n", Task::Rau).unwrap_err().to_string();
+        assert!(e.contains("nao-v6") && e.contains("nao-v5") && e.contains("simspark"), "{e}");
+        let c = Config::from_toml_layered("[env.nao]\nprofile = \"nao-v5\"\n", Task::Rau).unwrap();
+        assert_eq!(c.env.nao.profile, Profile::NaoV5);
+        assert!(c.to_toml().contains("profile = \"nao-v5\""));
+        assert!(!Config::preset(Task::Rau).to_toml().contains("profile"));
         // Named sets and lists parse, and the presets' tables are unchanged by the knee range.
         let c = Config::from_toml_layered("[env.rau.action]\njoints = \"legs\"\n", Task::Rau).unwrap();
         assert_eq!(c.env.rau.action.joints.per_leg().len(), 6);

@@ -2,6 +2,7 @@
 
 use super::ConfigError;
 use super::checks::*;
+pub use crate::robot::Profile;
 use serde::{Deserialize, Serialize};
 
 /// How much of each arm is simulated (the legs always have all 12 DOFs).
@@ -42,6 +43,11 @@ pub enum MotorKind {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct NaoConfig {
+    /// Which NAO: `simspark` (the RoboCup simulator's, the paper's robot) or `nao-v5` (the real
+    /// robot's masses, per-joint efforts and speed limits, which replace the torque and speed
+    /// limits below, and one HipYawPitch for both legs; `robot::profile`, docs/humanoid.md).
+    #[serde(skip_serializing_if = "Profile::is_simspark")]
+    pub profile: Profile,
     /// Physics step, s. 20 ms: one per control step (`pushback bench env --task stand --sweep`
     /// and docs/humanoid.md compare 10 and 20 ms with their iterations).
     pub physics_dt: f32,
@@ -96,6 +102,7 @@ pub struct NaoConfig {
 impl Default for NaoConfig {
     fn default() -> Self {
         NaoConfig {
+            profile: Profile::Simspark,
             physics_dt: 0.02,
             control_dt: 0.02,
             solver_iterations: 5,

@@ -28,7 +28,9 @@ pub struct ActionSpace {
 }
 
 impl ActionSpace {
-    pub fn new(cfg: &ActionConfig) -> ActionSpace {
+    /// With `coupled_hip` (`nao-v5`: one HipYawPitch motor) a set with the hip yaw gets one
+    /// action for it, the left's, which the robot applies to both legs.
+    pub fn new(cfg: &ActionConfig, coupled_hip: bool) -> ActionSpace {
         let r = &cfg.ranges;
         let range = |j: LegJoint| match j {
             LegJoint::HipYaw => r.hip_yaw,
@@ -43,6 +45,9 @@ impl ActionSpace {
         let mut s = ActionSpace { joints: Vec::new(), names: Vec::new(), ranges: Vec::new(), mapping: cfg.mapping };
         for side in ["l", "r"] {
             for &(joint, [lo, hi], mirrored) in &per_leg {
+                if coupled_hip && side == "r" && joint == LegJoint::HipYaw.name() {
+                    continue;
+                }
                 let name = format!("{side}_{joint}");
                 s.joints.push(joint_index(&name));
                 s.names.push(name);
@@ -91,11 +96,14 @@ mod tests {
 
     #[test]
     fn eq3_adds_the_mapped_value_to_the_nominal_target() {
-        let space = ActionSpace::new(&ActionConfig {
-            joints: crate::config::ActionJoints::HIP,
-            mapping: ActionMapping::Residual,
-            ranges: JointRanges::residual(),
-        });
+        let space = ActionSpace::new(
+            &ActionConfig {
+                joints: crate::config::ActionJoints::HIP,
+                mapping: ActionMapping::Residual,
+                ranges: JointRanges::residual(),
+            },
+            false,
+        );
         assert_eq!(space.dim(), 10);
         let nominal: JointVec = std::array::from_fn(|k| 0.01 * k as f32);
         let action = [-1.0, 0.0, 1.0, 0.5, -0.5, -1.0, 0.0, 1.0, 0.5, -0.5];
@@ -117,11 +125,14 @@ mod tests {
 
     #[test]
     fn eq1_sets_joints_absolutely() {
-        let space = ActionSpace::new(&ActionConfig {
-            joints: crate::config::ActionJoints::ANKLE,
-            mapping: ActionMapping::Absolute,
-            ranges: JointRanges::absolute_ankles(),
-        });
+        let space = ActionSpace::new(
+            &ActionConfig {
+                joints: crate::config::ActionJoints::ANKLE,
+                mapping: ActionMapping::Absolute,
+                ranges: JointRanges::absolute_ankles(),
+            },
+            false,
+        );
         let mut goal = [0.0; N_JOINTS];
         space.apply(&[-1.0, 1.0, 0.0, 0.0], &[0.5; N_JOINTS], &mut goal);
         assert_eq!(goal[space.joints[0]], -0.35);
@@ -135,11 +146,10 @@ mod tests {
     fn joint_sets_and_lists_actuate_their_joints_on_both_legs() {
         use crate::config::{ActionJoints, JointSet, LegJoint};
         let names = |joints: ActionJoints| {
-            ActionSpace::new(&ActionConfig {
-                joints,
-                mapping: ActionMapping::Residual,
-                ranges: JointRanges::residual(),
-            })
+            ActionSpace::new(
+                &ActionConfig { joints, mapping: ActionMapping::Residual, ranges: JointRanges::residual() },
+                false,
+            )
             .names
         };
         assert_eq!(names(ActionJoints::ANKLE), ["l_ankle_pitch", "l_ankle_roll", "r_ankle_pitch", "r_ankle_roll"]);
@@ -153,11 +163,10 @@ mod tests {
         assert!(legs.contains(&"l_knee_pitch".to_string()) && legs.contains(&"r_knee_pitch".to_string()));
         let list = ActionJoints::List(vec![LegJoint::KneePitch, LegJoint::HipRoll]);
         assert_eq!(names(list.clone()), ["l_knee_pitch", "l_hip_roll", "r_knee_pitch", "r_hip_roll"]);
-        let space = ActionSpace::new(&ActionConfig {
-            joints: list,
-            mapping: ActionMapping::Residual,
-            ranges: JointRanges::residual(),
-        });
+        let space = ActionSpace::new(
+            &ActionConfig { joints: list, mapping: ActionMapping::Residual, ranges: JointRanges::residual() },
+            false,
+        );
         let mut goal = [0.0; N_JOINTS];
         space.apply(&[1.0, 0.0, -1.0, 0.0], &[0.5; N_JOINTS], &mut goal);
         assert_eq!(goal[joint_index("l_knee_pitch")], 0.75);
@@ -165,6 +174,21 @@ mod tests {
         // The right hip roll mirrors the left's range; the knee pitch does not.
         assert_eq!(space.ranges[3], [-0.15, 0.15]);
         assert_eq!(space.ranges[2], [-0.25, 0.25]);
+    }
+
+    /// One HipYawPitch motor (`nao-v5`): a set with the hip yaw gets one action for it.
+    #[test]
+    fn a_coupled_hip_has_one_action() {
+        let space = |joints, coupled| {
+            ActionSpace::new(
+                &ActionConfig { joints, mapping: ActionMapping::Residual, ranges: JointRanges::residual() },
+                coupled,
+            )
+        };
+        let hip = space(crate::config::ActionJoints::HIP, true);
+        assert_eq!(hip.dim(), 9);
+        assert!(hip.names.contains(&"l_hip_yaw".to_string()) && !hip.names.contains(&"r_hip_yaw".to_string()));
+        assert_eq!(space(crate::config::ActionJoints::ANKLE, true).dim(), 4, "no hip yaw, nothing to couple");
     }
 
     proptest! {

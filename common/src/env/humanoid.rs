@@ -79,7 +79,7 @@ impl Humanoid {
     /// A humanoid `task` from its table in `env` (panics for the cart-pole).
     pub fn new(task: Task, env: &EnvConfig) -> Self {
         let t = env.humanoid(task).expect("a humanoid task").clone();
-        let actions = ActionSpace::new(&t.action);
+        let actions = ActionSpace::new(&t.action, env.nao.profile.model().coupled_hip);
         let spec = EnvSpec {
             task: task.name().into(),
             obs_names: sensors::obs_names(),
@@ -88,7 +88,12 @@ impl Humanoid {
             dynamics_version: DYNAMICS_VERSION,
         };
         let pattern = if t.walk {
-            let engine = Box::new(WalkEngine::new(&t.engine, env.nao.control_dt, env.nao.leg_stiffness));
+            let engine = Box::new(WalkEngine::new(
+                &t.engine,
+                env.nao.control_dt,
+                env.nao.leg_stiffness,
+                env.nao.profile.model(),
+            ));
             Pattern::Walk { engine, command: t.command }
         } else {
             Pattern::Stance
@@ -252,7 +257,6 @@ impl Env for Humanoid {
         self.goal = goal;
         self.prev_vel = self.robot.world.bodies[self.robot.bodies[robot::TORSO]].linvel();
         let substeps = (self.cfg.control_dt / self.cfg.physics_dt).round().max(1.0) as usize;
-        let max_speed = self.cfg.max_joint_speed_deg.to_radians();
         self.feet = [FootAccum::default(); 2];
         let heading = self.heading();
         let torso_before = self.robot.world.bodies[self.robot.bodies[robot::TORSO]].translation();
@@ -262,7 +266,7 @@ impl Env for Humanoid {
         }
         self.robot.follow_ground();
         for _ in 0..substeps {
-            self.robot.command(&goal, max_speed, self.cfg.physics_dt);
+            self.robot.command(&goal, self.cfg.physics_dt);
             self.robot.world.step();
             sensors::accumulate_foot(&self.robot, robot::L_FOOT, &mut self.feet[0]);
             sensors::accumulate_foot(&self.robot, robot::R_FOOT, &mut self.feet[1]);

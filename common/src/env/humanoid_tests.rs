@@ -37,10 +37,10 @@ fn stands_for_a_minute_without_falling_tilting_or_sliding() {
 
 /// Forward kinematics of the model tables alone (no rapier), from the torso's actual pose
 /// and the joint angles: the oracle for the CoM height.
-fn kinematic_com(torso: &Pose, angles: &JointVec) -> Vector {
+fn kinematic_com(model: &robot::Model, torso: &Pose, angles: &JointVec) -> Vector {
     let mut pose = [*torso; robot::N_BODIES];
-    for (k, j) in JOINTS.iter().enumerate() {
-        let axis = [Vector::X, Vector::Y, Vector::Z][j.axis];
+    for (k, j) in model.joints.iter().enumerate() {
+        let axis = Vector::new(j.axis[0], j.axis[1], j.axis[2]);
         let parent = pose[j.parent];
         let anchor = Vector::new(j.anchor[0], j.anchor[1], j.anchor[2]);
         let rot = parent.rotation * Rotation::from_axis_angle(axis, angles[k]);
@@ -48,7 +48,7 @@ fn kinematic_com(torso: &Pose, angles: &JointVec) -> Vector {
     }
     let mut acc = Vector::ZERO;
     let mut m = 0.0;
-    for (b, p) in BODIES.iter().zip(&pose) {
+    for (b, p) in model.bodies.iter().zip(&pose) {
         acc += (*p * Vector::new(b.com[0], b.com[1], b.com[2])) * b.mass;
         m += b.mass;
     }
@@ -81,7 +81,7 @@ fn sensors_read_true_values_while_standing_still() {
         assert!((o[base + 2] + robot::FOOT_HEIGHT).abs() < 0.005, "CoP z {} is not on the sole", o[base + 2]);
     }
     let torso = *e.robot.world.bodies[e.robot.bodies[TORSO]].position();
-    let want = kinematic_com(&torso, &e.robot.joint_angles());
+    let want = kinematic_com(e.robot.model, &torso, &e.robot.joint_angles());
     assert!((o[38] - want.z).abs() < 0.01, "CoM height {} vs kinematics {}", o[38], want.z);
 }
 
@@ -527,4 +527,35 @@ fn walking_excludes_the_start_ramp_and_the_second_before_a_fall() {
     assert!((n - 101..=n - 99).contains(&counted_until_fall), "{counted_until_fall} of {n}");
     assert_eq!(steps, counted_until_fall - 50, "the last 50 steps are taken back");
     assert!(distance < walked_before_fall.0, "the fall's forward throw is taken back");
+}
+
+/// The `nao-v5` profile (issue #25): the real robot's 5.305 kg stands, its CoM sensor agrees
+/// with the profile's tables (tilted hip axes included), and one HipYawPitch target moves both
+/// legs' joints together.
+#[test]
+fn the_nao_v5_profile_stands_and_moves_both_hips_as_one() {
+    let mut cfg = EnvConfig::default();
+    cfg.nao.profile = robot::Profile::NaoV5;
+    let mut e = Humanoid::stand(&cfg);
+    e.reset(Seed(2));
+    assert!((e.robot.mass - 5.305).abs() < 0.001, "{} kg", e.robot.mass);
+    let (l, r) = (joint_index("l_hip_yaw"), joint_index("r_hip_yaw"));
+    let mut goal = robot::standing_pose();
+    goal[l] = -0.2;
+    goal[r] = 0.3; // ignored: the right joint follows the left's motor
+    e.pose = goal;
+    let mut o = vec![0.0; 39];
+    for _ in 0..200 {
+        assert_eq!(e.step(&[0.0; 4]).end, None);
+    }
+    e.observe(&mut o);
+    let q = e.robot.joint_angles();
+    assert!((q[l] + 0.2).abs() < 0.03 && (q[r] - q[l]).abs() < 0.02, "hips {} and {}", q[l], q[r]);
+    let torso = *e.robot.world.bodies[e.robot.bodies[TORSO]].position();
+    let want = kinematic_com(e.robot.model, &torso, &q);
+    assert!((o[38] - want.z).abs() < 0.01, "CoM height {} vs kinematics {}", o[38], want.z);
+    // The tilted axis pitches the legs too: at −0.2 rad the feet are no longer where a
+    // vertical yaw would put them (both profiles agree at 0).
+    let vertical = kinematic_com(robot::Profile::Simspark.model(), &torso, &q);
+    assert!((vertical - want).length() > 1e-3, "{vertical:?} vs {want:?}");
 }

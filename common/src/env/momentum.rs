@@ -30,7 +30,6 @@ pub fn momentum_leak(cfg: &NaoConfig, amplitude: f32, half_periods: usize) -> Mo
     nao.world.gravity = rapier3d::prelude::Vector::ZERO;
     let ground = nao.ground;
     nao.world.colliders[ground].set_collision_groups(InteractionGroups::none());
-    let max_speed = cfg.max_joint_speed_deg.to_radians();
     let per_half = (0.5 / cfg.physics_dt).round().max(1.0) as usize;
     let mut max_momentum = 0.0f32;
     let mut plus_ends = Vec::new();
@@ -38,7 +37,7 @@ pub fn momentum_leak(cfg: &NaoConfig, amplitude: f32, half_periods: usize) -> Mo
         let sign = if half % 2 == 0 { 1.0 } else { -1.0 };
         let goal: JointVec = std::array::from_fn(|k| stance[k] + sign * amplitude);
         for _ in 0..per_half {
-            nao.command(&goal, max_speed, cfg.physics_dt);
+            nao.command(&goal, cfg.physics_dt);
             nao.world.step();
             max_momentum = max_momentum.max(nao.momentum_and_com().0.length());
         }

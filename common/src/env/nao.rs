@@ -8,8 +8,8 @@
 
 use crate::config::{ArmModel, HeadModel, MotorKind, NaoConfig};
 use crate::robot::{
-    BODIES, Class, FOOT_HEIGHT, JOINTS, JointVec, L_FOOT, N_BODIES, N_JOINTS, R_FOOT, SOLE_CENTRE_X, SOLE_HALF, TORSO,
-    axis_vec, joint_index, v3,
+    Class, FOOT_HEIGHT, JointVec, L_FOOT, L_HIP_YAW, Model, N_BODIES, N_JOINTS, R_FOOT, R_HIP_YAW, SOLE_CENTRE_X,
+    SOLE_HALF, TORSO, joint_index, v3,
 };
 use rapier3d::prelude::*;
 
@@ -100,7 +100,11 @@ pub struct Nao {
     targets: JointVec,
     /// (stiffness N·m/rad, damping N·m·s/rad) per joint.
     gains: [(f32, f32); N_JOINTS],
+    /// Speed limit per joint, rad/s: how fast a target may move.
+    speeds: [f32; N_JOINTS],
     motor: MotorKind,
+    /// The profile's tables (`NaoConfig::profile`).
+    pub model: &'static Model,
 }
 
 impl Nao {
@@ -127,17 +131,17 @@ impl Nao {
                 .collision_groups(ground_groups()),
             Some(ground_body),
         );
-        let clamped: JointVec =
-            std::array::from_fn(|k| pose[k].clamp(JOINTS[k].min_deg.to_radians(), JOINTS[k].max_deg.to_radians()));
+        let model = cfg.profile.model();
+        let clamped: JointVec = std::array::from_fn(|k| pose[k].clamp(model.range(k)[0], model.range(k)[1]));
         // Which simulated body each table body belongs to, and where it sits in it.
         let frozen = frozen_joints(cfg);
         let mut sim_of: [usize; N_BODIES] = std::array::from_fn(|b| b);
         let mut rel = [Pose::IDENTITY; N_BODIES];
-        for (k, j) in JOINTS.iter().enumerate() {
+        for (k, j) in model.joints.iter().enumerate() {
             if frozen[k] {
                 sim_of[j.child] = sim_of[j.parent];
-                rel[j.child] = rel[j.parent]
-                    * Pose::from_parts(v3(j.anchor), Rotation::from_axis_angle(axis_vec(j.axis), clamped[k]));
+                rel[j.child] =
+                    rel[j.parent] * Pose::from_parts(v3(j.anchor), Rotation::from_axis_angle(v3(j.axis), clamped[k]));
             } else {
                 assert_eq!(sim_of[j.parent], j.parent, "{}: a simulated joint below a frozen one", j.name);
             }
@@ -145,17 +149,17 @@ impl Nao {
         // Simulated body origins in the zero pose: accumulate joint anchors down the tree.
         let mut origin = [Vector::ZERO; N_BODIES];
         origin[TORSO] = Vector::new(0.0, 0.0, 0.5);
-        for j in &JOINTS {
+        for j in &model.joints {
             origin[j.child] = origin[j.parent] + v3(j.anchor);
         }
         let mut bodies = [RigidBodyHandle::invalid(); N_BODIES];
         let mut sim_bodies = Vec::new();
-        for (i, b) in BODIES.iter().enumerate() {
+        for (i, b) in model.bodies.iter().enumerate() {
             if sim_of[i] != i {
                 continue;
             }
             let mut mp = MassProperties::new(v3(b.com), b.mass, box_inertia(b.mass, b.half));
-            for (w, wb) in BODIES.iter().enumerate().filter(|&(w, _)| w != i && sim_of[w] == i) {
+            for (w, wb) in model.bodies.iter().enumerate().filter(|&(w, _)| w != i && sim_of[w] == i) {
                 mp += MassProperties::new(v3(wb.com), wb.mass, box_inertia(wb.mass, wb.half)).transform_by(&rel[w]);
             }
             let h = world.insert_body(
@@ -165,7 +169,7 @@ impl Nao {
             sim_bodies.push(h);
         }
         let mut colliders = Vec::new();
-        for (i, b) in BODIES.iter().enumerate() {
+        for (i, b) in model.bodies.iter().enumerate() {
             bodies[i] = bodies[sim_of[i]];
             if let Some((c, half)) = b.collider {
                 // The torso is a vertical capsule reaching down to the CoM's height, so a ball
@@ -192,18 +196,22 @@ impl Nao {
         let mut multibody = MultibodyJointHandle::invalid();
         let mut next_dof = 6; // after the free root's 6 DOFs
         let mut gains = [(0.0, 0.0); N_JOINTS];
-        for (k, j) in JOINTS.iter().enumerate() {
-            let (stiff, damp, torque) = if j.leg {
+        let mut speeds = [cfg.max_joint_speed_deg.to_radians(); N_JOINTS];
+        for (k, j) in model.joints.iter().enumerate() {
+            let (stiff, damp, mut torque) = if j.leg {
                 (cfg.leg_stiffness, cfg.leg_damping, cfg.leg_torque_limit)
             } else {
                 (cfg.arm_stiffness, cfg.arm_damping, cfg.arm_torque_limit)
             };
+            if let Some(motors) = &model.motors {
+                (torque, speeds[k]) = (motors[k].effort, motors[k].speed);
+            }
             gains[k] = (stiff, damp);
             if frozen[k] {
                 joints[k] = JointRef::Frozen(clamped[k]);
                 continue;
             }
-            let mut jb = RevoluteJointBuilder::new(axis_vec(j.axis))
+            let mut jb = RevoluteJointBuilder::new(v3(j.axis))
                 .local_anchor1(v3(j.anchor))
                 .local_anchor2(Vector::ZERO)
                 .limits([j.min_deg.to_radians(), j.max_deg.to_radians()]);
@@ -219,7 +227,7 @@ impl Nao {
             joints[k] = JointRef::Multibody(multibody, next_dof);
             next_dof += 1;
         }
-        let mass = BODIES.iter().map(|b| b.mass).sum();
+        let mass = model.mass();
         let mut nao = Nao {
             world,
             bodies,
@@ -232,7 +240,9 @@ impl Nao {
             mass,
             targets: [0.0; N_JOINTS],
             gains,
+            speeds,
             motor: cfg.motor,
+            model,
         };
         nao.set_pose(&clamped, cfg.armature);
         nao
@@ -325,14 +335,19 @@ impl Nao {
         out
     }
 
-    /// Commands joint targets (rad): clamped to range and rate-limited to `max_speed` (rad/s)
-    /// over `dt` seconds, then handed to the motors (frozen joints ignore them).
-    pub fn command(&mut self, goal: &JointVec, max_speed: f32, dt: f32) {
-        let step = max_speed * dt;
-        for (k, j) in JOINTS.iter().enumerate() {
-            let g = if goal[k].is_finite() { goal[k] } else { self.targets[k] };
-            let g = g.clamp(j.min_deg.to_radians(), j.max_deg.to_radians());
-            self.targets[k] += (g - self.targets[k]).clamp(-step, step);
+    /// Commands joint targets (rad): clamped to range and rate-limited to each joint's speed
+    /// limit over `dt` seconds, then handed to the motors (frozen joints ignore them). With a
+    /// coupled hip (`nao-v5`) the right HipYawPitch takes the left's target: one motor.
+    pub fn command(&mut self, goal: &JointVec, dt: f32) {
+        let mut goal = *goal;
+        if self.model.coupled_hip {
+            goal[R_HIP_YAW] = goal[L_HIP_YAW];
+        }
+        for (k, &g) in goal.iter().enumerate() {
+            let g = if g.is_finite() { g } else { self.targets[k] };
+            let [lo, hi] = self.model.range(k);
+            let step = self.speeds[k] * dt;
+            self.targets[k] += (g.clamp(lo, hi) - self.targets[k]).clamp(-step, step);
         }
         self.apply_targets();
     }

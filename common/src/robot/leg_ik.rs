@@ -12,6 +12,8 @@
 //! remaining rotation (a z-x-y Euler decomposition). Targets out of reach are pulled onto the
 //! workspace boundary along the hip–ankle line (fully stretched or fully folded), so the
 //! result is always finite.
+//!
+//! The `nao-v5` profile's hip turns about a tilted axis first: [`tilted_hip`] converts.
 
 // The lengths are the joint table's anchors written as f64 literals (an f32 anchor widened to
 // f64 is not the decimal value); `lengths_agree_with_the_joint_table` ties them together.
@@ -132,10 +134,33 @@ pub fn leg_ik(target: &FootPose) -> (LegAngles, bool) {
     let ankle_pitch = ux.atan2(uz) - d[0].atan2(c);
     // Rz(yaw) Rx(roll) Ry(pitch) = R Rx(−ankle_roll) Ry(−ankle_pitch − knee).
     let m = mul(&mul(&target.rot, &rot_x(-ankle_roll)), &rot_y(-ankle_pitch - knee));
-    let hip_roll = m[2][1].clamp(-1.0, 1.0).asin();
-    let hip_yaw = (-m[0][1]).atan2(m[1][1]);
-    let hip_pitch = (-m[2][0]).atan2(m[2][2]);
+    let [hip_yaw, hip_roll, hip_pitch] = zxy(&m);
     ([hip_yaw, hip_roll, hip_pitch, knee, ankle_pitch, ankle_roll], clamped)
+}
+
+/// (z, x, y) with m = Rz(z) Rx(x) Ry(y), |x| < 90°.
+fn zxy(m: &Mat3) -> [f64; 3] {
+    [(-m[0][1]).atan2(m[1][1]), m[2][1].clamp(-1.0, 1.0).asin(), (-m[2][0]).atan2(m[2][2])]
+}
+
+/// The `nao-v5` hip (`super::profile`): the first joint turns about a = (0, 1, −s)/√2 (s = 1 for
+/// the left leg, −1 for the right) instead of z. Rotation θ about a is Rx(sφ) Rz(−sθ) Rx(−sφ) with
+/// φ = 45°, so Q(θ) Rx(roll) Ry(pitch) = Rx(sφ) · Rz(−sθ) Rx(roll − sφ) Ry(pitch): the tilted
+/// chain's angles are the vertical chain's decomposition of Rx(−sφ) M. Knee and ankles are the same.
+pub fn tilted_hip(q: &LegAngles, s: f64) -> LegAngles {
+    let phi = s * std::f64::consts::FRAC_PI_4;
+    let m = mul(&mul(&rot_z(q[0]), &rot_x(q[1])), &rot_y(q[2]));
+    let [z, x, y] = zxy(&mul(&rot_x(-phi), &m));
+    [-s * z, x + phi, y, q[3], q[4], q[5]]
+}
+
+/// [`leg_fk`] of the tilted hip of [`tilted_hip`].
+pub fn tilted_leg_fk(q: &LegAngles, s: f64) -> FootPose {
+    let phi = s * std::f64::consts::FRAC_PI_4;
+    let hip = mul(&mul(&mul(&rot_x(phi), &rot_z(-s * q[0])), &rot_x(q[1] - phi)), &rot_y(q[2]));
+    // The vertical chain with this hip rotation.
+    let [z, x, y] = zxy(&hip);
+    leg_fk(&[z, x, y, q[3], q[4], q[5]])
 }
 
 #[cfg(test)]
@@ -154,10 +179,11 @@ mod tests {
             let hip = j("hip_yaw").anchor;
             assert!(close(HIP[0], hip[0]) && close(sign * HIP[1], hip[1]) && close(HIP[2], hip[2]), "{hip:?}");
             // The chain the IK assumes: yaw, roll, pitch at the hip; knee; ankle pitch, roll.
-            let axes: Vec<usize> = ["hip_yaw", "hip_roll", "hip_pitch", "knee_pitch", "ankle_pitch", "ankle_roll"]
+            let axes: Vec<[f32; 3]> = ["hip_yaw", "hip_roll", "hip_pitch", "knee_pitch", "ankle_pitch", "ankle_roll"]
                 .map(|n| j(n).axis)
                 .into();
-            assert_eq!(axes, [2, 0, 1, 1, 1, 0]);
+            let (x, y, z) = ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]);
+            assert_eq!(axes, [z, x, y, y, y, x]);
             for n in ["hip_roll", "hip_pitch", "ankle_roll"] {
                 assert_eq!(j(n).anchor, [0.0; 3], "{n} sits on the previous joint");
             }
@@ -232,6 +258,44 @@ mod tests {
             }
         }
         assert!(worst < 1e-4, "worst joint error {worst} rad");
+    }
+
+    /// The tilted hip's angles reproduce the vertical chain's foot pose, the tilted FK agrees
+    /// with a chain built from the `nao-v5` table's axes, and a leg without yaw keeps 0.
+    #[test]
+    fn the_tilted_hip_reaches_the_same_foot_poses() {
+        use crate::robot::Profile;
+        let model = Profile::NaoV5.model();
+        let mut worst = 0.0f64;
+        for (s, side) in [(1.0, "l"), (-1.0, "r")] {
+            let axis = model.joints[joint_index(&format!("{side}_hip_yaw"))].axis.map(f64::from);
+            for yaw in [-0.4, 0.0, 0.3] {
+                for roll in [-0.3, 0.0, 0.25] {
+                    for pitch in [-0.9, -0.3, 0.2] {
+                        let q = [yaw, roll, pitch, 0.8, -0.4, 0.1];
+                        let t = tilted_hip(&q, s);
+                        let (dp, da) = pose_error(&tilted_leg_fk(&t, s), &leg_fk(&q));
+                        worst = worst.max(dp).max(da);
+                        // Rodrigues about the table's axis, then roll and pitch, as the simulator chains them.
+                        let [ax, ay, az] = axis;
+                        let (sn, c) = t[0].sin_cos();
+                        let k = [[0.0, -az, ay], [az, 0.0, -ax], [-ay, ax, 0.0]];
+                        let k2 = mul(&k, &k);
+                        let q0: Mat3 = std::array::from_fn(|i| {
+                            std::array::from_fn(|j| f64::from(u8::from(i == j)) + sn * k[i][j] + (1.0 - c) * k2[i][j])
+                        });
+                        let hip = mul(&mul(&q0, &rot_x(t[1])), &rot_y(t[2]));
+                        let [z, x, y] = zxy(&hip);
+                        let (dp, da) = pose_error(&leg_fk(&[z, x, y, q[3], q[4], q[5]]), &leg_fk(&q));
+                        worst = worst.max(dp).max(da);
+                        if yaw == 0.0 {
+                            assert!(t[0].abs() < 1e-12 && (t[1] - roll).abs() < 1e-12, "{t:?}");
+                        }
+                    }
+                }
+            }
+        }
+        assert!(worst < 1e-6, "worst error {worst} (the table's axis is f32)");
     }
 
     #[test]

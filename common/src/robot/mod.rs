@@ -17,15 +17,18 @@
 //! 45°-tilted, left-right-coupled joint would couple the legs' IK for no benefit to push
 //! recovery, and the paper's actions treat "hip yaw-pitch" per leg anyway.
 //!
-//! Masses are the RoboCup 3D simulator's (docs/humanoid.md); inertias are those of boxes of the
+//! Masses are the RoboCup 3D simulator's (docs/humanoid.md), or the real NAO V5's under the
+//! `nao-v5` profile, which also tilts and couples the hip yaw (`profile`); inertias are those of boxes of the
 //! link's rough size. Collisions: every body against the ground and the ball; the two legs
 //! against each other; nothing else (adjacent links never touch).
 
 mod kinematics;
 pub mod leg_ik;
 mod poses;
+mod profile;
 mod tables;
 
 pub use kinematics::*;
 pub use poses::*;
+pub use profile::*;
 pub use tables::*;

@@ -11,8 +11,8 @@ pub struct JointDef {
     pub child: usize,
     /// Joint position in the parent body's frame (m).
     pub anchor: [f32; 3],
-    /// Rotation axis (0 = x, 1 = y, 2 = z).
-    pub axis: usize,
+    /// Rotation axis, a unit vector in the parent body's frame.
+    pub axis: [f32; 3],
     /// Range, degrees.
     pub min_deg: f32,
     pub max_deg: f32,
@@ -59,6 +59,10 @@ pub const TORSO: usize = 0;
 pub const HEAD: usize = 2;
 pub const L_FOOT: usize = 16;
 pub const R_FOOT: usize = 22;
+
+/// Joint indices of the hip yaws (the HipYawPitch under `nao-v5`).
+pub const L_HIP_YAW: usize = 10;
+pub const R_HIP_YAW: usize = 16;
 
 /// Sole: 160 × 80 mm, 45.19 mm below the ankle roll axis, centred 20 mm ahead of it.
 pub const FOOT_HEIGHT: f32 = 0.045_19;
@@ -146,10 +150,12 @@ const fn joint(
     (min_deg, max_deg): (f32, f32),
     leg: bool,
 ) -> JointDef {
-    JointDef { name, parent, child, anchor, axis, min_deg, max_deg, leg }
+    let mut unit = [0.0; 3];
+    unit[axis] = 1.0;
+    JointDef { name, parent, child, anchor, axis: unit, min_deg, max_deg, leg }
 }
 
-/// The 22 joints, in observation order: head (2), left arm (4), right arm (4), left leg (6),
+/// The 22 joints (axis 0 = x, 1 = y, 2 = z), in observation order: head (2), left arm (4), right arm (4), left leg (6),
 /// right leg (6). Ranges in degrees (real NAO, our sign convention).
 pub const JOINTS: [JointDef; N_JOINTS] = [
     joint("head_yaw", 0, 1, [0.0, 0.0, 0.1265], 2, (-119.5, 119.5), false),

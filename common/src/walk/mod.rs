@@ -36,7 +36,7 @@ mod posture;
 pub mod preview;
 
 use crate::config::{WalkCommand, WalkConfig};
-use crate::robot::{self, JointVec, N_JOINTS, joint_index};
+use crate::robot::{self, JointVec, Model, N_JOINTS, joint_index};
 pub use geometry::{PerFoot, Pose2, Side};
 use plan::{FootstepPlan, Phase, Request, is_zero};
 use preview::Preview;
@@ -80,6 +80,7 @@ pub struct WalkEngine {
     /// Turn rate added to planned steps to hold the odometry heading, rad/s.
     heading_correction: f32,
     leg_stiffness: f32,
+    model: &'static Model,
     /// Share of the weight on the left foot this cycle (0–1).
     load_left: f32,
     /// The IMU yaw at reset (the odometry's zero).
@@ -93,8 +94,8 @@ pub struct WalkEngine {
 
 impl WalkEngine {
     /// `leg_stiffness` (N·m/rad) is the robot's leg motor stiffness, for the compliance
-    /// compensation.
-    pub fn new(cfg: &WalkConfig, control_dt: f32, leg_stiffness: f32) -> WalkEngine {
+    /// compensation; `model` the robot it plans for (masses, the hip's axis).
+    pub fn new(cfg: &WalkConfig, control_dt: f32, leg_stiffness: f32, model: &'static Model) -> WalkEngine {
         let dt = control_dt as f64;
         let horizon = ((cfg.preview_horizon as f64 / dt).round() as usize).max(1);
         let mut e = WalkEngine {
@@ -112,6 +113,7 @@ impl WalkEngine {
             targets: [0.0; N_JOINTS],
             heading_correction: 0.0,
             leg_stiffness,
+            model,
             load_left: 0.5,
             yaw0: None,
             desired_yaw: 0.0,

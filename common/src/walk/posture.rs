@@ -2,8 +2,8 @@
 //! pendulum's, the arms' swing, the motors' compliance feed-forward and the stabiliser.
 
 use super::{Imu, Pose2, Side, WalkEngine};
-use crate::robot::leg_ik::{FootPose, HIP, apply, leg_ik, mul, rot_x, rot_y, rot_z, transpose};
-use crate::robot::{self, JOINTS, JointVec, joint_index};
+use crate::robot::leg_ik::{FootPose, HIP, apply, leg_ik, mul, rot_x, rot_y, rot_z, tilted_hip, transpose};
+use crate::robot::{self, JointVec, joint_index};
 use rapier3d::prelude::{Pose, Rotation, Vector};
 
 impl WalkEngine {
@@ -12,10 +12,13 @@ impl WalkEngine {
     /// by the load share) divided by the motor stiffness is added to its target, so the PD motors
     /// hold the IK's angles under load instead of sagging by torque/stiffness.
     fn compensate_compliance(&self, q: &mut JointVec) {
-        let poses = robot::body_poses(&self.torso, q);
-        let total_m: f32 = robot::BODIES.iter().map(|b| b.mass).sum();
-        let total_mc =
-            poses.iter().enumerate().fold(Vector::ZERO, |a, (b, p)| a + robot::body_com(b, p) * robot::BODIES[b].mass);
+        let model = self.model;
+        let poses = robot::body_poses(model, &self.torso, q);
+        let total_m = model.mass();
+        let total_mc = poses
+            .iter()
+            .enumerate()
+            .fold(Vector::ZERO, |a, (b, p)| a + robot::body_com(model, b, p) * model.bodies[b].mass);
         let g = Vector::new(0.0, 0.0, -9.81);
         for side in [Side::Left, Side::Right] {
             let leg = &self.legs[side.idx()];
@@ -24,11 +27,11 @@ impl WalkEngine {
             let mut tau = [0.0f32; 6];
             for k in (0..6).rev() {
                 let j = leg[k];
-                let child = JOINTS[j].child;
-                m_d += robot::BODIES[child].mass;
-                mc_d += robot::body_com(child, &poses[child]) * robot::BODIES[child].mass;
+                let child = model.joints[j].child;
+                m_d += model.bodies[child].mass;
+                mc_d += robot::body_com(model, child, &poses[child]) * model.bodies[child].mass;
                 let pj = poses[child].translation;
-                let axis = robot::joint_axis(j, &poses[JOINTS[j].parent]);
+                let axis = robot::joint_axis(model, j, &poses[model.joints[j].parent]);
                 let m_p = total_m - m_d;
                 let c_p = (total_mc - mc_d) / m_p;
                 let c_d = mc_d / m_d;
@@ -74,18 +77,22 @@ impl WalkEngine {
                 let a = apply(rt, &ankle_world);
                 let pos = [a[0] - hip[0], a[1] - hip[1], a[2] - hip[2]];
                 let foot_rot = mul(rt, &rot_z(f.yaw));
-                let (angles, _) = leg_ik(&FootPose { pos, rot: foot_rot });
+                let (mut angles, _) = leg_ik(&FootPose { pos, rot: foot_rot });
+                if self.model.coupled_hip {
+                    angles = tilted_hip(&angles, side.sign());
+                }
                 for (k, &j) in self.legs[side.idx()].iter().enumerate() {
-                    let def = &JOINTS[j];
-                    q[j] = (angles[k] as f32).clamp(def.min_deg.to_radians(), def.max_deg.to_radians());
+                    let [lo, hi] = self.model.range(j);
+                    q[j] = (angles[k] as f32).clamp(lo, hi);
                 }
             }
+            self.couple_hip(&mut q);
             self.arms(&mut q, feet, yaw);
             let pose = Pose::from_parts(
                 Vector::new(torso[0] as f32, torso[1] as f32, torso[2] as f32),
                 Rotation::from_rotation_z(yaw as f32) * Rotation::from_rotation_y(cfg.torso_pitch),
             );
-            let com = robot::kinematic_com(&pose, &q);
+            let com = robot::kinematic_com(self.model, &pose, &q);
             for i in 0..3 {
                 torso[i] += want[i] - com[i] as f64;
             }
@@ -106,7 +113,19 @@ impl WalkEngine {
                 q[leg[5]] += dr * w;
             }
         }
+        self.couple_hip(&mut q);
         self.targets = q;
+    }
+
+    /// One HipYawPitch motor for both legs (`nao-v5`): both take the mean of what the legs ask.
+    /// The legs' own angles agree when the feet's yaws mirror each other about the torso, which
+    /// the posture's torso yaw (the feet's mean) makes so apart from the legs' roll and pitch.
+    fn couple_hip(&self, q: &mut JointVec) {
+        if self.model.coupled_hip {
+            let (l, r) = (self.legs[0][0], self.legs[1][0]);
+            let mean = 0.5 * (q[l] + q[r]);
+            (q[l], q[r]) = (mean, mean);
+        }
     }
 
     /// Shoulder pitch swings against the same side's foot.

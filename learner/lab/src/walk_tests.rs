@@ -5,25 +5,48 @@ use pushback_common::config::{EnvConfig, WalkCommand};
 use pushback_common::env::Env;
 use pushback_common::env::humanoid::Humanoid;
 use pushback_common::ids::Seed;
+use pushback_common::robot::Profile;
 use pushback_common::robot::{self, TORSO};
 use pushback_common::walk::PerFoot;
 
-/// The default command (0.25 m/s straight ahead) for 15,000 steps (5 minutes).
+/// Both robot profiles: the paper's (`simspark`) and the real NAO's (`nao-v5`, issue #25).
+fn profiles() -> [(EnvConfig, Profile); 2] {
+    [Profile::Simspark, Profile::NaoV5].map(|p| {
+        let mut cfg = EnvConfig::default();
+        cfg.nao.profile = p;
+        (cfg, p)
+    })
+}
+
+/// The default command (0.25 m/s straight ahead) for 15,000 steps (5 minutes). The real NAO's
+/// weaker motors walk slower: 80 % of the command at seed 1 (`simspark` 96 %), so its bar is 75 %.
 #[test]
 fn walks_straight_for_five_minutes() {
-    let cfg = EnvConfig::default();
-    let cmd = cfg.walk.command;
-    assert!(cmd.vx >= 0.25 && cmd.vy == 0.0 && cmd.omega == 0.0, "default command {cmd:?}");
-    let (_, w) = walk(&cfg, cmd, 15_000, 1);
-    assert!(!w.fell, "fell after {} steps: {w:?}", w.steps);
-    let commanded = cmd.vx * 15_000.0 * 0.02;
-    assert!(w.forward >= 0.8 * commanded, "walked {} m of {commanded} m", w.forward);
-    assert!(w.lateral.abs() <= 0.1 * w.forward, "drifted {} m sideways over {} m", w.lateral, w.forward);
+    for (cfg, profile) in profiles() {
+        let cmd = cfg.walk.command;
+        assert!(cmd.vx >= 0.25 && cmd.vy == 0.0 && cmd.omega == 0.0, "default command {cmd:?}");
+        let (_, w) = walk(&cfg, cmd, 15_000, 1);
+        assert!(!w.fell, "{profile:?}: fell after {} steps: {w:?}", w.steps);
+        let commanded = cmd.vx * 15_000.0 * 0.02;
+        let bar = if profile == Profile::Simspark { 0.8 } else { 0.75 };
+        assert!(w.forward >= bar * commanded, "{profile:?}: walked {} m of {commanded} m", w.forward);
+        assert!(
+            w.lateral.abs() <= 0.1 * w.forward,
+            "{profile:?}: drifted {} m sideways over {} m",
+            w.lateral,
+            w.forward
+        );
+    }
 }
 
 #[test]
 fn walks_backward_sideways_and_turns_in_place() {
-    let cfg = EnvConfig::default();
+    for (cfg, profile) in profiles() {
+        walks_every_way(&cfg, profile);
+    }
+}
+
+fn walks_every_way(cfg: &EnvConfig, profile: Profile) {
     let moves = [
         (WalkCommand { vx: -0.15, vy: 0.0, omega: 0.0 }, "backward"),
         (WalkCommand { vx: 0.0, vy: 0.08, omega: 0.0 }, "left"),
@@ -31,11 +54,12 @@ fn walks_backward_sideways_and_turns_in_place() {
         (WalkCommand { vx: 0.0, vy: 0.0, omega: 0.5 }, "turning left"),
         (WalkCommand { vx: 0.0, vy: 0.0, omega: -0.5 }, "turning right"),
     ];
-    for (cmd, name) in moves {
-        let (_, w) = walk(&cfg, cmd, 3000, 2);
+    for (cmd, what) in moves {
+        let (_, w) = walk(cfg, cmd, 3000, 2);
+        let name = format!("{profile:?} {what}");
         assert!(!w.fell, "{name}: fell after {} steps: {w:?}", w.steps);
         // It goes the commanded way (the distances are far below command: see docs/walking.md).
-        match name {
+        match what {
             "backward" => assert!(w.forward < -1.0, "{name}: {w:?}"),
             "left" => assert!(w.lateral > 2.0, "{name}: {w:?}"),
             "right" => assert!(w.lateral < -2.0, "{name}: {w:?}"),
@@ -52,32 +76,55 @@ fn walks_backward_sideways_and_turns_in_place() {
 /// engine's posture (the walk-ready pose's knee bend).
 #[test]
 fn starts_from_and_stops_to_the_walk_ready_pose() {
-    let cfg = EnvConfig::default();
-    let (mut e, w) = walk(&cfg, cfg.walk.command, 500, 3);
-    assert!(!w.fell && w.forward > 1.0, "{w:?}");
+    for (cfg, profile) in profiles() {
+        starts_and_stops(&cfg, profile);
+    }
+}
+
+fn starts_and_stops(cfg: &EnvConfig, profile: Profile) {
+    let (mut e, w) = walk(cfg, cfg.walk.command, 500, 3);
+    assert!(!w.fell && w.forward > 1.0, "{profile:?}: {w:?}");
     e.set_command(WalkCommand::default());
     let torso = |e: &Humanoid| e.robot.world.bodies[e.robot.bodies[TORSO]].translation();
     let mut settled = torso(&e);
     for t in 0..400 {
-        assert_eq!(e.step(&[0.0; 4]).end, None, "fell {t} steps after the stop command");
+        assert_eq!(e.step(&[0.0; 4]).end, None, "{profile:?}: fell {t} steps after the stop command");
         if t == 299 {
             settled = torso(&e);
         }
     }
     let eng = e.engine().unwrap();
-    assert!(eng.standing(), "the engine should have stopped stepping");
+    assert!(eng.standing(), "{profile:?}: the engine should have stopped stepping");
     let PerFoot { left: l, right: r } = eng.feet();
     let apart = ((l.x - r.x).powi(2) + (l.y - r.y).powi(2)).sqrt();
     assert!((apart - cfg.walk.engine.foot_separation as f64).abs() < 1e-6, "planned feet {l:?} {r:?}");
     let moved = (torso(&e) - settled).length();
-    assert!(moved < 0.01, "the torso still moved {moved} m in the last 2 s");
-    assert!(e.tilt().to_degrees() < 5.0, "tilt {}°", e.tilt().to_degrees());
+    assert!(moved < 0.01, "{profile:?}: the torso still moved {moved} m in the last 2 s");
+    assert!(e.tilt().to_degrees() < 5.0, "{profile:?}: tilt {}°", e.tilt().to_degrees());
     let ready = robot::walk_ready_pose();
     let angles = e.robot.joint_angles();
+    // The motors hold the engine's standing posture; on `simspark` that is the walk-ready pose.
+    // `nao-v5` puts its heavier head and legs' CoM at the same height with the knees at 0.90
+    // rad (the walk-ready pose's 0.73 is `simspark`'s).
+    let posture = *e.robot.targets();
     for name in ["hip_pitch", "knee_pitch", "ankle_pitch", "hip_roll", "ankle_roll"] {
         for side in ["l", "r"] {
             let k = robot::joint_index(&format!("{side}_{name}"));
-            assert!((angles[k] - ready[k]).abs() < 0.15, "{side}_{name} at {} rad, walk-ready {}", angles[k], ready[k]);
+            assert!(
+                (angles[k] - posture[k]).abs() < 0.05,
+                "{profile:?}: {side}_{name} at {} rad, target {}",
+                angles[k],
+                posture[k]
+            );
+            if profile != Profile::Simspark {
+                continue;
+            }
+            assert!(
+                (angles[k] - ready[k]).abs() < 0.15,
+                "{profile:?}: {side}_{name} at {} rad, walk-ready {}",
+                angles[k],
+                ready[k]
+            );
         }
     }
 }
