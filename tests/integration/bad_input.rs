@@ -402,4 +402,13 @@ fn eval_and_report_refuse_unknown_policies_and_foreign_files_with_exit_2() {
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("FROM ≤ TO"), "{err}");
     assert!(!map_dir.join("baseline.json").exists(), "a refused map wrote a result");
+    // A kept map is reused only on the robot it was made on.
+    let small = ["eval", "capability", "--policy", "baseline", "--directions", "1", "--speeds", "10", "--trials", "1"];
+    let (code, err) = run(&[&small[..], &["--out", map_out][..]].concat());
+    assert_eq!(code, Some(0), "{err}");
+    let real = dir.join("real-nao.toml");
+    std::fs::write(&real, "[env.nao]\nprofile = \"nao-v5\"\n").unwrap();
+    let (code, err) = run(&[&small[..], &["--config", real.to_str().expect("utf-8"), "--out", map_out][..]].concat());
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("holds a map with other settings") && err.contains("robot profile"), "{err}");
 }

@@ -100,6 +100,8 @@ fn shipped_config_files_validate() {
         "docs/experiments/action-space/hip.toml",
         "docs/experiments/action-space/legs.toml",
         "docs/experiments/curriculum/rau-curriculum.toml",
+        "docs/experiments/curriculum/rau-ramp.toml",
+        "docs/experiments/nao-v5/nao-v5.toml",
     ] {
         let text = std::fs::read_to_string(repo_root().join(file)).expect("the file is in the repository");
         for task in Task::ALL {

@@ -6,7 +6,9 @@
 use super::eval::choose_policy;
 use anyhow::{Context, bail};
 use clap::Args;
+use pushback_common::robot::Profile;
 use pushback_lab::eval::capability::{CapabilityMap, CapabilityOptions, capability};
+use pushback_lab::eval::policy_profile;
 use pushback_lab::report::capability::{polar, table_md};
 use std::path::{Path, PathBuf};
 
@@ -75,9 +77,11 @@ fn name_of(spec: &str) -> (String, String) {
     (name, spec.into())
 }
 
-/// The settings a kept JSON must share to be reused.
-fn same_settings(m: &CapabilityMap, o: &CapabilityOptions) -> bool {
-    m.seed == o.seed
+/// The settings a kept JSON must share to be reused (the robot too: a map of the simulator's NAO
+/// is not one of the real NAO's).
+fn same_settings(m: &CapabilityMap, o: &CapabilityOptions, profile: Profile) -> bool {
+    m.profile == profile
+        && m.seed == o.seed
         && m.trials == o.trials
         && m.settle_s == f64::from(o.settle_s)
         && m.hold_s == f64::from(o.hold_s)
@@ -117,11 +121,14 @@ pub fn run(a: CapabilityArgs) -> anyhow::Result<()> {
         let file = a.out.join(format!("{name}.json"));
         let kept = std::fs::read_to_string(&file).ok().and_then(|t| serde_json::from_str::<CapabilityMap>(&t).ok());
         let map = match kept {
-            Some(m) if same_settings(&m, &o) => {
+            Some(m) if same_settings(&m, &o, policy_profile(&o.policy)?) => {
                 println!("{name}: kept {}", file.display());
                 m
             }
-            Some(_) => bail!("{} holds a map with other settings: remove it or choose another --out", file.display()),
+            Some(_) => bail!(
+                "{} holds a map with other settings (seed, trials, settle, hold, speeds, directions or robot profile): remove it or choose another --out",
+                file.display()
+            ),
             None => {
                 let t0 = std::time::Instant::now();
                 let m = capability(&o)?;

@@ -162,6 +162,14 @@ pub(crate) fn load_policy(p: &PolicyChoice) -> anyhow::Result<(Config, Option<Ru
     })
 }
 
+/// The robot profile a policy runs on (its config's, or the baseline's).
+pub fn policy_profile(p: &PolicyChoice) -> anyhow::Result<pushback_common::robot::Profile> {
+    Ok(match p {
+        PolicyChoice::Baseline(cfg) => cfg.env.nao.profile,
+        PolicyChoice::Run(dir) => RunDir::new(dir).load_config(Task::Walk)?.env.nao.profile,
+    })
+}
+
 /// One worker's acting function: the checkpoint's mean action, or the baseline's zero residuals.
 pub(crate) fn actor(snapshot: Option<&RunPolicy>) -> impl FnMut(&[f32], &mut [f32]) + use<> {
     let mut policy = snapshot.map(|p| InferencePolicy::new(p.snapshot.clone()));

@@ -20,6 +20,7 @@ use indicatif::ProgressBar;
 use pushback_common::config::{EnvConfig, PushDirection};
 use pushback_common::env::{Env, make_env};
 use pushback_common::ids::Seed;
+use pushback_common::robot::Profile;
 use pushback_common::task::Task;
 use serde::{Deserialize, Serialize};
 use std::sync::Mutex;
@@ -117,6 +118,9 @@ pub struct Direction {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CapabilityMap {
     pub policy: String,
+    /// The robot the trials ran on; left out for `simspark`, the only one before profiles.
+    #[serde(default, skip_serializing_if = "Profile::is_simspark")]
+    pub profile: Profile,
     pub seed: u64,
     pub trials: u32,
     pub settle_s: f64,
@@ -236,6 +240,7 @@ pub fn capability(o: &CapabilityOptions) -> anyhow::Result<CapabilityMap> {
         .collect::<anyhow::Result<Vec<_>>>()?;
     Ok(CapabilityMap {
         policy: o.policy.name(),
+        profile: cfg.env.nao.profile,
         seed: o.seed,
         trials: o.trials,
         settle_s: f64::from(o.settle_s),

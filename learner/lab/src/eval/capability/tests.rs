@@ -41,6 +41,15 @@ fn single_push_trials_are_deterministic_and_weak_pushes_are_survived() {
         one.directions.iter().any(|d| d.stopped_at.is_some()),
         "a 180-200 m/s ball toppled the walking engine from no side: {one:?}"
     );
+    // The robot is recorded (and left out for the simulator's NAO, as in maps from before
+    // profiles), so a kept map of one robot is not reused for the other.
+    assert_eq!(one.profile, Profile::Simspark);
+    let json = serde_json::to_string(&one).unwrap();
+    assert!(!json.contains("profile"), "{json}");
+    let real = CapabilityMap { profile: Profile::NaoV5, ..one };
+    let json = serde_json::to_string(&real).unwrap();
+    assert!(json.contains(r#""profile":"nao-v5""#), "{json}");
+    assert_eq!(serde_json::from_str::<CapabilityMap>(&json).unwrap(), real);
 }
 
 #[test]
