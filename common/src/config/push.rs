@@ -33,7 +33,7 @@ pub struct PushConfig {
     pub ball_mass: f32,
     /// m (the soccer ball is 0.042).
     pub ball_radius: f32,
-    /// ‖v_ball‖, m/s. 53 makes the walking baseline of `DYNAMICS_VERSION` 2 fall within
+    /// ‖v_ball‖, m/s. 53 makes the walking baseline of `DYNAMICS_VERSION` 2 (and 3) fall within
     /// 200–10,000 steps on every evaluation task (the sagittal pushes have a cliff: 50 m/s
     /// topples it about once in 20,000 steps, 53 once in 800); 10 is survived (docs/walking.md).
     pub speed: f32,

@@ -25,7 +25,10 @@ use rapier3d::prelude::*;
 /// 2: the simulator-speed model (docs/humanoid.md): arms reduced to the shoulder pitch, head
 /// welded, one 20 ms physics step of 5 substeps per control cycle, 0.01 kg·m² armature, and the
 /// ball's restitution combined by `Max` (0.8 acts, not 0.4).
-const DYNAMICS_VERSION: u32 = 2;
+/// 3: the walking engine's preview controller holds the reference past its horizon, so the CoM
+/// no longer lags its ZMP by 1.5e-4 of the distance from the odometry's origin (which threw the
+/// robot after ~200 m; docs/experiments/long-walk).
+const DYNAMICS_VERSION: u32 = 3;
 
 /// Where the nominal joint targets come from.
 pub enum Pattern {

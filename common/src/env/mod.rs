@@ -145,13 +145,13 @@ mod tests {
     fn preset_spec_hashes_are_pinned() {
         let want: [(Task, u64); 8] = [
             (Task::Cartpole, 0x7507ac21f83e4f5d),
-            (Task::Stand, 0xd3ef246b6ce09559),
-            (Task::Walk, 0xeef20fc9a2387ac8),
-            (Task::Jpl, 0x2e445933b7ecb523),
-            (Task::Wsc, 0xd2f8560cbe30acb4),
-            (Task::Ranp, 0x146fdf74de62570e),
-            (Task::Ras, 0x726ace404da17e7b),
-            (Task::Rau, 0x90afed3b32831211),
+            (Task::Stand, 0x44c67d4244ef8d76),
+            (Task::Walk, 0x41e5daa2baaa3053),
+            (Task::Jpl, 0x409fb57f7d9b2898),
+            (Task::Wsc, 0xd205cdc2534974ff),
+            (Task::Ranp, 0x8bd2c15f00a11759),
+            (Task::Ras, 0x78c32a2e592608e0),
+            (Task::Rau, 0xdb520beff96d5d66),
         ];
         let got: Vec<(Task, u64)> =
             want.iter().map(|&(t, _)| (t, spec_for(t, &Config::preset(t).env).hash())).collect();

@@ -88,7 +88,17 @@ impl Preview {
     /// Advances `state` one period given the next `horizon` reference ZMPs (`refs[0]` is the
     /// next sample); returns the ZMP of the new state.
     pub fn step(&self, state: &mut [f64; 3], refs: impl Iterator<Item = f64>) -> f64 {
-        let preview: f64 = self.f.iter().zip(refs).map(|(f, r)| f * r).sum();
+        let (mut preview, mut used, mut last) = (0.0, 0.0, state[0]);
+        for (f, r) in self.f.iter().zip(refs) {
+            preview += f * r;
+            used += f;
+            last = r;
+        }
+        // The reference past the horizon holds its last value: the gains there sum to k₀ − Σf
+        // (1.5e-4 of k₀ at the defaults). Dropping them left the CoM settling that fraction of
+        // its distance from the odometry's origin short of the ZMP: 3 cm after 200 m of
+        // walking, where the robot fell (docs/experiments/long-walk).
+        preview += (self.k[0] - used) * last;
         let u = -dot(&self.k, state) + preview;
         let ax = mat_vec(&self.a, state);
         *state = [0, 1, 2].map(|i| ax[i] + self.b[i] * u);
@@ -147,5 +157,23 @@ mod tests {
         assert!((x[0] - 0.05).abs() < 1e-3 && x[1].abs() < 1e-3, "settled at {x:?}");
         let err: f64 = zmps[150..].iter().map(|z| (z - 0.05).abs()).fold(0.0, f64::max);
         assert!(err < 2e-3, "ZMP error after the step {err}");
+    }
+
+    /// The controller does not care where the odometry's origin is: the same ZMP step taken
+    /// 500 m out moves the CoM the same way, and a held reference is reached exactly. (With the
+    /// horizon's truncated gains alone the CoM settled 1.5e-4 of its distance from the origin
+    /// short: 7.5 cm at 500 m.)
+    #[test]
+    fn tracking_is_the_same_far_from_the_origin() {
+        let p = Preview::new(0.02, 0.26, 80, 1e-6);
+        let run = |origin: f64| {
+            let reference = |k: usize| origin + if k >= 100 { 0.05 } else { 0.0 };
+            let mut x = [origin, 0.0, 0.0];
+            (0..600).map(|k| p.step(&mut x, (1..=80).map(|j| reference(k + j))) - origin).collect::<Vec<_>>()
+        };
+        let (near, far) = (run(0.0), run(500.0));
+        let gap = near.iter().zip(&far).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert!(gap < 1e-9, "the ZMP 500 m out differs by up to {gap} m");
+        assert!((far[599] - 0.05).abs() < 1e-6, "settled {} m off the held reference", far[599] - 0.05);
     }
 }

@@ -39,6 +39,18 @@ fn walks_straight_for_five_minutes() {
     }
 }
 
+/// Past where the walking engine used to fall with no push at all (DYNAMICS_VERSION 2:
+/// `simspark` after 45,000-48,000 steps and ~205 m, `nao-v5` after ~15,600 steps and 62 m), when
+/// its preview controller's CoM lagged the ZMP by 1.5e-4 of its distance from the odometry's
+/// origin (docs/experiments/long-walk).
+#[test]
+fn walks_straight_past_where_the_preview_lag_threw_it() {
+    for ((cfg, profile), steps) in profiles().into_iter().zip([50_000, 32_000]) {
+        let (_, w) = walk(&cfg, cfg.walk.command, steps, 1);
+        assert!(!w.fell, "{profile:?}: fell after {} steps, {} m: {w:?}", w.steps, w.forward);
+    }
+}
+
 #[test]
 fn walks_backward_sideways_and_turns_in_place() {
     for (cfg, profile) in profiles() {
