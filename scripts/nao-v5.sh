@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The real-NAO profile's policies (issue #25 item 3): π_S, π_U and π_IL trained on the NAO V5
 # profile (docs/experiments/nao-v5/nao-v5.toml: NAO V5 masses and motors, pushes at 31 m/s) with
-# the seeds and budgets of scripts/final-policies.sh; then Table 1 at 31 m/s (to 20 falls or 1M
+# the seeds and budgets of scripts/final-policies.sh; then Table 1 at 31 m/s (scripts/eval-models-nao-v5.sh: to 20 falls or 1M
 # steps, seed 3) and the capability maps (16 directions, 10..100 m/s in steps of 5, 24 trials,
 # seed 1) of the engine alone, π_U and π_IL. The newest checkpoints go to models/nao-v5/<name>/.
 # Resumable: finished sessions, evaluations and maps are kept.
@@ -40,17 +40,8 @@ for name in pi_s pi_u pi_il; do
     if [ -f "$src/progress.csv" ]; then cp "$src/progress.csv" "$dst/"; fi
 done
 log "policies in models/nao-v5"
-evaluate() { # name [eval args]
-    local f=$out/eval/$1.json
-    [ -f "$f" ] && return 0
-    log "Table 1: $1"
-    "$bin" eval "${@:2}" --until-falls 20 --max-steps 1000000 --seed 3 --out "$f.tmp" >> "$out/nao-v5.log" 2>&1
-    mv "$f.tmp" "$f"
-}
-evaluate baseline --policy baseline --config "$cfg"
-for name in pi_u pi_il pi_s; do evaluate "$name" --policy "$out/$name/session-0"; done
-"$bin" report --baseline "$out/eval/baseline.json" --policy "π_S=$out/eval/pi_s.json" \
-    --policy "π_U=$out/eval/pi_u.json" --policy "π_IL=$out/eval/pi_il.json" --out "$out/report"
+# Table 1 of what was just copied to models/nao-v5 (OUT/eval, OUT/report).
+PUSHBACK_BIN=$bin bash "$here/scripts/eval-models-nao-v5.sh" "$out"
 log "capability maps"
 "$bin" eval capability --config "$cfg" --policy baseline --policy "pi_u=$out/pi_u/session-0" \
     --policy "pi_il=$out/pi_il/session-0" --directions 16 --speeds 10:100:5 --trials 24 --seed 1 \
