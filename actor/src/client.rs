@@ -244,19 +244,39 @@ impl Actor {
         // The newest weights and the rollout length published with them.
         let mut policy: Option<(PolicyVersion, InferencePolicy, usize)> = None;
         let mut last_sent: Option<PolicyVersion> = None;
+        // Batches sent under `last_sent`'s version.
+        let mut sent_under_last = 0u32;
+        // Async grants: the newest weights did not grant this actor a rollout, and since when
+        // it has waited for ones that do (at most `async_grant_wait_ms`).
+        let grant_wait = Duration::from_millis(rc.async_grant_wait_ms.into());
+        let (mut withheld, mut waiting_since) = (false, None::<tokio::time::Instant>);
         loop {
             // Hot-swap to the newest weights; in sync mode wait for a version newer than the
-            // last batch's, and before the first batch for any weights at all.
+            // last batch's, in async mode only once `rollouts_per_version` batches went out
+            // under it or while not granted, and before the first batch for any weights at all.
             loop {
                 let must_wait = match (&policy, last_sent) {
                     (None, _) => true,
                     (Some((v, _, _)), Some(sent)) if rc.sync => *v <= sent,
+                    (Some((v, _, _)), Some(sent)) => {
+                        *v <= sent && rc.rollouts_per_version > 0 && sent_under_last >= rc.rollouts_per_version
+                    }
                     _ => false,
                 };
-                let item = if must_wait {
+                let ungranted = !rc.sync && withheld && !grant_wait.is_zero() && policy.is_some();
+                let deadline = *waiting_since.get_or_insert_with(tokio::time::Instant::now) + grant_wait;
+                if !ungranted {
+                    waiting_since = None;
+                }
+                let item = if must_wait || ungranted {
                     tokio::select! {
                         item = wrx.recv() => item,
                         res = &mut upload => return Err(upload_failure(res)),
+                        // Granted actors that died must not stall this one for long.
+                        _ = tokio::time::sleep_until(deadline), if ungranted && !must_wait => {
+                            waiting_since = None;
+                            break;
+                        }
                     }
                 } else {
                     match wrx.try_recv() {
@@ -284,6 +304,7 @@ impl Actor {
                     let n_steps = if w.n_steps == 0 { rc.n_steps } else { w.n_steps } as usize;
                     tracing::info!(version = v.0, n_steps, "weights swapped");
                     policy = Some((v, InferencePolicy::new(snap), n_steps));
+                    (withheld, waiting_since) = (w.not_granted, None);
                     // The push curriculum's ball speed (0: the env config's), from the next
                     // launch of every env's ball.
                     if w.push_speed != 0.0 {
@@ -314,6 +335,7 @@ impl Actor {
                 }
                 res = &mut upload => return Err(upload_failure(res)),
             }
+            sent_under_last = if last_sent == Some(version) { sent_under_last + 1 } else { 1 };
             last_sent = Some(version);
         }
     }

@@ -109,4 +109,14 @@ impl Batch {
             non_finite_steps: 0,
         }
     }
+
+    /// Actions at a fresh policy's mean (0: its output layer starts near zero) with that
+    /// Gaussian's log-density there (`log_std_init` per dimension), so the first update on
+    /// synthetic data starts near ratio 1 and the update guard (approximate KL) takes it.
+    pub fn at_fresh_policy_mean(mut self, log_std_init: f64) -> Batch {
+        let density = -(0.5 * (2.0 * std::f64::consts::PI).ln() + log_std_init) * self.act_dim as f64;
+        self.actions.fill(0.0);
+        self.log_probs.fill(density as f32);
+        self
+    }
 }

@@ -9,6 +9,7 @@ pub mod checkpoint;
 pub mod core;
 pub mod curriculum;
 pub mod durable;
+pub mod grant;
 pub mod health;
 pub mod metrics;
 pub mod ppo;

@@ -227,6 +227,7 @@ impl Learner {
             progress: CsvLog::open(&run_dir.progress(), &crate::metrics::csv_header())?,
             episodes: CsvLog::open(&run_dir.episodes(), runlog::EPISODE_COLUMNS)?,
             tb,
+            grants: Default::default(),
         };
         let trainer = std::thread::Builder::new().name("trainer".into()).spawn(move || trainer.run())?;
 

@@ -196,7 +196,9 @@ impl Trainer for TrainerSvc {
             loop {
                 let w = weights.borrow_and_update().clone();
                 let done = w.training_done;
-                if tx.send(Ok(proto::WeightsUpdate::from(&*w))).await.is_err() || done {
+                let mut update = proto::WeightsUpdate::from(&*w);
+                update.not_granted = w.granted.as_ref().is_some_and(|g| !g.contains(&id));
+                if tx.send(Ok(update)).await.is_err() || done {
                     break;
                 }
                 tokio::select! {

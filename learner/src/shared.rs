@@ -80,6 +80,8 @@ pub struct Weights {
     pub n_steps: usize,
     /// The push curriculum's ball speed for this version's batches (`None`: the config's).
     pub push_speed: Option<f32>,
+    /// Async grants: the actors that may start a rollout under this version (`None`: all).
+    pub granted: Option<Arc<std::collections::BTreeSet<ActorId>>>,
 }
 
 /// Where training stands, as the trainer last left it.

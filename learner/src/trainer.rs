@@ -7,6 +7,8 @@ use crate::metrics::{DropReason, UpdateRecord};
 use crate::runlog::{self, CsvLog};
 use crate::shared::{Shared, TrainerMsg, Weights};
 use anyhow::Context;
+use pushback_common::config::Mode;
+use pushback_common::trajectory::Batch;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -27,6 +29,8 @@ pub struct Trainer {
     pub episodes: CsvLog,
     /// TensorBoard's copy of progress.csv (`tb/`).
     pub tb: crate::tensorboard::EventLog,
+    /// Async rollout grants' rotation (`async_grant_wait_ms`).
+    pub grants: crate::grant::Grants,
 }
 
 /// Marks the trainer thread ended (Prometheus `trainer_alive`) and, unless it ended cleanly
@@ -66,31 +70,19 @@ impl Trainer {
         let mut first_pending: Option<Instant> = None;
         let mut updates = 0u64;
         let timeout = Duration::from_secs_f64(self.core.cfg.learner.sync_timeout_s);
+        // A message the async drain took off the queue that is not a batch: handled next.
+        let mut deferred: Option<TrainerMsg> = None;
         loop {
             if self.core.done() {
                 self.finish()?;
                 return Ok(());
             }
-            let msg = self.handle.block_on(async { tokio::time::timeout(POLL, self.rx.recv()).await });
+            let msg = match deferred.take() {
+                Some(m) => Ok(Some(m)),
+                None => self.handle.block_on(async { tokio::time::timeout(POLL, self.rx.recv()).await }),
+            };
             match msg {
-                Ok(Some(TrainerMsg::Batch(b))) => {
-                    let actor = b.actor_id.0;
-                    let (outcome, eps) = self.core.ingest(*b);
-                    for e in &eps {
-                        let row = runlog::episode_row(self.core.timesteps, actor, e, self.core.cfg.task.name());
-                        self.episodes.row(&row).context("writing episodes.csv")?;
-                    }
-                    self.shared.pending.store(self.core.pending_batches(), Ordering::Relaxed);
-                    match outcome {
-                        Ingest::Queued => {
-                            first_pending.get_or_insert_with(Instant::now);
-                        }
-                        Ingest::Stale { lag } => {
-                            tracing::debug!(actor_id = actor, lag, "dropped stale batch");
-                            self.shared.count_drop(DropReason::Stale);
-                        }
-                    }
-                }
+                Ok(Some(TrainerMsg::Batch(b))) => self.take_batch(*b, &mut first_pending)?,
                 Ok(Some(TrainerMsg::ActorLeft(_))) | Err(_) => {}
                 Ok(Some(TrainerMsg::Stop(reply))) => {
                     let r = self.checkpoint().map(|_| ());
@@ -106,6 +98,9 @@ impl Trainer {
             // lost actor later does not stall training until the timeout.
             let min_actors = if updates == 0 { self.shared.min_actors } else { 1 };
             if let Some(partial) = self.core.ready(&live, min_actors, timed_out) {
+                if self.core.cfg.mode == Mode::Async {
+                    deferred = self.drain_batches(&mut first_pending)?;
+                }
                 updates += 1;
                 if partial {
                     tracing::warn!(
@@ -175,6 +170,40 @@ impl Trainer {
         }
     }
 
+    /// Hands one batch to the core: its episodes go to episodes.csv, a stale one is counted.
+    fn take_batch(&mut self, b: Batch, first_pending: &mut Option<Instant>) -> anyhow::Result<()> {
+        let actor = b.actor_id.0;
+        let (outcome, eps) = self.core.ingest(b);
+        for e in &eps {
+            let row = runlog::episode_row(self.core.timesteps, actor, e, self.core.cfg.task.name());
+            self.episodes.row(&row).context("writing episodes.csv")?;
+        }
+        self.shared.pending.store(self.core.pending_batches(), Ordering::Relaxed);
+        match outcome {
+            Ingest::Queued => {
+                first_pending.get_or_insert_with(Instant::now);
+            }
+            Ingest::Stale { lag } => {
+                tracing::debug!(actor_id = actor, lag, "dropped stale batch");
+                self.shared.count_drop(DropReason::Stale);
+            }
+        }
+        Ok(())
+    }
+
+    /// Async mode, before an update: takes the batches already queued (at most the queue's
+    /// capacity, so a busy fleet cannot postpone the update), so they train now rather than
+    /// wait behind later updates. A FIFO of `queue_batches` holds several updates' worth of
+    /// small batches at a large fleet, and its tail went stale before it was reached. Returns
+    /// the first message that is not a batch, for the loop to handle next.
+    fn drain_batches(&mut self, first_pending: &mut Option<Instant>) -> anyhow::Result<Option<TrainerMsg>> {
+        let (batches, other) = queued_batches(&mut self.rx, self.core.cfg.learner.queue_batches);
+        for b in batches {
+            self.take_batch(b, first_pending)?;
+        }
+        Ok(other)
+    }
+
     /// Counts, logs and, after `learner.max_refused_updates` in a row, reports a refused update.
     fn refused(&mut self, r: &RefusedUpdate) {
         self.shared.count_drops(DropReason::NonFiniteUpdate, r.batches);
@@ -202,6 +231,12 @@ impl Trainer {
 
     fn publish_weights(&mut self) -> anyhow::Result<()> {
         let snap = self.core.ppo.snapshot().context("reading weights")?;
+        let cfg = &self.core.cfg;
+        let granted = if cfg.mode == Mode::Async && cfg.async_grant_wait_ms > 0 {
+            self.grants.next(&self.shared.live_actors(), self.core.rollout_steps(), cfg.batch_steps())
+        } else {
+            None
+        };
         let update = Weights {
             version: self.core.version,
             spec_hash: self.shared.spec_hash,
@@ -209,6 +244,7 @@ impl Trainer {
             training_done: self.core.done(),
             n_steps: self.core.rollout_steps(),
             push_speed: self.core.curriculum.as_ref().map(|c| c.speed()),
+            granted,
         };
         self.shared.version.store(self.core.version.0, Ordering::Release);
         self.shared.weights.send_replace(Arc::new(update));
@@ -299,5 +335,54 @@ impl Trainer {
         self.shared.done.send_replace(true);
         tracing::info!(timesteps = self.core.timesteps, "training done");
         Ok(())
+    }
+}
+
+/// The batches at the head of `rx` (at most `limit`, without waiting) and the first message
+/// after them that is not a batch.
+fn queued_batches(rx: &mut mpsc::Receiver<TrainerMsg>, limit: usize) -> (Vec<Batch>, Option<TrainerMsg>) {
+    let mut batches = Vec::new();
+    while batches.len() < limit {
+        match rx.try_recv() {
+            Ok(TrainerMsg::Batch(b)) => batches.push(*b),
+            Ok(other) => return (batches, Some(other)),
+            Err(_) => break,
+        }
+    }
+    (batches, None)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pushback_common::ids::{ActorId, PolicyVersion};
+    use pushback_common::trajectory::BatchShape;
+
+    fn batch(actor: u64) -> TrainerMsg {
+        let shape = BatchShape { n_steps: 2, num_envs: 1, obs_dim: 3, act_dim: 1 };
+        TrainerMsg::Batch(Box::new(Batch::synthetic(ActorId(actor), PolicyVersion(0), 0, shape)))
+    }
+
+    fn actor_of(b: &Batch) -> u64 {
+        b.actor_id.0
+    }
+
+    #[test]
+    fn the_drain_takes_queued_batches_up_to_the_limit_and_stops_at_another_message() {
+        let (tx, mut rx) = mpsc::channel(8);
+        for m in [batch(1), batch(2), batch(3), TrainerMsg::ActorLeft(ActorId(9)), batch(4)] {
+            tx.try_send(m).expect("room in the queue");
+        }
+        let (got, other) = queued_batches(&mut rx, 2);
+        assert_eq!(got.iter().map(actor_of).collect::<Vec<_>>(), [1, 2]);
+        assert!(other.is_none());
+        let (got, other) = queued_batches(&mut rx, 8);
+        assert_eq!(got.iter().map(actor_of).collect::<Vec<_>>(), [3]);
+        assert!(matches!(other, Some(TrainerMsg::ActorLeft(ActorId(9)))));
+        let (got, other) = queued_batches(&mut rx, 8);
+        assert_eq!(got.iter().map(actor_of).collect::<Vec<_>>(), [4]);
+        assert!(other.is_none());
+        let (got, other) = queued_batches(&mut rx, 8);
+        assert!(got.is_empty() && other.is_none());
     }
 }

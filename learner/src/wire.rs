@@ -24,6 +24,8 @@ pub fn run_config(cfg: &Config) -> proto::RunConfig {
         max_envs_per_actor: cfg.learner.max_envs_per_actor,
         hidden: cfg.ppo.hidden,
         envs_per_actor: cfg.envs_per_actor,
+        rollouts_per_version: cfg.async_rollouts_per_version,
+        async_grant_wait_ms: cfg.async_grant_wait_ms,
     }
 }
 
@@ -55,6 +57,8 @@ impl From<&Weights> for proto::WeightsUpdate {
             training_done: w.training_done,
             n_steps: w.n_steps as u32,
             push_speed: w.push_speed.unwrap_or(0.0),
+            // Set per subscriber (`service`): the grant names actors.
+            not_granted: false,
         }
     }
 }

@@ -180,7 +180,8 @@ fn actors_outpacing_a_slow_learner_meet_bounded_memory_and_counted_drops() {
     const N_STEPS: usize = 512;
     const SECONDS: u64 = 60;
     /// The stated bound: the learner's own footprint (~40 MiB) plus the queue (8 batches), one
-    /// batch per open upload (16) and the pending update (16 batches) at ~0.4 MiB each, with
+    /// batch per open upload (16) and the pending update (16 batches, and the queue's 8 that
+    /// async mode takes into it) at ~0.4 MiB each, with
     /// generous room for allocator slack and HTTP/2 buffers.
     const BOUND_MIB: u64 = 256;
     let dir = temp_dir("backpressure");

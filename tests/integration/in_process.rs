@@ -4,7 +4,7 @@
 
 use crate::common::{rt, spec_msg};
 use pushback_actor::client::{Actor, ActorOptions, Exit};
-use pushback_common::config::Config;
+use pushback_common::config::{Config, Mode};
 use pushback_common::ids::{ActorId, PolicyVersion};
 use pushback_common::proto::{self, monitor_client::MonitorClient, trainer_client::TrainerClient};
 use pushback_common::trajectory::{Batch, BatchShape};
@@ -146,6 +146,42 @@ fn sync_rounds_split_the_update_size_among_the_live_actors() {
             .collect();
         assert_eq!(steps, vec![6 * 256, 768, 768, 768, 768], "steps per update");
         assert_eq!(dropped, 0, "no batch was thrown away: {drops:?}");
+    });
+}
+
+/// An async actor runs ahead of the learner by at most `async_rollouts_per_version` batches
+/// under one version: with an update size its batches cannot reach, one actor uploads exactly
+/// that many and then waits for weights that do not come (before, it kept rolling out with old
+/// weights into a queue whose tail went stale).
+#[test]
+fn an_async_actor_waits_after_its_rollouts_per_version() {
+    rt().block_on(async {
+        let mut cfg = cartpole(1_000_000);
+        cfg.mode = Mode::Async;
+        cfg.async_rollouts_per_version = 3;
+        cfg.ppo.batch_steps = Some(10 * cfg.ppo.n_steps * cfg.envs_per_actor);
+        cfg.learner.sync_timeout_s = 300.0;
+        cfg.validate().expect("a valid config");
+        let (learner, _run) = start(cfg, "inproc-async-ahead").await;
+        let url = learner.url();
+        let (stop_tx, stop) = watch::channel(false);
+        let actors = spawn_actors(1, &url, &stop);
+        let pending = || learner.shared.pending.load(std::sync::atomic::Ordering::Relaxed);
+        let t0 = std::time::Instant::now();
+        while pending() < 3 {
+            assert!(t0.elapsed() < Duration::from_secs(30), "only {} batches arrived in 30 s", pending());
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        // Cart-pole rollouts take milliseconds: an unbounded actor would have filled the update.
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        assert_eq!(pending(), 3, "batches uploaded under version 0");
+        assert_eq!(learner.shared.status.lock().unwrap().policy_version, 0, "no update ran");
+        stop_tx.send(true).unwrap();
+        for a in actors {
+            let exit = tokio::task::spawn_blocking(move || a.join().expect("the actor thread does not panic"));
+            assert_eq!(exit.await.unwrap().expect("no fatal error"), Exit::Stopped);
+        }
+        learner.stop().await.expect("a clean stop");
     });
 }
 

@@ -6,6 +6,7 @@ mod common;
 mod compose;
 mod deploy_checks;
 mod faults;
+mod grants;
 mod in_process;
 mod layering;
 mod limits;

@@ -38,7 +38,9 @@ pub enum Mode {
     /// Exact PPO: every batch of an update comes from the current policy version; actors wait for
     /// the next version after each batch (DD-PPO / Baselines semantics).
     Sync,
-    /// Throughput: actors never wait; batches older than `max_policy_lag` versions are dropped.
+    /// Throughput: actors do not wait for each update; batches older than `max_policy_lag`
+    /// versions are dropped, and an actor waits only once it has rolled out
+    /// `async_rollouts_per_version` batches under one version.
     Async,
 }
 
@@ -69,6 +71,18 @@ pub struct Config {
     pub mode: Mode,
     /// Async mode: batches whose policy version lags the learner's by more than this are dropped.
     pub max_policy_lag: u64,
+    /// Async mode: the most batches an actor rolls out under one policy version before it waits
+    /// for a newer one. An actor this far ahead of the learner would only queue data that goes
+    /// stale on the way; waiting before the rollout (not blocked after it, on a full queue)
+    /// means the batch it then rolls out uses the newest weights.
+    pub async_rollouts_per_version: u32,
+    /// Async mode, rollout grants (0: off, every actor rolls out under every version). When a
+    /// version's split rollouts from the whole fleet would be more than one update (past
+    /// `ppo.min_rollout_steps`), the learner grants only enough actors, in rotation, for one
+    /// update; the others wait for the next version, but never longer than this many
+    /// milliseconds, so grantees that died cost a wait, not the run. Decoding the surplus only
+    /// to drop it as stale took the learner's second core at 128-256 actors (docs/scaling.md).
+    pub async_grant_wait_ms: u32,
     pub ppo: PpoConfig,
     pub learner: LearnerConfig,
     pub env: EnvConfig,
@@ -170,6 +184,8 @@ impl Config {
             envs_per_actor: 4,
             mode: Mode::Sync,
             max_policy_lag: 2,
+            async_rollouts_per_version: 2,
+            async_grant_wait_ms: 1000,
             ppo: PpoConfig::default(),
             learner: LearnerConfig::default(),
             env: EnvConfig::default(),
@@ -264,6 +280,7 @@ impl Config {
         at_least_one("", "envs_per_actor", self.envs_per_actor.into())?;
         at_least_one("", "actors", self.actors.into())?;
         at_least_one("", "total_timesteps", self.total_timesteps)?;
+        at_least_one("", "async_rollouts_per_version", self.async_rollouts_per_version.into())?;
         if self.envs_per_actor > self.learner.max_envs_per_actor {
             return Err(ConfigError {
                 field: "envs_per_actor".into(),
@@ -442,6 +459,7 @@ mod tests {
             ("[env.wsc]\ntime_limit_steps = 0\n", "env.wsc.time_limit_steps"),
             ("[distill]\nlearning_rate = inf\n", "distill.learning_rate"),
             ("actors = 0\n", "actors"),
+            ("async_rollouts_per_version = 0\n", "async_rollouts_per_version"),
         ];
         for (text, field) in cases {
             let e = refused(text, Task::Ras);

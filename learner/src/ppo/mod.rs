@@ -29,6 +29,7 @@ use shard::{ShardFault, ShardOut, UpdateData, host_grads, plan, useful_threads, 
 pub type CandleResult<T> = candle_core::Result<T>;
 
 /// A batch ready for optimisation: flat `[N, …]` arrays, rows in (batch, t, env) order.
+#[derive(Clone)]
 pub struct TrainingSet {
     /// Raw observations [N, obs_dim].
     pub observations: Vec<f32>,

@@ -1,6 +1,7 @@
 //! `pushback bench …`: benchmarks that print figures (the work is in `pushback_lab::bench`).
 
 use clap::{Args, Subcommand};
+use pushback_common::config::Mode;
 use pushback_common::task::Task;
 use pushback_lab::bench;
 
@@ -77,6 +78,15 @@ pub enum Bench {
         /// PPO updates measured per configuration (after one warm-up update).
         #[arg(long, default_value_t = 3)]
         updates: u64,
+        /// Modes, comma-separated: sync, async.
+        #[arg(long, value_delimiter = ',', default_value = "sync,async")]
+        modes: Vec<String>,
+        /// `async_rollouts_per_version` of the async rows (default: the config's).
+        #[arg(long)]
+        rollouts_per_version: Option<u32>,
+        /// `async_grant_wait_ms` of the async rows (default: the config's; 0: grants off).
+        #[arg(long)]
+        grant_wait_ms: Option<u32>,
     },
     /// A learner process (async, a checkpoint every update) fed by synthetic actors; RSS,
     /// open files and threads sampled over time, all must stay flat (default 30 minutes).
@@ -115,7 +125,7 @@ pub async fn run(a: BenchArgs) -> anyhow::Result<()> {
             }
             bench::soak::bench_soak(seconds, actors, sample_seconds, env_rate, rss_slack_mib).await.map(|_| ())
         }
-        Bench::Cluster { actors, threads, env_rate, updates } => {
+        Bench::Cluster { actors, threads, env_rate, updates, modes, rollouts_per_version, grant_wait_ms } => {
             let cores = pushback_common::config::machine_cores();
             if actors.is_empty()
                 || actors.contains(&0)
@@ -128,7 +138,27 @@ pub async fn run(a: BenchArgs) -> anyhow::Result<()> {
                     "bench cluster needs actor counts ≥ 1, thread counts in 1..={cores}, a positive --env-rate and --updates ≥ 1"
                 );
             }
-            bench::cluster::bench_cluster(&actors, &threads, env_rate, updates).await
+            let modes = modes
+                .iter()
+                .map(|m| match m.as_str() {
+                    "sync" => Ok(Mode::Sync),
+                    "async" => Ok(Mode::Async),
+                    other => Err(anyhow::anyhow!("bench cluster --modes takes sync and async, not {other:?}")),
+                })
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            if modes.is_empty() || rollouts_per_version == Some(0) {
+                anyhow::bail!("bench cluster needs at least one mode and --rollouts-per-version ≥ 1");
+            }
+            let plan = bench::cluster::ClusterPlan {
+                counts: actors,
+                threads,
+                modes,
+                env_rate,
+                updates,
+                rollouts_per_version,
+                grant_wait_ms,
+            };
+            bench::cluster::bench_cluster(&plan).await
         }
         Bench::E2e { task, steps } => bench::bench_e2e(task, steps).await,
         Bench::Env { task, sweep } => bench::env::bench_env(task, sweep),

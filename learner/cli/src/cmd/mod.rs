@@ -76,7 +76,7 @@ pub struct ConfigArgs {
     /// Base seed of the run.
     #[arg(long, env = "PUSHBACK_SEED")]
     pub seed: Option<u64>,
-    /// sync (exact PPO) or async (actors never wait).
+    /// sync (exact PPO) or async (actors do not wait for each update).
     #[arg(long, env = "PUSHBACK_MODE")]
     pub mode: Option<Mode>,
     /// Warm start: a fresh run takes the policy weights and observation statistics of this run

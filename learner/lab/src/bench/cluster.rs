@@ -3,7 +3,8 @@
 //! registers, subscribes to weights and uploads valid RAS-shaped batches, paced as its envs
 //! stepping at R steps/s would produce them (±20 % per batch, seeded, so sync mode meets
 //! stragglers), tagged with the newest version it holds; in sync mode it waits for the next
-//! version after each batch, as real actors do. The figures say where one learner saturates.
+//! version after each batch, in async mode after `async_rollouts_per_version` batches under
+//! one version, as real actors do. The figures say where one learner saturates.
 
 use anyhow::Context;
 use pushback_common::config::{Config, MAX_MESSAGE_BYTES, Mode};
@@ -62,7 +63,7 @@ fn cpu_ticks() -> (u64, u64) {
 }
 
 /// What a mode can reach at env rate `ideal` (N·R) with a learner that trains `cap` fresh steps/s:
-/// async, whose actors never wait, min(N·R, C); sync, whose actors wait through the update,
+/// async, whose actors do not wait through updates, min(N·R, C); sync, whose actors do,
 /// 1 / (1/(N·R) + 1/C).
 pub fn bound(mode: Mode, ideal: f64, cap: f64) -> f64 {
     match mode {
@@ -71,13 +72,32 @@ pub fn bound(mode: Mode, ideal: f64, cap: f64) -> f64 {
     }
 }
 
-pub async fn bench_cluster(counts: &[usize], threads: &[usize], env_rate: f64, updates: u64) -> anyhow::Result<()> {
+/// What one `bench cluster` run measures.
+pub struct ClusterPlan {
+    pub counts: Vec<usize>,
+    pub threads: Vec<usize>,
+    pub modes: Vec<Mode>,
+    pub env_rate: f64,
+    pub updates: u64,
+    /// `async_rollouts_per_version` for the async rows (None: the config's default), so the
+    /// bound on an actor's run-ahead can be compared in one build.
+    pub rollouts_per_version: Option<u32>,
+    /// `async_grant_wait_ms` for the async rows (None: the config's).
+    pub grant_wait_ms: Option<u32>,
+}
+
+pub async fn bench_cluster(plan: &ClusterPlan) -> anyhow::Result<()> {
+    let ClusterPlan { counts, threads, env_rate, updates, .. } = plan;
+    let (env_rate, updates) = (*env_rate, *updates);
     let preset = Config::preset(Task::Ras);
+    let per_version = plan.rollouts_per_version.unwrap_or(preset.async_rollouts_per_version);
+    let grant_wait_ms = plan.grant_wait_ms.unwrap_or(preset.async_grant_wait_ms);
     println!(
-        "bench cluster: RAS shape (obs 39, act 10, 64 units, {} steps per update, {}-row minibatches, {} epochs, 4 envs per actor), synthetic actors at {env_rate:.0} env steps/s each (±20 %), {updates} updates measured after one warm-up",
+        "bench cluster: RAS shape (obs 39, act 10, 64 units, {} steps per update, {}-row minibatches, {} epochs, 4 envs per actor), synthetic actors at {env_rate:.0} env steps/s each (±20 %), {updates} updates measured after one warm-up; async actors wait after {per_version} batches under one version, grants {}",
         preset.batch_steps(),
         preset.minibatch_rows(),
-        preset.ppo.update_epochs
+        preset.ppo.update_epochs,
+        if grant_wait_ms == 0 { "off".to_string() } else { format!("on (wait ≤ {grant_wait_ms} ms)") }
     );
     // The learner's cap C at each thread count: the PPO update alone, no actors running.
     let mut caps = Vec::new();
@@ -103,10 +123,10 @@ pub async fn bench_cluster(counts: &[usize], threads: &[usize], env_rate: f64, u
         "process",
         "dropped"
     );
-    for mode in [Mode::Sync, Mode::Async] {
+    for &mode in &plan.modes {
         for &(t, cap) in &caps {
             for &n in counts {
-                let r = run_one(mode, n, t, env_rate, updates).await?;
+                let r = run_one(mode, n, t, env_rate, updates, (per_version, grant_wait_ms)).await?;
                 let b = bound(mode, r.ideal, cap);
                 let b_run = bound(mode, r.ideal, r.cap_in_run);
                 println!(
@@ -134,9 +154,18 @@ pub async fn bench_cluster(counts: &[usize], threads: &[usize], env_rate: f64, u
     Ok(())
 }
 
-async fn run_one(mode: Mode, n: usize, threads: usize, env_rate: f64, updates: u64) -> anyhow::Result<ClusterRow> {
+async fn run_one(
+    mode: Mode,
+    n: usize,
+    threads: usize,
+    env_rate: f64,
+    updates: u64,
+    (per_version, grant_wait_ms): (u32, u32),
+) -> anyhow::Result<ClusterRow> {
     let mut cfg = Config::preset(Task::Ras);
     cfg.mode = mode;
+    cfg.async_rollouts_per_version = per_version;
+    cfg.async_grant_wait_ms = grant_wait_ms;
     cfg.learner.threads = Some(threads as u32);
     cfg.actors = n as u32;
     // The preset's update size (two actors' batches), whatever the fleet: sync splits it.
@@ -257,8 +286,8 @@ impl SyntheticActor {
         let reg = super::register_bench_actor(&mut client, &spec, envs).await?;
         let id = reg.actor_id;
         let mut weights = client.subscribe_weights(proto::SubscribeWeightsRequest { actor_id: id }).await?.into_inner();
-        // (version, rollout steps per env) of the newest weights.
-        let (vtx, mut vrx) = watch::channel((reg.policy_version, run_n_steps));
+        // (version, rollout steps per env, not granted) of the newest weights.
+        let (vtx, mut vrx) = watch::channel((reg.policy_version, run_n_steps, false));
         tokio::spawn(async move {
             while let Ok(Some(w)) = weights.message().await {
                 let got = Instant::now();
@@ -268,16 +297,24 @@ impl SyntheticActor {
                     latencies.lock().expect("latency lock").push(got.saturating_duration_since(*t).as_secs_f64() * 1e3);
                 }
                 let n_steps = if w.n_steps == 0 { run_n_steps } else { w.n_steps as usize };
-                if vtx.send((w.policy_version, n_steps)).is_err() || w.training_done {
+                if vtx.send((w.policy_version, n_steps, w.not_granted)).is_err() || w.training_done {
                     break;
                 }
             }
         });
         let hash = spec.hash();
+        // With the synthetic batch's waves and -0.9 the update guard refused every update
+        // (approximate KL 15-80 nats) and the bench never got its first one.
+        let log_std_init = cfg.ppo.log_std_init;
         let make = move |n_steps: usize| -> proto::TrajectoryBatch {
-            Batch::synthetic(ActorId(id), PolicyVersion(0), hash, shape_for(n_steps)).into()
+            Batch::synthetic(ActorId(id), PolicyVersion(0), hash, shape_for(n_steps))
+                .at_fresh_policy_mean(log_std_init)
+                .into()
         };
         let (sync, env_rate, seed) = (self.mode == Mode::Sync, self.env_rate, self.seed);
+        // Async: the real actor's bound on batches rolled out under one version.
+        let per_version = cfg.async_rollouts_per_version;
+        let grant_wait = Duration::from_millis(cfg.async_grant_wait_ms.into());
         Ok(tokio::spawn(async move {
             let (tx, rx) = tokio::sync::mpsc::channel(2);
             let up = tokio::spawn(async move {
@@ -286,9 +323,25 @@ impl SyntheticActor {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
             // One template per rollout length (sync mode's length follows the fleet).
             let mut templates: HashMap<usize, proto::TrajectoryBatch> = HashMap::new();
+            // (version, batches sent under it) of the last batch.
+            let mut sent: (u64, u32) = (u64::MAX, 0);
+            // The version under which this actor waited out `grant_wait` ungranted: one batch.
+            let mut overdue: Option<u64> = None;
             loop {
                 // The rollout runs under the weights held when it starts.
-                let (v, n_steps) = *vrx.borrow_and_update();
+                let (v, n_steps, withheld) = *vrx.borrow_and_update();
+                if !sync && withheld && !grant_wait.is_zero() && overdue != Some(v) {
+                    tokio::select! {
+                        r = tokio::time::timeout(grant_wait, vrx.wait_for(|now| now.0 > v)) => {
+                            if r.is_err() {
+                                overdue = Some(v);
+                            }
+                        }
+                        _ = stop.wait_for(|s| *s) => break,
+                    }
+                    continue;
+                }
+                overdue = None;
                 let batch_steps = (n_steps * envs as usize) as f64;
                 let env_time = batch_steps / env_rate * rng.random_range(0.8..1.2);
                 tokio::select! {
@@ -301,7 +354,8 @@ impl SyntheticActor {
                 if tx.send(b).await.is_err() {
                     break;
                 }
-                if sync {
+                sent = if sent.0 == v { (v, sent.1 + 1) } else { (v, 1) };
+                if sync || sent.1 >= per_version {
                     tokio::select! {
                         _ = vrx.wait_for(|now| now.0 > v) => {}
                         _ = stop.wait_for(|s| *s) => break,

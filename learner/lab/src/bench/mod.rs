@@ -11,7 +11,9 @@ use pushback_common::config::MAX_MESSAGE_BYTES;
 use pushback_common::config::{Config, Mode, PpoConfig};
 use pushback_common::env::{make_env, spec_for};
 use pushback_common::ids::{ActorId, PolicyVersion, Seed};
-use pushback_common::policy::{InferencePolicy, ObsNormalizer, PolicyParams, PolicySnapshot, PolicySpec};
+use pushback_common::policy::{
+    InferencePolicy, LOG_STD, ObsNormalizer, PolicyParams, PolicySnapshot, PolicySpec, gaussian_log_prob,
+};
 use pushback_common::proto::{self, trainer_client::TrainerClient};
 use pushback_common::task::Task;
 use pushback_common::trajectory::{Batch, BatchShape};
@@ -52,15 +54,18 @@ pub fn bench_ppo(threads: &[usize], minibatch: Option<usize>, rounds: usize) -> 
     for &t in threads {
         let mut ppo = Ppo::new(spec, cfg.clone(), 1)?;
         ppo.set_threads(t);
-        ppo.update(&rollout, 3e-4, 0)?; // warm-up
-        learners.push(ppo);
+        let mut own = rollout.clone();
+        own.old_log_probs = own_log_probs(&ppo, &own, spec.act_dim)?;
+        ppo.update(&own, 3e-4, 0)?; // warm-up
+        learners.push((ppo, own));
     }
     let rounds = rounds.max(1);
     let mut rates = vec![Vec::with_capacity(rounds); threads.len()];
     for round in 0..rounds {
-        for (ppo, r) in learners.iter_mut().zip(&mut rates) {
+        for ((ppo, own), r) in learners.iter_mut().zip(&mut rates) {
+            own.old_log_probs = own_log_probs(ppo, own, spec.act_dim)?;
             let t = Instant::now();
-            let stats = ppo.update(&rollout, 3e-4, round as u64 + 1)?;
+            let stats = ppo.update(own, 3e-4, round as u64 + 1)?;
             r.push((n * stats.epochs as usize) as f64 / t.elapsed().as_secs_f64());
         }
     }
@@ -83,6 +88,17 @@ pub fn bench_ppo(threads: &[usize], minibatch: Option<usize>, rounds: usize) -> 
         out.push(m / f64::from(epochs));
     }
     Ok(out)
+}
+
+/// The log-probs `ppo`'s current policy gives `r`'s actions, as an actor would have recorded
+/// them, so each timed update starts at ratio 1 like a real one. Fixed log-probs drift away
+/// from the policy the bench keeps updating, and the update guard (approximate KL above 10
+/// nats) refused the first update and stopped the bench.
+fn own_log_probs(ppo: &Ppo, r: &TrainingSet, act_dim: usize) -> anyhow::Result<Vec<f32>> {
+    let means: Vec<f32> = ppo.means(&r.observations)?.flatten_all()?.to_vec1()?;
+    let snapshot = ppo.snapshot()?;
+    let log_std = snapshot.params.get(LOG_STD);
+    Ok(r.actions.chunks(act_dim).zip(means.chunks(act_dim)).map(|(a, m)| gaussian_log_prob(a, m, log_std)).collect())
 }
 
 /// 10,000 timed single calls (after 1,000 warm-up calls) of `p` on `obs`: (p50, p99, p99.9,

@@ -1,0 +1,163 @@
+//! Async rollout grants (`async_grant_wait_ms`) over real loopback gRPC, in this process: the
+//! learner names just enough actors per version for one update, in rotation, and an actor it
+//! did not name rolls out anyway once the wait limit passes, so a dead grantee cannot stall.
+
+use crate::common::{rt, spec_msg};
+use pushback_actor::client::{Actor, ActorOptions, Exit};
+use pushback_common::config::{Config, Mode};
+use pushback_common::ids::{ActorId, PolicyVersion};
+use pushback_common::proto::{self, trainer_client::TrainerClient};
+use pushback_common::trajectory::{Batch, BatchShape};
+use pushback_learner::server::{Learner, LearnerOptions, ResumePolicy};
+use pushback_tests::temp_dir;
+use std::time::Duration;
+use tokio::sync::watch;
+
+/// Async cart-pole where one actor's batch (2 envs × 64 steps) is a whole update.
+fn one_batch_updates(wait_ms: u32) -> Config {
+    let mut cfg = Config { total_timesteps: 1_000_000, envs_per_actor: 2, mode: Mode::Async, ..Config::default() };
+    cfg.ppo.n_steps = 64;
+    cfg.ppo.min_rollout_steps = 64;
+    cfg.ppo.batch_steps = Some(128);
+    cfg.async_grant_wait_ms = wait_ms;
+    cfg.validate().expect("a valid config");
+    cfg
+}
+
+async fn start(cfg: Config, name: &str) -> Learner {
+    Learner::start(LearnerOptions {
+        cfg,
+        run_dir: pushback_learner::run_dir::RunDir::new(temp_dir(name)),
+        listen: "127.0.0.1:0".parse().expect("a literal address"),
+        min_actors: 1,
+        local_actors: 0,
+        resume: ResumePolicy::Refuse,
+        security: Default::default(),
+        init_from: None,
+        metrics_listen: None,
+    })
+    .await
+    .expect("the learner starts on port 0")
+}
+
+/// A registered, subscribed client that uploads only when told.
+struct RawActor {
+    id: u64,
+    client: TrainerClient<tonic::transport::Channel>,
+    weights: tonic::Streaming<proto::WeightsUpdate>,
+}
+
+impl RawActor {
+    async fn join(url: &str) -> RawActor {
+        let mut client = TrainerClient::connect(url.to_string()).await.expect("connects");
+        let spec = spec_msg();
+        let reg = client
+            .register(proto::RegisterRequest { spec: Some(spec), build_version: "test".into(), num_envs: 2 })
+            .await
+            .expect("registers")
+            .into_inner();
+        let weights = client
+            .subscribe_weights(proto::SubscribeWeightsRequest { actor_id: reg.actor_id })
+            .await
+            .unwrap()
+            .into_inner();
+        RawActor { id: reg.actor_id, client, weights }
+    }
+
+    /// The next weights on this actor's stream.
+    async fn next(&mut self) -> proto::WeightsUpdate {
+        tokio::time::timeout(Duration::from_secs(30), self.weights.message())
+            .await
+            .expect("weights within 30 s")
+            .expect("a healthy stream")
+            .expect("the stream stays open")
+    }
+
+    /// One valid batch under `version`, actions at the fresh policy's mean with its density
+    /// there (so the update guard takes it).
+    async fn upload(&mut self, version: u64, n_steps: u32) {
+        let cfg = Config::default();
+        let spec = spec_msg();
+        let shape = BatchShape {
+            n_steps: n_steps as usize,
+            num_envs: 2,
+            obs_dim: spec.obs_dim as usize,
+            act_dim: spec.act_dim as usize,
+        };
+        let b = Batch::synthetic(ActorId(self.id), PolicyVersion(version), spec.spec_hash, shape)
+            .at_fresh_policy_mean(cfg.ppo.log_std_init);
+        let batch: proto::TrajectoryBatch = b.into();
+        self.client.upload_trajectories(tokio_stream::iter(vec![batch])).await.expect("the batch is accepted");
+    }
+}
+
+/// Three actors, each batch one update: every version after the first grants exactly one of
+/// them, in id order, wrapping.
+#[test]
+fn each_version_grants_one_update_of_actors_in_rotation() {
+    rt().block_on(async {
+        let learner = start(one_batch_updates(60_000), "grants-rotation").await;
+        let url = learner.url();
+        let mut fleet = vec![RawActor::join(&url).await, RawActor::join(&url).await, RawActor::join(&url).await];
+        // Version 0 was published before anyone was live: it grants everyone.
+        let mut granted_at = Vec::new();
+        let mut current = Vec::new();
+        for a in &mut fleet {
+            let w = a.next().await;
+            assert!(!w.not_granted, "version 0 grants every actor");
+            current.push(w);
+        }
+        for _ in 0..6 {
+            let (v, n) = (current[0].policy_version, current[0].n_steps);
+            let who: Vec<usize> = (0..3).filter(|&k| !current[k].not_granted).collect();
+            let up = if v == 0 { 0 } else { who[0] };
+            if v > 0 {
+                assert_eq!(who.len(), 1, "version {v}: one actor's batch makes the update");
+                granted_at.push(fleet[up].id);
+            }
+            fleet[up].upload(v, n).await;
+            for (k, a) in fleet.iter_mut().enumerate() {
+                current[k] = a.next().await;
+                assert_eq!(current[k].policy_version, v + 1, "every actor sees the next version");
+            }
+        }
+        let ids: Vec<u64> = fleet.iter().map(|a| a.id).collect();
+        assert_eq!(granted_at, vec![ids[0], ids[1], ids[2], ids[0], ids[1]], "rotation in id order");
+        learner.stop().await.expect("a clean stop");
+    });
+}
+
+/// A real actor beside a registered one that never uploads: when the silent one holds the
+/// grant, the real actor waits out the limit and rolls out anyway, so training goes on.
+#[test]
+fn a_silent_grantee_costs_the_others_only_the_wait_limit() {
+    rt().block_on(async {
+        // One rollout a version, so every update needs a new one (with two, the second batch
+        // under a granted version makes the next update without a wait).
+        let mut cfg = one_batch_updates(300);
+        cfg.async_rollouts_per_version = 1;
+        let learner = start(cfg, "grants-silent").await;
+        let url = learner.url();
+        let silent = RawActor::join(&url).await;
+        let (stop_tx, stop) = watch::channel(false);
+        let (url2, stop2) = (url.clone(), stop.clone());
+        let actor = std::thread::spawn(move || {
+            let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();
+            rt.block_on(Actor::new(ActorOptions::new(url2)).run(stop2))
+        });
+        let version = || learner.shared.status.lock().unwrap().policy_version;
+        let t0 = std::time::Instant::now();
+        while version() < 8 {
+            assert!(t0.elapsed() < Duration::from_secs(60), "stalled at version {}", version());
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        // Every other version goes to the silent actor (versions 1, 3, 5, 7); each costs the
+        // real one its 0.3 s wait.
+        assert!(t0.elapsed() >= Duration::from_millis(900), "the wait limit was not kept: {:?}", t0.elapsed());
+        stop_tx.send(true).unwrap();
+        let exit = tokio::task::spawn_blocking(move || actor.join().expect("the actor thread does not panic"));
+        assert_eq!(exit.await.unwrap().expect("no fatal error"), Exit::Stopped);
+        drop(silent);
+        learner.stop().await.expect("a clean stop");
+    });
+}
