@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# The budget study (issue #25 item 4): RAU (seed 81) and RAS (seed 85), two sessions each, at
+# STEPS (default 5,000,000) with every checkpoint kept (docs/experiments/budget/keep.toml).
+# Each session's final policy and its checkpoint at version 240 (983,040 steps, where a 1M
+# session of the same schedule would still be at 80 % of its learning rate) get Table 1 at
+# 53 m/s (to 20 falls or 1M steps, seed 3) and the capability map (16 directions, as
+# scripts/capability-map.sh). Resumable: experiments continue, kept results are reused.
+# TASKS (default "rau ras") picks the arms, e.g. TASKS=rau for the first session's half.
+#   bash scripts/budget.sh OUT_DIR [STEPS]
+set -euo pipefail
+out=${1:?usage: budget.sh OUT_DIR [STEPS]}
+steps=${2:-5000000}
+here=$(cd "$(dirname "$0")/.." && pwd)
+bin=${PUSHBACK_BIN:-$here/target/release/pushback}
+read -r -a tasks <<< "${TASKS:-rau ras}"
+mkdir -p "$out/eval" "$out/capability"
+log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$out/budget.log"; }
+seed_of() { case $1 in rau) echo 81 ;; ras) echo 85 ;; *) echo "unknown task $1" >&2; exit 2 ;; esac; }
+# A run directory holding one checkpoint of SESSION (eval acts with a directory's newest).
+snapshot() { # session_dir version dest
+    local ck
+    ck=$(printf 'ckpt-%010d' "$2")
+    [ -f "$1/checkpoints/$ck.safetensors" ] || { echo "no checkpoint $ck in $1" >&2; exit 2; }
+    mkdir -p "$3/checkpoints"
+    cp "$1/config.toml" "$3/"
+    cp "$1/checkpoints/$ck".* "$3/checkpoints/"
+}
+evaluate() { # name dir
+    local f=$out/eval/$1.json
+    [ -f "$f" ] && return 0
+    log "eval $1 at 53 m/s"
+    "$bin" eval --policy "$2" --push-speed 53 --until-falls 20 --max-steps 1000000 --seed 3 \
+        --out "$f.tmp" >> "$out/budget.log" 2>&1
+    mv "$f.tmp" "$f"
+}
+policies=()
+cols=()
+for task in "${tasks[@]}"; do
+    log "train $task, $steps steps"
+    "$bin" experiment --task "$task" --config "$here/docs/experiments/budget/keep.toml" --repeats 2 \
+        --steps "$steps" --seed "$(seed_of "$task")" --out "$out/$task" --no-progress >> "$out/budget.log" 2>&1
+    for k in 0 1; do
+        s=$out/$task/session-$k
+        [ -d "$out/snap/$task-$k-1m" ] || snapshot "$s" 240 "$out/snap/$task-$k-1m"
+        evaluate "$task-$k-5m" "$s"
+        evaluate "$task-$k-1m" "$out/snap/$task-$k-1m"
+        policies+=(--policy "$task-$k-5m=$s" --policy "$task-$k-1m=$out/snap/$task-$k-1m")
+        cols+=(--policy "$task-5m=$out/eval/$task-$k-5m.json" --policy "$task-1m=$out/eval/$task-$k-1m.json")
+    done
+done
+"$bin" report --baseline "$here/docs/experiments/models-v3/baseline-53.json" "${cols[@]}" --out "$out/report"
+log "capability maps"
+cp -n "$here/docs/experiments/capability/baseline.json" "$out/capability/" || true
+"$bin" eval capability --policy baseline "${policies[@]}" --directions 16 --speeds 20:160:10 --trials 24 \
+    --seed 1 --out "$out/capability" 2>&1 | tee -a "$out/budget.log"
+log "done"
