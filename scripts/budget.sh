@@ -4,7 +4,8 @@
 # Each session's final policy and its checkpoint at version 240 (983,040 steps, where a 1M
 # session of the same schedule would still be at 80 % of its learning rate) get Table 1 at
 # 53 m/s (to 20 falls or 1M steps, seed 3) and the capability map (16 directions, as
-# scripts/capability-map.sh). Resumable: experiments continue, kept results are reused.
+# scripts/capability-map.sh), beside the committed 1M-step policy of the task (pi_u, pi_s; their
+# kept results are reused). Resumable: experiments continue, kept results are reused.
 # TASKS (default "rau ras") picks the arms, e.g. TASKS=rau for the first session's half.
 #   bash scripts/budget.sh OUT_DIR [STEPS]
 set -euo pipefail
@@ -16,6 +17,8 @@ read -r -a tasks <<< "${TASKS:-rau ras}"
 mkdir -p "$out/eval" "$out/capability"
 log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$out/budget.log"; }
 seed_of() { case $1 in rau) echo 81 ;; ras) echo 85 ;; *) echo "unknown task $1" >&2; exit 2 ;; esac; }
+# The committed 1M-step policy of the same task (models/), the reference column.
+ref_of() { case $1 in rau) echo pi_u ;; ras) echo pi_s ;; esac; }
 # A run directory holding one checkpoint of SESSION (eval acts with a directory's newest).
 snapshot() { # session_dir version dest
     local ck
@@ -47,6 +50,10 @@ for task in "${tasks[@]}"; do
         policies+=(--policy "$task-$k-5m=$s" --policy "$task-$k-1m=$out/snap/$task-$k-1m")
         cols+=(--policy "$task-5m=$out/eval/$task-$k-5m.json" --policy "$task-1m=$out/eval/$task-$k-1m.json")
     done
+    ref=$(ref_of "$task")
+    cols+=(--policy "$ref=$here/docs/experiments/models-v3/$ref-53.json")
+    policies+=(--policy "$ref=$here/models/$ref")
+    cp -n "$here/docs/experiments/capability/$ref.json" "$out/capability/" || true
 done
 "$bin" report --baseline "$here/docs/experiments/models-v3/baseline-53.json" "${cols[@]}" --out "$out/report"
 log "capability maps"

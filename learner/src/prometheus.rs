@@ -46,6 +46,9 @@ pub struct PromMetrics {
     pub learner_threads: Gauge,
     /// The last update's samples·epoch per second of update time.
     pub update_samples_per_second: FloatGauge,
+    /// Actors that may start a rollout under the newest version (async grants; every live
+    /// actor otherwise), as counted when it was published.
+    pub granted_actors: Gauge,
     pub queue_depth: Gauge,
     /// 1 while the trainer thread runs.
     pub trainer_alive: Gauge,
@@ -75,6 +78,7 @@ impl PromMetrics {
             connected_actors: Gauge::default(),
             learner_threads: Gauge::default(),
             update_samples_per_second: FloatGauge::default(),
+            granted_actors: Gauge::default(),
             queue_depth: Gauge::default(),
             trainer_alive: Gauge::default(),
             seconds_since_update: FloatGauge::default(),
@@ -122,6 +126,11 @@ impl PromMetrics {
             "update_samples_per_second",
             "The last PPO update's samples x epochs per second of update time",
             m.update_samples_per_second.clone(),
+        );
+        registry.register(
+            "granted_actors",
+            "Actors that may roll out under the newest version (async grants; else every live one)",
+            m.granted_actors.clone(),
         );
         registry.register("queue_depth", "Batches waiting in the trainer queue", m.queue_depth.clone());
         registry.register(

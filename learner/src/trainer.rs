@@ -232,11 +232,13 @@ impl Trainer {
     fn publish_weights(&mut self) -> anyhow::Result<()> {
         let snap = self.core.ppo.snapshot().context("reading weights")?;
         let cfg = &self.core.cfg;
+        let live = self.shared.live_actors();
         let granted = if cfg.mode == Mode::Async && cfg.async_grant_wait_ms > 0 {
-            self.grants.next(&self.shared.live_actors(), self.core.rollout_steps(), cfg.batch_steps())
+            self.grants.next(&live, self.core.rollout_steps(), cfg.batch_steps())
         } else {
             None
         };
+        self.shared.prom.granted_actors.set(granted.as_ref().map_or(live.len(), |g| g.len()) as i64);
         let update = Weights {
             version: self.core.version,
             spec_hash: self.shared.spec_hash,

@@ -123,6 +123,8 @@ fn each_version_grants_one_update_of_actors_in_rotation() {
         }
         let ids: Vec<u64> = fleet.iter().map(|a| a.id).collect();
         assert_eq!(granted_at, vec![ids[0], ids[1], ids[2], ids[0], ids[1]], "rotation in id order");
+        let text = learner.shared.prometheus_text();
+        assert!(text.contains("\npushback_granted_actors 1\n"), "the gauge counts one grantee:\n{text}");
         learner.stop().await.expect("a clean stop");
     });
 }

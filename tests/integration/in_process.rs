@@ -300,6 +300,8 @@ fn prometheus_scrapes_during_training_rise_and_carry_the_documented_labels() {
         assert!(value(&first, "pushback_updates_total") >= 3.0);
         assert!(value(&second, "pushback_steps_per_second") > 0.0);
         assert_eq!(value(&second, "pushback_connected_actors"), 2.0);
+        assert_eq!(value(&second, "pushback_granted_actors"), 2.0, "sync mode: every live actor rolls out");
+        assert!(value(&second, "pushback_learner_threads") >= 1.0);
         assert!(second.samples.iter().any(|s| s.metric == "pushback_queue_depth"));
         assert!(second.samples.iter().any(|s| s.metric == "pushback_steps_per_fall"));
         assert!(second.samples.iter().any(|s| s.metric == "pushback_episode_length_mean"));
