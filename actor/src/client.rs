@@ -215,16 +215,11 @@ impl Actor {
 
         let mut weights =
             client.subscribe_weights(proto::SubscribeWeightsRequest { actor_id: actor.0 }).await?.into_inner();
-        let (wtx, mut wrx) = mpsc::channel::<Result<(proto::WeightsUpdate, PolicySnapshot), Failure>>(4);
+        let (wtx, mut wrx) = mpsc::channel::<Result<Announced, Failure>>(4);
         let forwarder = tokio::spawn(async move {
             loop {
                 let item = match weights.message().await {
-                    Ok(Some(w)) => match PolicySnapshot::from_bytes(&w.safetensors) {
-                        Ok(snap) => Ok((w, snap)),
-                        Err(e) => {
-                            Err(Failure::Retry(anyhow::anyhow!("weights v{} do not decode: {e}", w.policy_version)))
-                        }
-                    },
+                    Ok(Some(w)) => decode(w),
                     Ok(None) => Err(Failure::Retry(anyhow::anyhow!("the learner closed the weight stream"))),
                     Err(s) => Err(Failure::from(s)),
                 };
@@ -246,36 +241,46 @@ impl Actor {
         let mut last_sent: Option<PolicyVersion> = None;
         // Batches sent under `last_sent`'s version.
         let mut sent_under_last = 0u32;
-        // Async grants: the newest weights did not grant this actor a rollout, and since when
-        // it has waited for ones that do (at most `async_grant_wait_ms`).
+        // The newest version announced; with async grants its weights are left out when it
+        // did not grant this actor a rollout (`withheld`), so it can be newer than `policy`.
+        let mut newest: Option<PolicyVersion> = None;
+        // Since when this actor has waited for a version that grants it a rollout (at most
+        // `async_grant_wait_ms`; each new version starts the wait again).
         let grant_wait = Duration::from_millis(rc.async_grant_wait_ms.into());
         let (mut withheld, mut waiting_since) = (false, None::<tokio::time::Instant>);
         loop {
             // Hot-swap to the newest weights; in sync mode wait for a version newer than the
             // last batch's, in async mode only once `rollouts_per_version` batches went out
-            // under it or while not granted, and before the first batch for any weights at all.
+            // under it or while not granted, and before the first batch for any version at all.
             loop {
-                let must_wait = match (&policy, last_sent) {
+                let must_wait = match (newest, last_sent) {
                     (None, _) => true,
-                    (Some((v, _, _)), Some(sent)) if rc.sync => *v <= sent,
-                    (Some((v, _, _)), Some(sent)) => {
-                        *v <= sent && rc.rollouts_per_version > 0 && sent_under_last >= rc.rollouts_per_version
+                    (Some(v), Some(sent)) if rc.sync => v <= sent,
+                    (Some(v), Some(sent)) => {
+                        v <= sent && rc.rollouts_per_version > 0 && sent_under_last >= rc.rollouts_per_version
                     }
                     _ => false,
                 };
-                let ungranted = !rc.sync && withheld && !grant_wait.is_zero() && policy.is_some();
+                let ungranted = !rc.sync && withheld && !grant_wait.is_zero() && newest.is_some();
                 let deadline = *waiting_since.get_or_insert_with(tokio::time::Instant::now) + grant_wait;
                 if !ungranted {
                     waiting_since = None;
                 }
+                // Set when the grant wait ran out and the newest weights were fetched whole.
+                let mut fetched = false;
                 let item = if must_wait || ungranted {
                     tokio::select! {
                         item = wrx.recv() => item,
                         res = &mut upload => return Err(upload_failure(res)),
                         // Granted actors that died must not stall this one for long.
                         _ = tokio::time::sleep_until(deadline), if ungranted && !must_wait => {
-                            waiting_since = None;
-                            break;
+                            (withheld, waiting_since) = (false, None);
+                            if policy.as_ref().map(|p| p.0) == newest {
+                                break;
+                            }
+                            fetched = true;
+                            let w = client.get_weights(proto::GetWeightsRequest { actor_id: actor.0 }).await?;
+                            Some(decode(w.into_inner()))
                         }
                     }
                 } else {
@@ -293,18 +298,30 @@ impl Actor {
                     tracing::info!(version = w.policy_version, "training done");
                     return Ok(Exit::TrainingDone);
                 }
+                let v = PolicyVersion(w.policy_version);
+                if newest.is_none_or(|n| v > n) {
+                    newest = Some(v);
+                    (withheld, waiting_since) = (w.not_granted && !fetched, None);
+                }
+                let Some(snap) = snap else {
+                    if fetched || grant_wait.is_zero() {
+                        return Err(Failure::Retry(anyhow::anyhow!(
+                            "weights v{} were left out where this actor needs them",
+                            w.policy_version
+                        )));
+                    }
+                    continue;
+                };
                 if snap.params.spec.obs_dim != spec.obs_dim() || snap.params.spec.act_dim != spec.act_dim() {
                     return Err(Failure::Fatal(anyhow::anyhow!(
                         "weights v{} have shapes that do not fit this env",
                         w.policy_version
                     )));
                 }
-                let v = PolicyVersion(w.policy_version);
                 if policy.as_ref().is_none_or(|(cur, _, _)| v > *cur) {
                     let n_steps = if w.n_steps == 0 { rc.n_steps } else { w.n_steps } as usize;
                     tracing::info!(version = v.0, n_steps, "weights swapped");
                     policy = Some((v, InferencePolicy::new(snap), n_steps));
-                    (withheld, waiting_since) = (w.not_granted, None);
                     // The push curriculum's ball speed (0: the env config's), from the next
                     // launch of every env's ball.
                     if w.push_speed != 0.0 {
@@ -318,6 +335,9 @@ impl Actor {
                         let kept = self.kept.as_mut().expect("rollouts exist after registration");
                         kept.rollouts.set_push_speed(w.push_speed);
                     }
+                }
+                if fetched {
+                    break;
                 }
             }
             let (version, net, n_steps) = policy.as_mut().expect("the wait above ends only with weights");
@@ -338,6 +358,26 @@ impl Actor {
             sent_under_last = if last_sent == Some(version) { sent_under_last + 1 } else { 1 };
             last_sent = Some(version);
         }
+    }
+}
+
+/// A version as the weight stream announced it: its weights, unless they were left out because
+/// it did not grant this actor a rollout.
+type Announced = (proto::WeightsUpdate, Option<PolicySnapshot>);
+
+fn decode(w: proto::WeightsUpdate) -> Result<Announced, Failure> {
+    let v = w.policy_version;
+    if w.weights_omitted {
+        if !w.not_granted {
+            return Err(Failure::Retry(anyhow::anyhow!(
+                "weights v{v} were left out of a version that grants a rollout"
+            )));
+        }
+        return Ok((w, None));
+    }
+    match PolicySnapshot::from_bytes(&w.safetensors) {
+        Ok(snap) => Ok((w, Some(snap))),
+        Err(e) => Err(Failure::Retry(anyhow::anyhow!("weights v{v} do not decode: {e}"))),
     }
 }
 

@@ -175,6 +175,18 @@ impl Trainer for TrainerSvc {
         Ok(Response::new(summary))
     }
 
+    async fn get_weights(
+        &self,
+        req: Request<proto::GetWeightsRequest>,
+    ) -> Result<Response<proto::WeightsUpdate>, Status> {
+        let id = ActorId(req.into_inner().actor_id);
+        if !self.0.registry.lock().expect("registry lock").actors.contains_key(&id) {
+            return Err(Status::failed_precondition(format!("{id} is not registered; register first")));
+        }
+        let w = self.0.weights.borrow().clone();
+        Ok(Response::new(proto::WeightsUpdate::from(&*w)))
+    }
+
     type SubscribeWeightsStream = ReceiverStream<Result<proto::WeightsUpdate, Status>>;
 
     async fn subscribe_weights(
@@ -198,6 +210,12 @@ impl Trainer for TrainerSvc {
                 let done = w.training_done;
                 let mut update = proto::WeightsUpdate::from(&*w);
                 update.not_granted = w.granted.as_ref().is_some_and(|g| !g.contains(&id));
+                // An actor not granted does not roll out under these weights: at 256 actors
+                // sending them anyway was ~16x the bytes that are used (docs/scaling.md).
+                if update.not_granted && !done {
+                    update.safetensors = Default::default();
+                    update.weights_omitted = true;
+                }
                 if tx.send(Ok(update)).await.is_err() || done {
                     break;
                 }

@@ -59,6 +59,7 @@ impl From<&Weights> for proto::WeightsUpdate {
             push_speed: w.push_speed.unwrap_or(0.0),
             // Set per subscriber (`service`): the grant names actors.
             not_granted: false,
+            weights_omitted: false,
         }
     }
 }

@@ -92,7 +92,8 @@ impl RawActor {
 }
 
 /// Three actors, each batch one update: every version after the first grants exactly one of
-/// them, in id order, wrapping.
+/// them, in id order, wrapping, and only that one is sent the weights; the others fetch them
+/// with GetWeights if their wait runs out.
 #[test]
 fn each_version_grants_one_update_of_actors_in_rotation() {
     rt().block_on(async {
@@ -118,11 +119,24 @@ fn each_version_grants_one_update_of_actors_in_rotation() {
             fleet[up].upload(v, n).await;
             for (k, a) in fleet.iter_mut().enumerate() {
                 current[k] = a.next().await;
-                assert_eq!(current[k].policy_version, v + 1, "every actor sees the next version");
+                let w = &current[k];
+                assert_eq!(w.policy_version, v + 1, "every actor sees the next version");
+                assert_eq!(w.weights_omitted, w.not_granted, "weights go to the grantees only");
+                assert_eq!(w.safetensors.is_empty(), w.not_granted, "omitted means no bytes");
             }
         }
         let ids: Vec<u64> = fleet.iter().map(|a| a.id).collect();
         assert_eq!(granted_at, vec![ids[0], ids[1], ids[2], ids[0], ids[1]], "rotation in id order");
+        // An actor whose wait ran out fetches the current weights whole; strangers may not.
+        let (newest, waiting) = (current[0].policy_version, current.iter().position(|w| w.not_granted).unwrap());
+        let actor_id = fleet[waiting].id;
+        let got = fleet[waiting].client.get_weights(proto::GetWeightsRequest { actor_id }).await;
+        let got = got.expect("a registered actor gets the weights").into_inner();
+        assert_eq!((got.policy_version, got.not_granted, got.weights_omitted), (newest, false, false));
+        pushback_common::policy::PolicySnapshot::from_bytes(&got.safetensors).expect("whole weights");
+        let e = fleet[0].client.get_weights(proto::GetWeightsRequest { actor_id: 999 }).await.unwrap_err();
+        assert_eq!(e.code(), tonic::Code::FailedPrecondition, "{e:?}");
+        assert!(e.message().contains("not registered"), "{e:?}");
         let text = learner.shared.prometheus_text();
         assert!(text.contains("\npushback_granted_actors 1\n"), "the gauge counts one grantee:\n{text}");
         learner.stop().await.expect("a clean stop");
@@ -130,7 +144,8 @@ fn each_version_grants_one_update_of_actors_in_rotation() {
 }
 
 /// A real actor beside a registered one that never uploads: when the silent one holds the
-/// grant, the real actor waits out the limit and rolls out anyway, so training goes on.
+/// grant, the real actor waits out the limit, fetches the weights the stream left out, and
+/// rolls out anyway, so training goes on.
 #[test]
 fn a_silent_grantee_costs_the_others_only_the_wait_limit() {
     rt().block_on(async {
@@ -138,6 +153,9 @@ fn a_silent_grantee_costs_the_others_only_the_wait_limit() {
         // under a granted version makes the next update without a wait).
         let mut cfg = one_batch_updates(300);
         cfg.async_rollouts_per_version = 1;
+        // Only batches of the newest version train: one rolled out with the weights the actor
+        // held (the stream left the newest out) would be dropped, and the run would stall.
+        cfg.max_policy_lag = 0;
         let learner = start(cfg, "grants-silent").await;
         let url = learner.url();
         let silent = RawActor::join(&url).await;

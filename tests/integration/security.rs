@@ -73,7 +73,7 @@ fn without_the_token_actors_and_clients_are_refused_and_training_goes_on() {
         let authed = connect(&url, Some(TOKEN));
         wait_status(&authed, Duration::from_secs(120), |s| s.policy_version >= 2).await;
 
-        // Raw RPCs without or with a wrong token: register, upload, subscribe, run config.
+        // Raw RPCs without or with a wrong token: register, upload, subscribe, weights, run config.
         for token in [None, Some(WRONG)] {
             let c = connect(&url, token);
             let mut t = TrainerClient::with_interceptor(c.channel().await.unwrap(), c.interceptor());
@@ -84,6 +84,8 @@ fn without_the_token_actors_and_clients_are_refused_and_training_goes_on() {
             assert_eq!(e.code(), Code::Unauthenticated, "upload with {token:?}: {e:?}");
             let e = t.subscribe_weights(proto::SubscribeWeightsRequest { actor_id: 1 }).await.unwrap_err();
             assert_eq!(e.code(), Code::Unauthenticated, "subscribe with {token:?}: {e:?}");
+            let e = t.get_weights(proto::GetWeightsRequest { actor_id: 1 }).await.unwrap_err();
+            assert_eq!(e.code(), Code::Unauthenticated, "get weights with {token:?}: {e:?}");
             let e = t.get_run_config(proto::GetRunConfigRequest {}).await.unwrap_err();
             assert_eq!(e.code(), Code::Unauthenticated, "run config with {token:?}: {e:?}");
             let e = status(&c).await.unwrap_err();

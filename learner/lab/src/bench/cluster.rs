@@ -315,6 +315,7 @@ impl SyntheticActor {
         // Async: the real actor's bound on batches rolled out under one version.
         let per_version = cfg.async_rollouts_per_version;
         let grant_wait = Duration::from_millis(cfg.async_grant_wait_ms.into());
+        let mut fetch = client.clone();
         Ok(tokio::spawn(async move {
             let (tx, rx) = tokio::sync::mpsc::channel(2);
             let up = tokio::spawn(async move {
@@ -331,13 +332,17 @@ impl SyntheticActor {
                 // The rollout runs under the weights held when it starts.
                 let (v, n_steps, withheld) = *vrx.borrow_and_update();
                 if !sync && withheld && !grant_wait.is_zero() && overdue != Some(v) {
-                    tokio::select! {
-                        r = tokio::time::timeout(grant_wait, vrx.wait_for(|now| now.0 > v)) => {
-                            if r.is_err() {
-                                overdue = Some(v);
-                            }
-                        }
+                    let timed_out = tokio::select! {
+                        r = tokio::time::timeout(grant_wait, vrx.wait_for(|now| now.0 > v)) => r.is_err(),
                         _ = stop.wait_for(|s| *s) => break,
+                    };
+                    if timed_out {
+                        overdue = Some(v);
+                        // As the real actor: the stream left these weights out.
+                        let req = proto::GetWeightsRequest { actor_id: id };
+                        if fetch.get_weights(req).await.is_err() {
+                            break;
+                        }
                     }
                     continue;
                 }
