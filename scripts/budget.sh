@@ -7,6 +7,7 @@
 # scripts/capability-map.sh), beside the committed 1M-step policy of the task (pi_u, pi_s; their
 # kept results are reused). Resumable: experiments continue, kept results are reused.
 # TASKS (default "rau ras") picks the arms, e.g. TASKS=rau for the first session's half.
+# FROM_MODELS=1 evaluates the committed models/study-budget/TASK-K-{5m,1m} without training.
 #   bash scripts/budget.sh OUT_DIR [STEPS]
 set -euo pipefail
 out=${1:?usage: budget.sh OUT_DIR [STEPS]}
@@ -39,15 +40,23 @@ evaluate() { # name dir
 policies=()
 cols=()
 for task in "${tasks[@]}"; do
-    log "train $task, $steps steps"
-    "$bin" experiment --task "$task" --config "$here/docs/experiments/budget/keep.toml" --repeats 2 \
-        --steps "$steps" --seed "$(seed_of "$task")" --out "$out/$task" --no-progress >> "$out/budget.log" 2>&1
+    if [ "${FROM_MODELS:-0}" != 1 ]; then
+        log "train $task, $steps steps"
+        "$bin" experiment --task "$task" --config "$here/docs/experiments/budget/keep.toml" --repeats 2 \
+            --steps "$steps" --seed "$(seed_of "$task")" --out "$out/$task" --no-progress >> "$out/budget.log" 2>&1
+    fi
     for k in 0 1; do
-        s=$out/$task/session-$k
-        [ -d "$out/snap/$task-$k-1m" ] || snapshot "$s" 240 "$out/snap/$task-$k-1m"
+        if [ "${FROM_MODELS:-0}" = 1 ]; then
+            s=$here/models/study-budget/$task-$k-5m
+            one=$here/models/study-budget/$task-$k-1m
+        else
+            s=$out/$task/session-$k
+            one=$out/snap/$task-$k-1m
+            [ -d "$one" ] || snapshot "$s" 240 "$one"
+        fi
         evaluate "$task-$k-5m" "$s"
-        evaluate "$task-$k-1m" "$out/snap/$task-$k-1m"
-        policies+=(--policy "$task-$k-5m=$s" --policy "$task-$k-1m=$out/snap/$task-$k-1m")
+        evaluate "$task-$k-1m" "$one"
+        policies+=(--policy "$task-$k-5m=$s" --policy "$task-$k-1m=$one")
         cols+=(--policy "$task-5m=$out/eval/$task-$k-5m.json" --policy "$task-1m=$out/eval/$task-$k-1m.json")
     done
     ref=$(ref_of "$task")
