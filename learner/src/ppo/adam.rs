@@ -30,33 +30,51 @@ impl Adam {
         })
     }
 
+    /// Starts step `t + 1` at step size `lr` on gradients to be multiplied by `scale` (the
+    /// global-norm clip; 1 leaves them exact): the constants every variable's step shares.
+    pub fn begin_step(&mut self, lr: f64, scale: f32) -> StepCoefs {
+        self.t += 1;
+        let t = self.t as i32;
+        StepCoefs {
+            b1: self.beta1 as f32,
+            b2: self.beta2 as f32,
+            c1: (1.0 / (1.0 - self.beta1.powi(t))) as f32,
+            c2: (1.0 / (1.0 - self.beta2.powi(t))) as f32,
+            lr: lr as f32,
+            eps: self.eps as f32,
+            scale,
+        }
+    }
+
     /// One step with step size `lr`; `grads[i]` (host values, flattened) belongs to `vars[i]`;
     /// an empty one means no gradient, and that variable and its moments are left alone.
     pub fn step(&mut self, vars: &[(String, Var)], grads: &[Vec<f32>], lr: f64) -> Result<()> {
-        self.t += 1;
-        let t = self.t as i32;
-        let (b1, b2) = (self.beta1 as f32, self.beta2 as f32);
-        let c1 = (1.0 / (1.0 - self.beta1.powi(t))) as f32;
-        let c2 = (1.0 / (1.0 - self.beta2.powi(t))) as f32;
-        let (lr, eps) = (lr as f32, self.eps as f32);
+        self.step_scaled(vars, grads, lr, 1.0)
+    }
+
+    /// [`Adam::step`] on the gradients times `scale`.
+    pub fn step_scaled(&mut self, vars: &[(String, Var)], grads: &[Vec<f32>], lr: f64, scale: f32) -> Result<()> {
+        let k = self.begin_step(lr, scale);
         for (i, ((_, var), g)) in vars.iter().zip(grads).enumerate() {
-            if g.is_empty() {
-                continue;
-            }
-            let mut w: Vec<f32> = var.as_tensor().flatten_all()?.to_vec1()?;
-            let (m, v) = (&mut self.m[i], &mut self.v[i]);
-            if w.len() != g.len() || m.len() != g.len() {
-                candle_core::bail!("adam: gradient of {} values for a variable of {}", g.len(), w.len());
-            }
-            // Zipped slices (no index checks), so the loop vectorises.
-            for (((w, m), v), &g) in w.iter_mut().zip(m.iter_mut()).zip(v.iter_mut()).zip(g) {
-                *m = b1 * *m + (1.0 - b1) * g;
-                *v = b2 * *v + (1.0 - b2) * g * g;
-                *w -= lr * (*m * c1) / ((*v * c2).sqrt() + eps);
-            }
-            var.set(&Tensor::from_vec(w, var.as_tensor().shape(), var.as_tensor().device())?)?;
+            step_var(var, g, &mut self.m[i], &mut self.v[i], &k)?;
         }
         Ok(())
+    }
+
+    /// The moments of the variables at `indices`, moved out so that another thread can step
+    /// them ([`step_var`]); [`Adam::put`] returns them.
+    pub fn take(&mut self, indices: &[usize]) -> Vec<Moments> {
+        indices
+            .iter()
+            .map(|&i| Moments { index: i, m: std::mem::take(&mut self.m[i]), v: std::mem::take(&mut self.v[i]) })
+            .collect()
+    }
+
+    pub fn put(&mut self, moments: Vec<Moments>) {
+        for Moments { index, m, v } in moments {
+            self.m[index] = m;
+            self.v[index] = v;
+        }
     }
 
     /// Whether every moment is finite (an overflowing gradient makes `v` infinite first).
@@ -83,6 +101,48 @@ impl Adam {
         self.t = bag.f64("adam.t", &[1])?[0] as u64;
         Ok(())
     }
+}
+
+/// What every variable's update of one Adam step shares.
+#[derive(Clone, Copy, Debug)]
+pub struct StepCoefs {
+    b1: f32,
+    b2: f32,
+    /// Bias corrections 1 / (1 − βᵗ).
+    c1: f32,
+    c2: f32,
+    lr: f32,
+    eps: f32,
+    /// The gradient's clip factor, applied inside the loop (`g · 1` is `g` exactly).
+    scale: f32,
+}
+
+/// One variable's moments while they are out of the optimiser.
+#[derive(Debug)]
+pub struct Moments {
+    pub index: usize,
+    pub m: Vec<f32>,
+    pub v: Vec<f32>,
+}
+
+/// The step of one variable: its own weights and moments only, so the variables of one step can
+/// be stepped on different threads with the same result. An empty `g` leaves it alone.
+pub fn step_var(var: &Var, g: &[f32], m: &mut [f32], v: &mut [f32], k: &StepCoefs) -> Result<()> {
+    if g.is_empty() {
+        return Ok(());
+    }
+    let mut w: Vec<f32> = var.as_tensor().flatten_all()?.to_vec1()?;
+    if w.len() != g.len() || m.len() != g.len() || v.len() != g.len() {
+        candle_core::bail!("adam: gradient of {} values for a variable of {}", g.len(), w.len());
+    }
+    // Zipped slices (no index checks), so the loop vectorises.
+    for (((w, m), v), &g) in w.iter_mut().zip(m.iter_mut()).zip(v.iter_mut()).zip(g) {
+        let g = g * k.scale;
+        *m = k.b1 * *m + (1.0 - k.b1) * g;
+        *v = k.b2 * *v + (1.0 - k.b2) * g * g;
+        *w -= k.lr * (*m * k.c1) / ((*v * k.c2).sqrt() + k.eps);
+    }
+    var.set(&Tensor::from_vec(w, var.as_tensor().shape(), var.as_tensor().device())?)
 }
 
 #[cfg(test)]

@@ -24,7 +24,7 @@ use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use reward_norm::RewardNormalizer;
-use shard::{ShardFault, ShardOut, UpdateData, host_grads, plan, useful_threads, with_workers};
+use shard::{Minibatch, ShardFault, UpdateData, host_grads, plan, useful_threads, with_workers};
 
 pub type CandleResult<T> = candle_core::Result<T>;
 
@@ -313,7 +313,7 @@ impl Ppo {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut order: Vec<u32> = (0..n as u32).collect();
         let mut sums = UpdateStats::default();
-        let refused = with_workers(&data, threads, self.fault, |shards| {
+        let refused = with_workers(&data, threads, self.fault, |pool| {
             'epochs: for _ in 0..cfg.update_epochs {
                 order.shuffle(&mut rng);
                 stats.epochs += 1;
@@ -324,25 +324,27 @@ impl Ppo {
                         break; // drop a ragged tail, as Baselines does with exact divisions
                     }
                     let adv_norm = (cfg.norm_adv && chunk.len() > 1).then(|| mean_std(&r.advantages, chunk));
-                    let jobs = plan(chunk, threads, adv_norm);
-                    let mut mb = ShardOut::default();
-                    for o in shards(jobs)? {
-                        mb.accumulate(o);
-                    }
-                    if let Some(refusal) = guard::check_terms(mb.policy_loss, mb.value_loss, mb.approx_kl) {
+                    let mb = Minibatch::combine(pool.shards(plan(chunk, threads, adv_norm))?);
+                    let d = &mb.out;
+                    if let Some(refusal) = guard::check_terms(d.policy_loss, d.value_loss, d.approx_kl) {
                         return Ok(Some(refusal));
                     }
-                    let Some(norm) = clip_and_step(adam, data.vars, &mut mb.grads, cfg.max_grad_norm, lr)? else {
+                    // Global-norm clipping (candle has none). A non-finite norm takes no step
+                    // (`NaN.min(1.0)` is 1.0: clipping alone would apply a NaN gradient unscaled).
+                    let norm = mb.norm();
+                    if !norm.is_finite() {
                         return Ok(Some(Refusal::NonFinite("gradient norm")));
-                    };
-                    sums.policy_loss += mb.policy_loss;
-                    sums.value_loss += mb.value_loss;
-                    sums.entropy += mb.entropy;
-                    sums.approx_kl += mb.approx_kl;
-                    sums.clip_fraction += mb.clip_fraction;
+                    }
+                    sums.policy_loss += d.policy_loss;
+                    sums.value_loss += d.value_loss;
+                    sums.entropy += d.entropy;
+                    sums.approx_kl += d.approx_kl;
+                    sums.clip_fraction += d.clip_fraction;
                     sums.grad_norm += norm;
+                    epoch_kl += d.approx_kl;
+                    let k = adam.begin_step(lr, (cfg.max_grad_norm / (norm + 1e-6)).min(1.0) as f32);
+                    pool.step(adam, mb, k)?;
                     stats.minibatches += 1;
-                    epoch_kl += mb.approx_kl;
                     epoch_mbs += 1;
                 }
                 if let Some(target) = cfg.target_kl
@@ -375,27 +377,20 @@ fn mean_std(values: &[f32], rows: &[u32]) -> (f32, f32) {
     (mean as f32, var.sqrt() as f32)
 }
 
-/// Clips `grads` to the global norm `max_norm` (candle has no clipping) and takes one Adam
-/// step; returns the norm before clipping. A non-finite norm takes no step and returns `None`
-/// (`NaN.min(1.0)` is 1.0: clipping alone would apply a NaN gradient unscaled).
+/// Clips `grads` to the global norm `max_norm` (as an update does) and takes one Adam step;
+/// returns the norm before clipping, or `None` (no step) for a non-finite one.
 fn clip_and_step(
     adam: &mut Adam,
     vars: &[(String, Var)],
-    grads: &mut [Vec<f32>],
+    grads: &[Vec<f32>],
     max_norm: f64,
     lr: f64,
 ) -> CandleResult<Option<f64>> {
-    let sq: f64 = grads.iter().flatten().map(|&g| f64::from(g) * f64::from(g)).sum();
-    let norm = sq.sqrt();
+    let norm = grads.iter().map(|g| shard::sum_sq(g)).sum::<f64>().sqrt();
     if !norm.is_finite() {
         return Ok(None);
     }
-    let scale = (max_norm / (norm + 1e-6)).min(1.0);
-    if scale < 1.0 {
-        let s = scale as f32;
-        grads.iter_mut().flatten().for_each(|g| *g *= s);
-    }
-    adam.step(vars, grads, lr)?;
+    adam.step_scaled(vars, grads, lr, (max_norm / (norm + 1e-6)).min(1.0) as f32)?;
     Ok(Some(norm))
 }
 
@@ -403,8 +398,8 @@ impl Ppo {
     /// One Adam step down `loss`'s gradient, clipped to the global norm `max_grad_norm` (candle
     /// has no clipping). Returns the norm before clipping.
     pub fn descend(&mut self, loss: &Tensor, lr: f64) -> CandleResult<f64> {
-        let mut grads = host_grads(loss, &self.vars)?;
-        clip_and_step(&mut self.adam, &self.vars, &mut grads, self.cfg.max_grad_norm, lr)?
+        let grads = host_grads(loss, &self.vars)?;
+        clip_and_step(&mut self.adam, &self.vars, &grads, self.cfg.max_grad_norm, lr)?
             .ok_or_else(|| candle_core::Error::Msg("non-finite gradient norm: no step taken".into()))
     }
 }

@@ -12,6 +12,7 @@
 //!   mean times `rows_in_shard / rows_in_minibatch`), so the shards' gradients sum to the
 //!   minibatch's. Advantages are normalised with the whole minibatch's mean and deviation.
 
+use super::adam::{Adam, Moments, StepCoefs, step_var};
 use super::loss::{Half, LossCoefs, Targets, policy_loss, ppo_loss, value_loss};
 use candle_core::{Device, Result, Tensor, Var};
 use pushback_common::policy::ActorCritic;
@@ -50,11 +51,13 @@ pub struct ShardJob {
     pub half: Option<Half>,
 }
 
-/// A shard's gradients (one host vector per variable, empty where it has none) and its share
-/// of the minibatch's diagnostics.
+/// A shard's gradients (one host vector per variable, empty where it has none), their squared
+/// norms per variable (computed on the shard's thread) and its share of the minibatch's
+/// diagnostics.
 #[derive(Clone, Debug, Default)]
 pub struct ShardOut {
     pub grads: Vec<Vec<f32>>,
+    pub sq: Vec<f64>,
     pub policy_loss: f64,
     pub value_loss: f64,
     pub entropy: f64,
@@ -62,27 +65,75 @@ pub struct ShardOut {
     pub clip_fraction: f64,
 }
 
-impl ShardOut {
-    /// Adds `o` into `self` (gradients element by element; the caller keeps the shard order).
-    /// A variable one side has no gradient for (the other head's) takes the other side's.
-    pub fn accumulate(&mut self, o: ShardOut) {
-        if self.grads.is_empty() {
-            self.grads = o.grads;
-        } else {
-            for (a, b) in self.grads.iter_mut().zip(o.grads) {
-                if a.is_empty() {
-                    *a = b;
-                } else if !b.is_empty() {
-                    a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
+/// A minibatch's gradients and diagnostics: its shards' summed in job order.
+#[derive(Debug, Default)]
+pub struct Minibatch {
+    pub out: ShardOut,
+    /// For each variable, the one job that produced its whole gradient (`None`: several
+    /// summed, or none): the thread that may step it.
+    pub owner: Vec<Option<usize>>,
+}
+
+impl Minibatch {
+    /// Sums `outs` (in job order). A variable only one job has a gradient for (its head's)
+    /// takes that job's gradient and squared norm as they are; one several jobs share (row
+    /// shards) gets the sum, and its squared norm is computed again from it.
+    pub fn combine(outs: Vec<ShardOut>) -> Minibatch {
+        let mut mb = Minibatch::default();
+        for (k, o) in outs.into_iter().enumerate() {
+            let acc = &mut mb.out;
+            if acc.grads.is_empty() {
+                mb.owner = o.grads.iter().map(|g| (!g.is_empty()).then_some(k)).collect();
+                acc.grads = o.grads;
+                acc.sq = o.sq;
+            } else {
+                for (i, (g, sq)) in o.grads.into_iter().zip(o.sq).enumerate() {
+                    if g.is_empty() {
+                        continue;
+                    }
+                    if acc.grads[i].is_empty() {
+                        (acc.grads[i], acc.sq[i], mb.owner[i]) = (g, sq, Some(k));
+                    } else {
+                        acc.grads[i].iter_mut().zip(&g).for_each(|(x, y)| *x += y);
+                        mb.owner[i] = None;
+                    }
                 }
             }
+            acc.policy_loss += o.policy_loss;
+            acc.value_loss += o.value_loss;
+            acc.entropy += o.entropy;
+            acc.approx_kl += o.approx_kl;
+            acc.clip_fraction += o.clip_fraction;
         }
-        self.policy_loss += o.policy_loss;
-        self.value_loss += o.value_loss;
-        self.entropy += o.entropy;
-        self.approx_kl += o.approx_kl;
-        self.clip_fraction += o.clip_fraction;
+        for ((g, sq), owner) in mb.out.grads.iter().zip(&mut mb.out.sq).zip(&mb.owner) {
+            if owner.is_none() {
+                *sq = sum_sq(g);
+            }
+        }
+        mb
     }
+
+    /// The global gradient norm: the per-variable squared norms summed in variable order, so
+    /// it is the same number whichever threads computed them.
+    pub fn norm(&self) -> f64 {
+        self.out.sq.iter().sum::<f64>().sqrt()
+    }
+}
+
+/// Σ g² in f64, in eight interleaved partial sums (a fixed order, short dependency chains).
+pub fn sum_sq(g: &[f32]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let chunks = g.chunks_exact(8);
+    let tail = chunks.remainder();
+    for c in chunks {
+        for (a, &x) in acc.iter_mut().zip(c) {
+            *a += f64::from(x) * f64::from(x);
+        }
+    }
+    for (a, &x) in acc.iter_mut().zip(tail) {
+        *a += f64::from(x) * f64::from(x);
+    }
+    acc.iter().sum()
 }
 
 /// `width` values per row of `src`, for each of `rows`.
@@ -116,8 +167,10 @@ pub fn run_shard(d: &UpdateData, job: &ShardJob) -> Result<ShardOut> {
         Some(Half::Policy) => policy_loss(&new_lp()?, &d.net.entropy()?, targets, d.coefs, job.share)?,
         Some(Half::Value) => value_loss(&d.net.value(&obs)?, targets, d.coefs, job.share)?,
     };
+    let grads = host_grads(&parts.total, d.vars)?;
     Ok(ShardOut {
-        grads: host_grads(&parts.total, d.vars)?,
+        sq: grads.iter().map(|g| sum_sq(g)).collect(),
+        grads,
         policy_loss: parts.terms.policy_loss * job.share,
         value_loss: parts.terms.value_loss * job.share,
         entropy: parts.entropy * job.share,
@@ -229,10 +282,27 @@ impl<T> Mailbox<T> {
     }
 }
 
+/// Work for a worker thread.
+enum Job {
+    Shard(ShardJob),
+    /// One Adam step of the variables at these indices, with their moments.
+    Step {
+        grads: Vec<(usize, Vec<f32>)>,
+        moments: Vec<Moments>,
+        k: StepCoefs,
+    },
+}
+
+/// A worker's answer: a shard's result, or the moments of the variables it stepped.
+enum Done {
+    Shard(ShardOut),
+    Step(Vec<Moments>),
+}
+
 /// A worker's two mailboxes: jobs in (`None`: stop), results out.
 struct Worker {
-    jobs: Mailbox<Option<ShardJob>>,
-    outs: Mailbox<Result<ShardOut>>,
+    jobs: Mailbox<Option<Job>>,
+    outs: Mailbox<Result<Done>>,
 }
 
 /// Tells every worker to stop (a job not yet taken is dropped).
@@ -246,14 +316,130 @@ impl Drop for StopOnDrop<'_> {
     }
 }
 
-/// Runs `body` with `threads − 1` worker threads beside the calling one. `body` gets a
-/// function that computes a minibatch's jobs (the caller's thread takes job 0, worker k job
-/// k) and returns their results in job order, or the first failure.
+/// What an update runs its minibatches on: the calling thread and `threads − 1` workers.
+pub trait Pool {
+    /// Computes a minibatch's jobs (the calling thread job 0, worker k job k) and returns
+    /// their results in job order, or the first failure.
+    fn shards(&mut self, jobs: Vec<ShardJob>) -> Result<Vec<ShardOut>>;
+
+    /// Takes Adam step `k` on every variable `mb` has a gradient for: a variable whose whole
+    /// gradient job j ≥ 1 produced is stepped on worker j (its head's thread, where it is
+    /// still in cache), the others on the calling thread. A variable's step reads only its own
+    /// weights, gradient and moments, so where it runs does not change a bit.
+    fn step(&mut self, adam: &mut Adam, mb: Minibatch, k: StepCoefs) -> Result<()>;
+}
+
+/// Steps `vars[i]` for each `(i, gradient)` of `grads`, with the matching `moments`.
+fn step_moments(
+    vars: &[(String, Var)],
+    grads: &[(usize, Vec<f32>)],
+    moments: &mut [Moments],
+    k: &StepCoefs,
+) -> Result<()> {
+    for ((i, g), mo) in grads.iter().zip(moments) {
+        step_var(&vars[*i].1, g, &mut mo.m, &mut mo.v, k)?;
+    }
+    Ok(())
+}
+
+/// Steps `grads`' variables on this thread (their moments moved out and back).
+fn step_here(vars: &[(String, Var)], adam: &mut Adam, grads: &[(usize, Vec<f32>)], k: &StepCoefs) -> Result<()> {
+    let indices: Vec<usize> = grads.iter().map(|(i, _)| *i).collect();
+    let mut moments = adam.take(&indices);
+    let stepped = step_moments(vars, grads, &mut moments, k);
+    adam.put(moments);
+    stepped
+}
+
+/// The non-empty gradients of `mb`, as (variable index, gradient, owning job).
+fn owned_grads(mb: Minibatch) -> impl Iterator<Item = (usize, Vec<f32>, Option<usize>)> {
+    mb.out.grads.into_iter().zip(mb.owner).enumerate().filter(|(_, (g, _))| !g.is_empty()).map(|(i, (g, o))| (i, g, o))
+}
+
+/// One thread: every job and every step on the caller's.
+struct Inline<'a, F> {
+    compute: &'a F,
+    vars: &'a [(String, Var)],
+}
+
+impl<F: Fn(usize, &ShardJob) -> Result<ShardOut>> Pool for Inline<'_, F> {
+    fn shards(&mut self, jobs: Vec<ShardJob>) -> Result<Vec<ShardOut>> {
+        jobs.iter().enumerate().map(|(k, j)| (self.compute)(k, j)).collect()
+    }
+
+    fn step(&mut self, adam: &mut Adam, mb: Minibatch, k: StepCoefs) -> Result<()> {
+        let grads: Vec<(usize, Vec<f32>)> = owned_grads(mb).map(|(i, g, _)| (i, g)).collect();
+        step_here(self.vars, adam, &grads, &k)
+    }
+}
+
+/// The caller's thread and its workers.
+struct Threads<'a, F> {
+    compute: &'a F,
+    vars: &'a [(String, Var)],
+    workers: &'a [Worker],
+    threads: usize,
+}
+
+impl<F: Fn(usize, &ShardJob) -> Result<ShardOut>> Pool for Threads<'_, F> {
+    fn shards(&mut self, mut jobs: Vec<ShardJob>) -> Result<Vec<ShardOut>> {
+        if jobs.is_empty() || jobs.len() > self.threads {
+            candle_core::bail!("{} shards for {} PPO threads", jobs.len(), self.threads);
+        }
+        let first = jobs.remove(0);
+        let sent = jobs.len();
+        for (w, job) in self.workers.iter().zip(jobs) {
+            w.jobs.put(Some(Job::Shard(job)));
+        }
+        let mut outs = vec![(self.compute)(0, &first)];
+        // Every sent job's answer is taken, failed or not, so no stale one is left behind.
+        outs.extend(self.workers.iter().take(sent).map(|w| match w.outs.take()? {
+            Done::Shard(o) => Ok(o),
+            Done::Step(_) => candle_core::bail!("a PPO worker answered a shard with a step"),
+        }));
+        outs.into_iter().collect()
+    }
+
+    fn step(&mut self, adam: &mut Adam, mb: Minibatch, k: StepCoefs) -> Result<()> {
+        let mut away: Vec<Vec<(usize, Vec<f32>)>> = self.workers.iter().map(|_| Vec::new()).collect();
+        let mut here = Vec::new();
+        for (i, g, owner) in owned_grads(mb) {
+            match owner {
+                Some(j) if (1..=away.len()).contains(&j) => away[j - 1].push((i, g)),
+                _ => here.push((i, g)),
+            }
+        }
+        let mut sent = Vec::new();
+        for (w, grads) in self.workers.iter().zip(away) {
+            if !grads.is_empty() {
+                let moments = adam.take(&grads.iter().map(|(i, _)| *i).collect::<Vec<_>>());
+                w.jobs.put(Some(Job::Step { grads, moments, k }));
+                sent.push(w);
+            }
+        }
+        let mut stepped = step_here(self.vars, adam, &here, &k);
+        for w in sent {
+            let back = match w.outs.take() {
+                Ok(Done::Step(moments)) => {
+                    adam.put(moments);
+                    Ok(())
+                }
+                Ok(Done::Shard(_)) => Err(candle_core::Error::Msg("a PPO worker answered a step with a shard".into())),
+                Err(e) => Err(e),
+            };
+            stepped = stepped.and(back);
+        }
+        stepped
+    }
+}
+
+/// Runs `body` with `threads − 1` worker threads beside the calling one, on a [`Pool`] over
+/// them. A worker's panic comes back as an error of its job.
 pub fn with_workers<R>(
     d: &UpdateData,
     threads: usize,
     fault: Option<ShardFault>,
-    body: impl FnOnce(&mut dyn FnMut(Vec<ShardJob>) -> Result<Vec<ShardOut>>) -> Result<R>,
+    body: impl FnOnce(&mut dyn Pool) -> Result<R>,
 ) -> Result<R> {
     let compute = |k: usize, job: &ShardJob| -> Result<ShardOut> {
         match fault {
@@ -263,8 +449,7 @@ pub fn with_workers<R>(
         }
     };
     if threads <= 1 {
-        let mut run = |jobs: Vec<ShardJob>| jobs.iter().enumerate().map(|(k, j)| compute(k, j)).collect();
-        return body(&mut run);
+        return body(&mut Inline { compute: &compute, vars: d.vars });
     }
     let workers: Vec<Worker> = (1..threads).map(|_| Worker { jobs: Mailbox::new(), outs: Mailbox::new() }).collect();
     std::thread::scope(|scope| {
@@ -273,40 +458,32 @@ pub fn with_workers<R>(
         let _stop = StopOnDrop(&workers);
         for (i, w) in workers.iter().enumerate() {
             let k = i + 1;
-            let compute = &compute;
+            let (compute, vars) = (&compute, d.vars);
             std::thread::Builder::new()
                 .name(format!("ppo-shard-{k}"))
                 .spawn_scoped(scope, move || {
                     super::subnormal::flush_subnormals_on_this_thread();
                     while let Some(job) = w.jobs.take() {
-                        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| compute(k, &job)))
-                            .unwrap_or_else(|p| {
-                                let why = p
-                                    .downcast_ref::<&str>()
-                                    .map(|s| s.to_string())
-                                    .or_else(|| p.downcast_ref::<String>().cloned())
-                                    .unwrap_or_else(|| "a panic".into());
-                                Err(candle_core::Error::Msg(format!("PPO shard thread {k} panicked: {why}")))
-                            });
+                        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| match job {
+                            Job::Shard(j) => compute(k, &j).map(Done::Shard),
+                            Job::Step { grads, mut moments, k: c } => {
+                                step_moments(vars, &grads, &mut moments, &c).map(|()| Done::Step(moments))
+                            }
+                        }))
+                        .unwrap_or_else(|p| {
+                            let why = p
+                                .downcast_ref::<&str>()
+                                .map(|s| s.to_string())
+                                .or_else(|| p.downcast_ref::<String>().cloned())
+                                .unwrap_or_else(|| "a panic".into());
+                            Err(candle_core::Error::Msg(format!("PPO shard thread {k} panicked: {why}")))
+                        });
                         w.outs.put(r);
                     }
                 })
                 .map_err(|e| candle_core::Error::Msg(format!("starting PPO shard thread {k}: {e}")))?;
         }
-        let mut run = |mut jobs: Vec<ShardJob>| -> Result<Vec<ShardOut>> {
-            if jobs.is_empty() || jobs.len() > threads {
-                candle_core::bail!("{} shards for {threads} PPO threads", jobs.len());
-            }
-            let first = jobs.remove(0);
-            let sent = jobs.len();
-            for (w, job) in workers.iter().zip(jobs) {
-                w.jobs.put(Some(job));
-            }
-            let mut outs = vec![compute(0, &first)];
-            outs.extend(workers.iter().take(sent).map(|w| w.outs.take()));
-            outs.into_iter().collect()
-        };
-        body(&mut run)
+        body(&mut Threads { compute: &compute, vars: d.vars, workers: &workers, threads })
     })
 }
 
@@ -324,6 +501,30 @@ mod tests {
         assert_eq!(cut(&rows, 1), vec![&rows[..]]);
         assert_eq!(cut(&rows, 8).len(), 3, "no shard below MIN_SHARD_ROWS");
         assert_eq!(cut(&rows[..m - 1], 4), vec![&rows[..m - 1]], "a small minibatch stays whole");
+    }
+
+    fn out(grads: Vec<Vec<f32>>) -> ShardOut {
+        ShardOut { sq: grads.iter().map(|g| sum_sq(g)).collect(), grads, policy_loss: 1.0, ..Default::default() }
+    }
+
+    #[test]
+    fn a_head_keeps_its_thread_and_shared_gradients_are_summed() {
+        // Head split: each variable's gradient comes from one job, which then owns its step.
+        let mb = Minibatch::combine(vec![out(vec![vec![3.0], vec![]]), out(vec![vec![], vec![4.0, 0.0]])]);
+        assert_eq!((mb.owner.clone(), mb.out.grads.clone()), (vec![Some(0), Some(1)], vec![vec![3.0], vec![4.0, 0.0]]));
+        assert_eq!((mb.norm(), mb.out.policy_loss), (5.0, 2.0));
+        // Row shards: a variable both jobs have is summed, stepped by the caller, its norm redone.
+        let mb = Minibatch::combine(vec![out(vec![vec![1.0, 2.0], vec![]]), out(vec![vec![2.0, 2.0], vec![]])]);
+        assert_eq!((mb.owner.clone(), mb.out.grads[0].clone()), (vec![None, None], vec![3.0, 4.0]));
+        assert_eq!(mb.norm(), 5.0);
+    }
+
+    #[test]
+    fn the_squared_norm_is_the_plain_sum_up_to_rounding() {
+        let g: Vec<f32> = (0..1003).map(|i| (i as f32 * 0.37).sin()).collect();
+        let plain: f64 = g.iter().map(|&x| f64::from(x) * f64::from(x)).sum();
+        assert!((sum_sq(&g) - plain).abs() <= 1e-12 * plain, "{} vs {plain}", sum_sq(&g));
+        assert_eq!(sum_sq(&[]), 0.0);
     }
 
     #[test]
