@@ -184,6 +184,9 @@ impl Trainer for TrainerSvc {
             return Err(Status::failed_precondition(format!("{id} is not registered; register first")));
         }
         let w = self.0.weights.borrow().clone();
+        if !w.published() {
+            return Err(Status::unavailable("the learner has not published its first weights yet; retry"));
+        }
         Ok(Response::new(proto::WeightsUpdate::from(&*w)))
     }
 
@@ -207,6 +210,14 @@ impl Trainer for TrainerSvc {
         tokio::spawn(async move {
             loop {
                 let w = weights.borrow_and_update().clone();
+                if !w.published() {
+                    // Subscribed before the trainer's first weights: wait for them.
+                    tokio::select! {
+                        changed = weights.changed() => if changed.is_err() { break },
+                        _ = tx.closed() => break,
+                    }
+                    continue;
+                }
                 let done = w.training_done;
                 let mut update = proto::WeightsUpdate::from(&*w);
                 update.not_granted = w.granted.as_ref().is_some_and(|g| !g.contains(&id));

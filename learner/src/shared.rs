@@ -72,7 +72,8 @@ impl Registry {
 pub struct Weights {
     pub version: PolicyVersion,
     pub spec_hash: u64,
-    /// safetensors bytes: the policy's tensors and the observation statistics.
+    /// safetensors bytes: the policy's tensors and the observation statistics. Empty only in
+    /// the placeholder the channel holds until the trainer publishes its first weights.
     pub safetensors: bytes::Bytes,
     /// The run reached its step budget; actors should stop.
     pub training_done: bool,
@@ -82,6 +83,14 @@ pub struct Weights {
     pub push_speed: Option<f32>,
     /// Async grants: the actors that may start a rollout under this version (`None`: all).
     pub granted: Option<Arc<std::collections::BTreeSet<ActorId>>>,
+}
+
+impl Weights {
+    /// Whether the trainer published these (the server answers before the trainer thread has
+    /// loaded or initialised its policy; a subscriber must not get the empty placeholder).
+    pub fn published(&self) -> bool {
+        !self.safetensors.is_empty()
+    }
 }
 
 /// Where training stands, as the trainer last left it.

@@ -159,9 +159,11 @@ impl Trainer {
                         "push curriculum: ball speed raised"
                     );
                 }
-                self.publish_weights()?;
                 let times = (sps, started.elapsed().as_secs_f64(), update_seconds);
-                self.publish_metrics(&report, times, live.len(), pushed_at)?;
+                // Status first: whoever sees the new weights sees their update in the status.
+                let record = self.publish_metrics(&report, times, live.len(), pushed_at);
+                self.publish_weights()?;
+                self.write_record(&record)?;
                 let every = self.core.cfg.learner.checkpoint_every.max(1);
                 if report.iteration % every == 0 && !self.core.done() {
                     self.checkpoint()?;
@@ -253,15 +255,16 @@ impl Trainer {
         Ok(())
     }
 
-    /// `times`: env steps/s, seconds since start, seconds of the update; `pushed_at`: the ball
-    /// speed the update's batches had.
+    /// The update's record in memory (log line, Prometheus, status, Monitor stream); the files
+    /// are [`Trainer::write_record`]'s. `times`: env steps/s, seconds since start, seconds of
+    /// the update; `pushed_at`: the ball speed the update's batches had.
     fn publish_metrics(
         &mut self,
         r: &UpdateReport,
         (sps, elapsed, update_seconds): (f64, f64, f64),
         live: usize,
         pushed_at: f64,
-    ) -> anyhow::Result<()> {
+    ) -> Arc<UpdateRecord> {
         let ep = self.core.episode_stats();
         let record = UpdateRecord {
             iteration: r.iteration,
@@ -291,10 +294,6 @@ impl Trainer {
         self.shared.prom.update(&record);
         let sampled = r.steps as f64 * f64::from(r.stats.epochs);
         self.shared.prom.update_samples_per_second.set(sampled / update_seconds.max(1e-9));
-        self.progress.row(&record.csv_row()).context("writing progress.csv")?;
-        let scalars =
-            crate::metrics::COLUMNS.iter().filter(|c| c.key != "timesteps").map(|c| (c.csv, (c.get)(&record)));
-        self.tb.scalars(record.timesteps, scalars).context("writing the TensorBoard event file")?;
         let record = Arc::new(record);
         {
             let mut st = self.shared.status.lock().expect("status lock");
@@ -302,8 +301,15 @@ impl Trainer {
             st.policy_version = r.version.0;
             st.last_update = Some((*record).clone());
         }
-        let _ = self.shared.metrics.send(record);
-        Ok(())
+        let _ = self.shared.metrics.send(record.clone());
+        record
+    }
+
+    /// The update's row of progress.csv and its TensorBoard scalars.
+    fn write_record(&mut self, record: &UpdateRecord) -> anyhow::Result<()> {
+        self.progress.row(&record.csv_row()).context("writing progress.csv")?;
+        let scalars = crate::metrics::COLUMNS.iter().filter(|c| c.key != "timesteps").map(|c| (c.csv, (c.get)(record)));
+        self.tb.scalars(record.timesteps, scalars).context("writing the TensorBoard event file")
     }
 
     fn checkpoint(&mut self) -> anyhow::Result<PathBuf> {
