@@ -14,7 +14,7 @@ cfg=(); [ -n "$extra" ] && cfg=(--config "$extra")
 log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$out/campaign.log"; }
 
 walk_budget=1000000      # RAS, RAU, RANP: RAS reaches the training window's bound by ~1M (EXPERIMENTS.md A/B);
-                         # 5M moves neither RAU's capability map nor RAS's side tasks (the budget study)
+                         # 5M does not raise RAU's capability map and cost RAS its T_L (EXPERIMENTS.md, budget study)
 stand_budget=2000000     # JPL, WSC: both reach the training window's bound by 1.2–1.6M (EXPERIMENTS.md)
 finetune=600000          # π_TL: RAU 1M then RAS 0.6M, the paper's 5 : 3
 eval_steps=60000         # per task per session (a policy that never falls: bound 20,000)
