@@ -293,3 +293,42 @@ impl Monitor for MonitorSvc {
         Ok(Response::new(Box::pin(ReceiverStream::new(out))))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::shared::{SharedInit, Weights};
+    use pushback_common::config::Config;
+    use pushback_common::env::spec_for;
+    use pushback_common::ids::PolicyVersion;
+    use pushback_common::task::Task;
+    use std::time::Duration;
+    use tokio_stream::StreamExt;
+
+    /// A subscriber that comes before the trainer's first weights (a slow `--init-from`, a
+    /// big policy) must get those weights, never the channel's empty placeholder.
+    #[tokio::test]
+    async fn a_subscriber_before_the_first_weights_waits_for_them() {
+        let cfg = Config::preset(Task::Cartpole);
+        let spec = spec_for(cfg.task, &cfg.env);
+        let init = SharedInit { cfg, spec, min_actors: 1, version: 0, timesteps: 0, first_actor_id: 0 };
+        let (shared, _trainer) = Shared::new(init);
+        let id = shared.registry.lock().expect("registry lock").add(2);
+        let svc = TrainerSvc(shared.clone());
+        let get = || svc.get_weights(Request::new(proto::GetWeightsRequest { actor_id: id.0 }));
+        let early = get().await.expect_err("weights before the trainer published any");
+        assert_eq!(early.code(), tonic::Code::Unavailable, "{early}");
+        let req = Request::new(proto::SubscribeWeightsRequest { actor_id: id.0 });
+        let mut stream = svc.subscribe_weights(req).await.expect("subscribe").into_inner();
+        let waited = tokio::time::timeout(Duration::from_millis(300), stream.next()).await;
+        assert!(waited.is_err(), "the stream sent {waited:?} before any weights were published");
+
+        let bytes = bytes::Bytes::from_static(b"first weights");
+        let first = Weights { version: PolicyVersion(0), safetensors: bytes.clone(), ..Default::default() };
+        shared.weights.send_replace(Arc::new(first));
+        let sent = tokio::time::timeout(Duration::from_secs(10), stream.next()).await;
+        let sent = sent.expect("no weights 10 s after the first publish").expect("stream open").expect("weights");
+        assert_eq!((sent.policy_version, &sent.safetensors), (0, &bytes));
+        assert_eq!(get().await.expect("weights after the publish").into_inner().safetensors, bytes);
+    }
+}

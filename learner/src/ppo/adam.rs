@@ -52,6 +52,23 @@ impl Adam {
         self.step_scaled(vars, grads, lr, 1.0)
     }
 
+    /// Clips `grads` to the global norm `max_norm` (as an update does) and takes one step;
+    /// returns the norm before clipping, or `None` (no step) for a non-finite one.
+    pub fn clip_and_step(
+        &mut self,
+        vars: &[(String, Var)],
+        grads: &[Vec<f32>],
+        max_norm: f64,
+        lr: f64,
+    ) -> Result<Option<f64>> {
+        let norm = super::shard::global_norm(&grads.iter().map(|g| super::shard::sum_sq(g)).collect::<Vec<_>>());
+        if !norm.is_finite() {
+            return Ok(None);
+        }
+        self.step_scaled(vars, grads, lr, (max_norm / (norm + 1e-6)).min(1.0) as f32)?;
+        Ok(Some(norm))
+    }
+
     /// [`Adam::step`] on the gradients times `scale`.
     pub fn step_scaled(&mut self, vars: &[(String, Var)], grads: &[Vec<f32>], lr: f64, scale: f32) -> Result<()> {
         let k = self.begin_step(lr, scale);

@@ -377,29 +377,13 @@ fn mean_std(values: &[f32], rows: &[u32]) -> (f32, f32) {
     (mean as f32, var.sqrt() as f32)
 }
 
-/// Clips `grads` to the global norm `max_norm` (as an update does) and takes one Adam step;
-/// returns the norm before clipping, or `None` (no step) for a non-finite one.
-fn clip_and_step(
-    adam: &mut Adam,
-    vars: &[(String, Var)],
-    grads: &[Vec<f32>],
-    max_norm: f64,
-    lr: f64,
-) -> CandleResult<Option<f64>> {
-    let norm = grads.iter().map(|g| shard::sum_sq(g)).sum::<f64>().sqrt();
-    if !norm.is_finite() {
-        return Ok(None);
-    }
-    adam.step_scaled(vars, grads, lr, (max_norm / (norm + 1e-6)).min(1.0) as f32)?;
-    Ok(Some(norm))
-}
-
 impl Ppo {
     /// One Adam step down `loss`'s gradient, clipped to the global norm `max_grad_norm` (candle
     /// has no clipping). Returns the norm before clipping.
     pub fn descend(&mut self, loss: &Tensor, lr: f64) -> CandleResult<f64> {
         let grads = host_grads(loss, &self.vars)?;
-        clip_and_step(&mut self.adam, &self.vars, &grads, self.cfg.max_grad_norm, lr)?
+        self.adam
+            .clip_and_step(&self.vars, &grads, self.cfg.max_grad_norm, lr)?
             .ok_or_else(|| candle_core::Error::Msg("non-finite gradient norm: no step taken".into()))
     }
 }
@@ -575,20 +559,31 @@ mod tests {
 
     #[test]
     fn a_failing_or_panicking_shard_fails_the_update_and_applies_nothing() {
-        for (fault, says) in [(ShardFault::Error(1), "injected failure"), (ShardFault::Panic(1), "panicked")] {
+        let faults = [
+            (ShardFault::Error(1), "injected failure"),
+            (ShardFault::Panic(1), "panicked"),
+            // Fails after the calling thread stepped its variables and the worker took the
+            // critic's moments: the restore must undo both.
+            (ShardFault::Step(1), "injected step failure"),
+        ];
+        let (clean, _) = sharded_update(2, None).unwrap();
+        for (fault, says) in faults {
             let spec = PolicySpec { obs_dim: 39, act_dim: 10, hidden: 64 };
             let cfg = PpoConfig { num_minibatches: 2, update_epochs: 3, ..PpoConfig::default() };
-            let fresh = params(&Ppo::new(spec, cfg.clone(), 3).unwrap());
-            let Err(e) = sharded_update(2, Some(fault)) else { panic!("{fault:?}: the update succeeded") };
-            assert!(e.to_string().contains(says), "{fault:?}: {e}");
-            // The error comes before the first step: nothing partial was applied.
             let mut p = Ppo::new(spec, cfg, 3).unwrap();
+            let fresh = params(&p);
             p.set_threads(2);
             p.inject_shard_fault(Some(fault));
             let r = p.prepare(&[toy_batch(spec, 461, 3)]).unwrap();
-            assert!(p.update(&r, 3e-4, 5).is_err());
+            let e = p.update(&r, 3e-4, 5).expect_err("an update with a broken worker succeeded");
+            assert!(e.to_string().contains(says), "{fault:?}: {e}");
             assert_eq!(params(&p), fresh, "{fault:?}: weights changed by a failed update");
             assert_eq!(p.adam_steps(), 0);
+            // Adam's moments were restored too: the same update, fault removed, repeats a
+            // clean run's bit for bit.
+            p.inject_shard_fault(None);
+            p.update(&r, 3e-4, 5).unwrap();
+            assert_eq!(params(&p), params(&clean), "{fault:?}: the retried update differs from a clean one");
         }
     }
 }

@@ -116,8 +116,14 @@ impl Minibatch {
     /// The global gradient norm: the per-variable squared norms summed in variable order, so
     /// it is the same number whichever threads computed them.
     pub fn norm(&self) -> f64 {
-        self.out.sq.iter().sum::<f64>().sqrt()
+        global_norm(&self.out.sq)
     }
+}
+
+/// The global norm from per-variable squared norms, added in variable order (the one rule an
+/// update and a distillation step share).
+pub fn global_norm(sq: &[f64]) -> f64 {
+    sq.iter().sum::<f64>().sqrt()
 }
 
 /// Σ g² in f64, in eight interleaved partial sums (a fixed order, short dependency chains).
@@ -231,12 +237,14 @@ pub fn useful_threads(rows: usize, threads: usize) -> usize {
     if threads >= 2 { 2 * (threads / 2).min(rows / MIN_SHARD_ROWS).max(1) } else { 1 }
 }
 
-/// A test hook: make shard `k` fail (an error) or panic, to prove a broken worker fails the
-/// update instead of leaving a partial gradient.
+/// A test hook: make shard `k` fail (an error) or panic, or worker `k`'s Adam step fail, to
+/// prove a broken worker fails the update instead of leaving a partial gradient or a partial
+/// step.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ShardFault {
     Error(usize),
     Panic(usize),
+    Step(usize),
 }
 
 /// A one-value mailbox between two threads that spins before it sleeps. A minibatch's jobs
@@ -466,6 +474,9 @@ pub fn with_workers<R>(
                     while let Some(job) = w.jobs.take() {
                         let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| match job {
                             Job::Shard(j) => compute(k, &j).map(Done::Shard),
+                            Job::Step { .. } if fault == Some(ShardFault::Step(k)) => {
+                                Err(candle_core::Error::Msg(format!("worker {k}: injected step failure")))
+                            }
                             Job::Step { grads, mut moments, k: c } => {
                                 step_moments(vars, &grads, &mut moments, &c).map(|()| Done::Step(moments))
                             }

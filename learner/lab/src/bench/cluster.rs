@@ -41,7 +41,10 @@ pub struct ClusterRow {
     pub dropped: u64,
 }
 
-/// Clock ticks of the process and of the thread named `trainer` (Linux /proc, 100 Hz).
+/// Clock ticks of the process and of the thread named `trainer` (Linux /proc, 100 Hz). A PPO
+/// worker the trainer is starting carries the trainer's name until it names itself, with no
+/// ticks yet: the trainer is the busiest thread of that name (reading whichever came last gave
+/// 0 ticks in a short window, hence a wrapped or a 3.8-core figure).
 fn cpu_ticks() -> (u64, u64) {
     let ticks = |stat: &str| -> u64 {
         // Fields after the parenthesised name: utime and stime are the 12th and 13th.
@@ -55,12 +58,16 @@ fn cpu_ticks() -> (u64, u64) {
     if let Ok(tasks) = std::fs::read_dir("/proc/self/task") {
         for t in tasks.flatten() {
             if std::fs::read_to_string(t.path().join("comm")).is_ok_and(|c| c.trim() == "trainer") {
-                trainer = std::fs::read_to_string(t.path().join("stat")).map(|s| ticks(&s)).unwrap_or(0);
+                trainer = trainer.max(std::fs::read_to_string(t.path().join("stat")).map(|s| ticks(&s)).unwrap_or(0));
             }
         }
     }
     (process, trainer)
 }
+
+/// The shortest window a row is measured over: async updates at 128-256 actors take ~0.1 s,
+/// so 3 of them were a 0.2-0.4 s window, a few scheduler ticks.
+const MIN_WINDOW: Duration = Duration::from_secs(3);
 
 /// What a mode can reach at env rate `ideal` (N·R) with a learner that trains `cap` fresh steps/s:
 /// async, whose actors do not wait through updates, min(N·R, C); sync, whose actors do,
@@ -93,7 +100,7 @@ pub async fn bench_cluster(plan: &ClusterPlan) -> anyhow::Result<()> {
     let per_version = plan.rollouts_per_version.unwrap_or(preset.async_rollouts_per_version);
     let grant_wait_ms = plan.grant_wait_ms.unwrap_or(preset.async_grant_wait_ms);
     println!(
-        "bench cluster: RAS shape (obs 39, act 10, 64 units, {} steps per update, {}-row minibatches, {} epochs, 4 envs per actor), synthetic actors at {env_rate:.0} env steps/s each (±20 %), {updates} updates measured after one warm-up; async actors wait after {per_version} batches under one version, grants {}",
+        "bench cluster: RAS shape (obs 39, act 10, 64 units, {} steps per update, {}-row minibatches, {} epochs, 4 envs per actor), synthetic actors at {env_rate:.0} env steps/s each (±20 %), at least {updates} updates and {MIN_WINDOW:?} measured after one warm-up; async actors wait after {per_version} batches under one version, grants {}",
         preset.batch_steps(),
         preset.minibatch_rows(),
         preset.ppo.update_epochs,
@@ -216,9 +223,11 @@ async fn run_one(
     let clock = Instant::now();
     let mut last = first.clone();
     let mut update_seconds = 0.0;
-    for _ in 0..updates {
+    let mut measured = 0;
+    while measured < updates || clock.elapsed() < MIN_WINDOW {
         last = metrics.recv().await.context("the learner stopped during the bench")?;
         update_seconds += last.update_seconds;
+        measured += 1;
     }
     let secs = clock.elapsed().as_secs_f64();
     let (p1, t1) = cpu_ticks();
@@ -237,12 +246,12 @@ async fn run_one(
         actors: n,
         achieved: (last.timesteps - first.timesteps) as f64 / secs,
         ideal: n as f64 * env_rate,
-        update_seconds: update_seconds / updates as f64,
+        update_seconds: update_seconds / measured as f64,
         cap_in_run: (last.timesteps - first.timesteps) as f64 / update_seconds.max(1e-9),
         broadcast_p50_ms: q(0.5),
         broadcast_max_ms: q(1.0),
-        trainer_cpu: (t1 - t0) as f64 / 100.0 / secs,
-        process_cpu: (p1 - p0) as f64 / 100.0 / secs,
+        trainer_cpu: t1.saturating_sub(t0) as f64 / 100.0 / secs,
+        process_cpu: p1.saturating_sub(p0) as f64 / 100.0 / secs,
         dropped: last.dropped_batches.values().sum::<u64>().saturating_sub(first.dropped_batches.values().sum()),
     })
 }
