@@ -6,6 +6,7 @@ pub mod adam;
 pub mod gae;
 pub mod guard;
 pub mod loss;
+pub mod pool;
 pub mod reward_norm;
 pub mod shard;
 pub mod subnormal;
@@ -16,6 +17,7 @@ use candle_nn::VarBuilder;
 use gae::{GaeInput, gae, next_values};
 pub use guard::{Refusal, UpdateError};
 use loss::LossCoefs;
+use pool::{ShardFault, with_workers};
 use pushback_common::config::PpoConfig;
 use pushback_common::policy::{ActorCritic, ObsNormalizer, PolicyParams, PolicySnapshot, PolicySpec};
 use pushback_common::tensors::{TensorBag, TensorError};
@@ -24,7 +26,7 @@ use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use reward_norm::RewardNormalizer;
-use shard::{Minibatch, ShardFault, UpdateData, host_grads, plan, useful_threads, with_workers};
+use shard::{Minibatch, UpdateData, host_grads, plan, useful_threads};
 
 pub type CandleResult<T> = candle_core::Result<T>;
 

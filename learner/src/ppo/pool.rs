@@ -1,0 +1,270 @@
+//! The threads an update's minibatches run on: the calling thread and `threads − 1` workers,
+//! each fed one job at a time through a polling mailbox ([`Pool`]), plus the test hook that
+//! breaks one of them ([`ShardFault`]).
+
+use super::adam::{Adam, Moments, StepCoefs, step_var};
+use super::shard::{Minibatch, ShardJob, ShardOut, UpdateData, run_shard};
+use candle_core::{Result, Var};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Condvar, Mutex};
+use std::time::{Duration, Instant};
+/// A test hook: make shard `k` fail (an error) or panic, or worker `k`'s Adam step fail, to
+/// prove a broken worker fails the update instead of leaving a partial gradient or a partial
+/// step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ShardFault {
+    Error(usize),
+    Panic(usize),
+    Step(usize),
+}
+
+/// A one-value mailbox between two threads that spins before it sleeps. A minibatch's jobs
+/// last a few hundred microseconds and the gaps between them tens; a thread parked on a futex
+/// on this VM takes longer than that to wake (measured: two threads over channels trained
+/// slower than one), so the waiting side polls for up to [`SPIN`] first.
+struct Mailbox<T> {
+    full: AtomicBool,
+    value: Mutex<Option<T>>,
+    wake: Condvar,
+}
+
+/// How long a waiting thread polls before it sleeps: longer than the gaps inside an update,
+/// short enough that an idle worker does not hold a core.
+const SPIN: Duration = Duration::from_millis(2);
+
+impl<T> Mailbox<T> {
+    fn new() -> Self {
+        Mailbox { full: AtomicBool::new(false), value: Mutex::new(None), wake: Condvar::new() }
+    }
+
+    fn put(&self, v: T) {
+        let mut slot = self.value.lock().unwrap_or_else(|p| p.into_inner());
+        *slot = Some(v);
+        self.full.store(true, Ordering::Release);
+        drop(slot);
+        self.wake.notify_one();
+    }
+
+    fn take(&self) -> T {
+        let start = Instant::now();
+        while !self.full.load(Ordering::Acquire) && start.elapsed() < SPIN {
+            std::hint::spin_loop();
+        }
+        let mut slot = self.value.lock().unwrap_or_else(|p| p.into_inner());
+        loop {
+            if let Some(v) = slot.take() {
+                self.full.store(false, Ordering::Release);
+                return v;
+            }
+            slot = self.wake.wait(slot).unwrap_or_else(|p| p.into_inner());
+        }
+    }
+}
+
+/// Work for a worker thread.
+enum Job {
+    Shard(ShardJob),
+    /// One Adam step of the variables at these indices, with their moments.
+    Step {
+        grads: Vec<(usize, Vec<f32>)>,
+        moments: Vec<Moments>,
+        k: StepCoefs,
+    },
+}
+
+/// A worker's answer: a shard's result, or the moments of the variables it stepped.
+enum Done {
+    Shard(ShardOut),
+    Step(Vec<Moments>),
+}
+
+/// A worker's two mailboxes: jobs in (`None`: stop), results out.
+struct Worker {
+    jobs: Mailbox<Option<Job>>,
+    outs: Mailbox<Result<Done>>,
+}
+
+/// Tells every worker to stop (a job not yet taken is dropped).
+struct StopOnDrop<'a>(&'a [Worker]);
+
+impl Drop for StopOnDrop<'_> {
+    fn drop(&mut self) {
+        for w in self.0 {
+            w.jobs.put(None);
+        }
+    }
+}
+
+/// What an update runs its minibatches on: the calling thread and `threads − 1` workers.
+pub trait Pool {
+    /// Computes a minibatch's jobs (the calling thread job 0, worker k job k) and returns
+    /// their results in job order, or the first failure.
+    fn shards(&mut self, jobs: Vec<ShardJob>) -> Result<Vec<ShardOut>>;
+
+    /// Takes Adam step `k` on every variable `mb` has a gradient for: a variable whose whole
+    /// gradient job j ≥ 1 produced is stepped on worker j (its head's thread, where it is
+    /// still in cache), the others on the calling thread. A variable's step reads only its own
+    /// weights, gradient and moments, so where it runs does not change a bit.
+    fn step(&mut self, adam: &mut Adam, mb: Minibatch, k: StepCoefs) -> Result<()>;
+}
+
+/// Steps `vars[i]` for each `(i, gradient)` of `grads`, with the matching `moments`.
+fn step_moments(
+    vars: &[(String, Var)],
+    grads: &[(usize, Vec<f32>)],
+    moments: &mut [Moments],
+    k: &StepCoefs,
+) -> Result<()> {
+    for ((i, g), mo) in grads.iter().zip(moments) {
+        step_var(&vars[*i].1, g, &mut mo.m, &mut mo.v, k)?;
+    }
+    Ok(())
+}
+
+/// Steps `grads`' variables on this thread (their moments moved out and back).
+fn step_here(vars: &[(String, Var)], adam: &mut Adam, grads: &[(usize, Vec<f32>)], k: &StepCoefs) -> Result<()> {
+    let indices: Vec<usize> = grads.iter().map(|(i, _)| *i).collect();
+    let mut moments = adam.take(&indices);
+    let stepped = step_moments(vars, grads, &mut moments, k);
+    adam.put(moments);
+    stepped
+}
+
+/// The non-empty gradients of `mb`, as (variable index, gradient, owning job).
+fn owned_grads(mb: Minibatch) -> impl Iterator<Item = (usize, Vec<f32>, Option<usize>)> {
+    mb.out.grads.into_iter().zip(mb.owner).enumerate().filter(|(_, (g, _))| !g.is_empty()).map(|(i, (g, o))| (i, g, o))
+}
+
+/// One thread: every job and every step on the caller's.
+struct Inline<'a, F> {
+    compute: &'a F,
+    vars: &'a [(String, Var)],
+}
+
+impl<F: Fn(usize, &ShardJob) -> Result<ShardOut>> Pool for Inline<'_, F> {
+    fn shards(&mut self, jobs: Vec<ShardJob>) -> Result<Vec<ShardOut>> {
+        jobs.iter().enumerate().map(|(k, j)| (self.compute)(k, j)).collect()
+    }
+
+    fn step(&mut self, adam: &mut Adam, mb: Minibatch, k: StepCoefs) -> Result<()> {
+        let grads: Vec<(usize, Vec<f32>)> = owned_grads(mb).map(|(i, g, _)| (i, g)).collect();
+        step_here(self.vars, adam, &grads, &k)
+    }
+}
+
+/// The caller's thread and its workers.
+struct Threads<'a, F> {
+    compute: &'a F,
+    vars: &'a [(String, Var)],
+    workers: &'a [Worker],
+    threads: usize,
+}
+
+impl<F: Fn(usize, &ShardJob) -> Result<ShardOut>> Pool for Threads<'_, F> {
+    fn shards(&mut self, mut jobs: Vec<ShardJob>) -> Result<Vec<ShardOut>> {
+        if jobs.is_empty() || jobs.len() > self.threads {
+            candle_core::bail!("{} shards for {} PPO threads", jobs.len(), self.threads);
+        }
+        let first = jobs.remove(0);
+        let sent = jobs.len();
+        for (w, job) in self.workers.iter().zip(jobs) {
+            w.jobs.put(Some(Job::Shard(job)));
+        }
+        let mut outs = vec![(self.compute)(0, &first)];
+        // Every sent job's answer is taken, failed or not, so no stale one is left behind.
+        outs.extend(self.workers.iter().take(sent).map(|w| match w.outs.take()? {
+            Done::Shard(o) => Ok(o),
+            Done::Step(_) => candle_core::bail!("a PPO worker answered a shard with a step"),
+        }));
+        outs.into_iter().collect()
+    }
+
+    fn step(&mut self, adam: &mut Adam, mb: Minibatch, k: StepCoefs) -> Result<()> {
+        let mut away: Vec<Vec<(usize, Vec<f32>)>> = self.workers.iter().map(|_| Vec::new()).collect();
+        let mut here = Vec::new();
+        for (i, g, owner) in owned_grads(mb) {
+            match owner {
+                Some(j) if (1..=away.len()).contains(&j) => away[j - 1].push((i, g)),
+                _ => here.push((i, g)),
+            }
+        }
+        let mut sent = Vec::new();
+        for (w, grads) in self.workers.iter().zip(away) {
+            if !grads.is_empty() {
+                let moments = adam.take(&grads.iter().map(|(i, _)| *i).collect::<Vec<_>>());
+                w.jobs.put(Some(Job::Step { grads, moments, k }));
+                sent.push(w);
+            }
+        }
+        let mut stepped = step_here(self.vars, adam, &here, &k);
+        for w in sent {
+            let back = match w.outs.take() {
+                Ok(Done::Step(moments)) => {
+                    adam.put(moments);
+                    Ok(())
+                }
+                Ok(Done::Shard(_)) => Err(candle_core::Error::Msg("a PPO worker answered a step with a shard".into())),
+                Err(e) => Err(e),
+            };
+            stepped = stepped.and(back);
+        }
+        stepped
+    }
+}
+
+/// Runs `body` with `threads − 1` worker threads beside the calling one, on a [`Pool`] over
+/// them. A worker's panic comes back as an error of its job.
+pub fn with_workers<R>(
+    d: &UpdateData,
+    threads: usize,
+    fault: Option<ShardFault>,
+    body: impl FnOnce(&mut dyn Pool) -> Result<R>,
+) -> Result<R> {
+    let compute = |k: usize, job: &ShardJob| -> Result<ShardOut> {
+        match fault {
+            Some(ShardFault::Error(f)) if f == k => candle_core::bail!("shard {k}: injected failure"),
+            Some(ShardFault::Panic(f)) if f == k => panic!("shard {k}: injected panic"),
+            _ => run_shard(d, job),
+        }
+    };
+    if threads <= 1 {
+        return body(&mut Inline { compute: &compute, vars: d.vars });
+    }
+    let workers: Vec<Worker> = (1..threads).map(|_| Worker { jobs: Mailbox::new(), outs: Mailbox::new() }).collect();
+    std::thread::scope(|scope| {
+        // Stops the workers however this closure ends (a failed spawn, a panic in `body`),
+        // or the scope would wait for them forever.
+        let _stop = StopOnDrop(&workers);
+        for (i, w) in workers.iter().enumerate() {
+            let k = i + 1;
+            let (compute, vars) = (&compute, d.vars);
+            std::thread::Builder::new()
+                .name(format!("ppo-shard-{k}"))
+                .spawn_scoped(scope, move || {
+                    super::subnormal::flush_subnormals_on_this_thread();
+                    while let Some(job) = w.jobs.take() {
+                        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| match job {
+                            Job::Shard(j) => compute(k, &j).map(Done::Shard),
+                            Job::Step { .. } if fault == Some(ShardFault::Step(k)) => {
+                                Err(candle_core::Error::Msg(format!("worker {k}: injected step failure")))
+                            }
+                            Job::Step { grads, mut moments, k: c } => {
+                                step_moments(vars, &grads, &mut moments, &c).map(|()| Done::Step(moments))
+                            }
+                        }))
+                        .unwrap_or_else(|p| {
+                            let why = p
+                                .downcast_ref::<&str>()
+                                .map(|s| s.to_string())
+                                .or_else(|| p.downcast_ref::<String>().cloned())
+                                .unwrap_or_else(|| "a panic".into());
+                            Err(candle_core::Error::Msg(format!("PPO shard thread {k} panicked: {why}")))
+                        });
+                        w.outs.put(r);
+                    }
+                })
+                .map_err(|e| candle_core::Error::Msg(format!("starting PPO shard thread {k}: {e}")))?;
+        }
+        body(&mut Threads { compute: &compute, vars: d.vars, workers: &workers, threads })
+    })
+}
