@@ -61,7 +61,7 @@ impl Adam {
         max_norm: f64,
         lr: f64,
     ) -> Result<Option<f64>> {
-        let norm = super::shard::global_norm(&grads.iter().map(|g| super::shard::sum_sq(g)).collect::<Vec<_>>());
+        let norm = super::shard::global_norm(grads.iter().map(|g| super::shard::sum_sq(g)));
         if !norm.is_finite() {
             return Ok(None);
         }

@@ -8,6 +8,7 @@ use candle_core::{Result, Var};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Condvar, Mutex};
 use std::time::{Duration, Instant};
+
 /// A test hook: make shard `k` fail (an error) or panic, or worker `k`'s Adam step fail, to
 /// prove a broken worker fails the update instead of leaving a partial gradient or a partial
 /// step.

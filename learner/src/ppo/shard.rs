@@ -113,14 +113,14 @@ impl Minibatch {
     /// The global gradient norm: the per-variable squared norms summed in variable order, so
     /// it is the same number whichever threads computed them.
     pub fn norm(&self) -> f64 {
-        global_norm(&self.out.sq)
+        global_norm(self.out.sq.iter().copied())
     }
 }
 
 /// The global norm from per-variable squared norms, added in variable order (the one rule an
 /// update and a distillation step share).
-pub fn global_norm(sq: &[f64]) -> f64 {
-    sq.iter().sum::<f64>().sqrt()
+pub fn global_norm(sq: impl IntoIterator<Item = f64>) -> f64 {
+    sq.into_iter().sum::<f64>().sqrt()
 }
 
 /// Σ g² in f64, in eight interleaved partial sums (a fixed order, short dependency chains).
