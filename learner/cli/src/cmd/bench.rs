@@ -22,9 +22,13 @@ pub enum Bench {
         /// Rows per minibatch (default: the RAS preset's 4096 / 16 = 256).
         #[arg(long)]
         minibatch: Option<usize>,
-        /// Rounds; each times one update per thread count, back to back.
+        /// Rounds; each times one update per thread count.
         #[arg(long, default_value_t = 9)]
         rounds: usize,
+        /// Orders to measure, comma-separated: interleaved (timed updates of each count back
+        /// to back), steady (each timed update after an untimed one at the same count).
+        #[arg(long, value_delimiter = ',', default_value = "interleaved,steady")]
+        order: Vec<bench::Order>,
         /// Only measure in this process, with its RAYON_NUM_THREADS (candle fixes its per-op
         /// thread count at start, so the comparison runs in a child process).
         #[arg(long, hide = true)]
@@ -87,6 +91,9 @@ pub enum Bench {
         /// `async_grant_wait_ms` of the async rows (default: the config's; 0: grants off).
         #[arg(long)]
         grant_wait_ms: Option<u32>,
+        /// Print every measured update: when it ended, its steps and time, its batches' lags.
+        #[arg(long)]
+        trace: bool,
     },
     /// A learner process (async, a checkpoint every update) fed by synthetic actors; RSS,
     /// open files and threads sampled over time, all must stay flat (default 30 minutes).
@@ -110,11 +117,13 @@ pub enum Bench {
 
 pub async fn run(a: BenchArgs) -> anyhow::Result<()> {
     match a.what {
-        Bench::Ppo { threads, minibatch, rounds, this_process } => {
-            if threads.is_empty() || threads.contains(&0) || rounds == 0 {
-                anyhow::bail!("bench ppo needs thread counts ≥ 1 and --rounds ≥ 1");
+        Bench::Ppo { threads, minibatch, rounds, order, this_process } => {
+            if threads.is_empty() || threads.contains(&0) || rounds == 0 || order.is_empty() {
+                anyhow::bail!("bench ppo needs thread counts ≥ 1, --rounds ≥ 1 and at least one --order");
             }
-            bench::bench_ppo(&threads, minibatch, rounds)?;
+            for o in order {
+                bench::bench_ppo(&threads, minibatch, rounds, o)?;
+            }
             if this_process { Ok(()) } else { ppo_with_rayon_threads() }
         }
         Bench::Inference { policy } => bench::bench_inference(policy.as_deref()),
@@ -125,7 +134,7 @@ pub async fn run(a: BenchArgs) -> anyhow::Result<()> {
             }
             bench::soak::bench_soak(seconds, actors, sample_seconds, env_rate, rss_slack_mib).await.map(|_| ())
         }
-        Bench::Cluster { actors, threads, env_rate, updates, modes, rollouts_per_version, grant_wait_ms } => {
+        Bench::Cluster { actors, threads, env_rate, updates, modes, rollouts_per_version, grant_wait_ms, trace } => {
             let cores = pushback_common::config::machine_cores();
             if actors.is_empty()
                 || actors.contains(&0)
@@ -157,6 +166,7 @@ pub async fn run(a: BenchArgs) -> anyhow::Result<()> {
                 updates,
                 rollouts_per_version,
                 grant_wait_ms,
+                trace,
             };
             bench::cluster::bench_cluster(&plan).await
         }
@@ -174,7 +184,7 @@ pub async fn run(a: BenchArgs) -> anyhow::Result<()> {
 fn ppo_with_rayon_threads() -> anyhow::Result<()> {
     let exe = std::env::current_exe()?;
     let out = std::process::Command::new(&exe)
-        .args(["bench", "ppo", "--this-process", "--threads", "1"])
+        .args(["bench", "ppo", "--this-process", "--threads", "1", "--order", "steady"])
         .env("RAYON_NUM_THREADS", "2")
         .output()?;
     if !out.status.success() {

@@ -91,6 +91,8 @@ pub struct ClusterPlan {
     pub rollouts_per_version: Option<u32>,
     /// `async_grant_wait_ms` for the async rows (None: the config's).
     pub grant_wait_ms: Option<u32>,
+    /// Print each measured update (when it ended, its steps, time, lags, drops so far).
+    pub trace: bool,
 }
 
 pub async fn bench_cluster(plan: &ClusterPlan) -> anyhow::Result<()> {
@@ -108,7 +110,9 @@ pub async fn bench_cluster(plan: &ClusterPlan) -> anyhow::Result<()> {
     );
     // The learner's cap C at each thread count: the PPO update alone, no actors running.
     let mut caps = Vec::new();
-    for (&t, cap) in threads.iter().zip(super::bench_ppo(threads, Some(preset.minibatch_rows()), 9)?) {
+    for (&t, cap) in
+        threads.iter().zip(super::bench_ppo(threads, Some(preset.minibatch_rows()), 9, super::Order::Steady)?)
+    {
         println!("  cap C with {t} learner thread(s): {cap:.0} fresh env steps/s");
         caps.push((t, cap));
     }
@@ -133,7 +137,7 @@ pub async fn bench_cluster(plan: &ClusterPlan) -> anyhow::Result<()> {
     for &mode in &plan.modes {
         for &(t, cap) in &caps {
             for &n in counts {
-                let r = run_one(mode, n, t, env_rate, updates, (per_version, grant_wait_ms)).await?;
+                let r = run_one(mode, n, t, env_rate, updates, (per_version, grant_wait_ms), plan.trace).await?;
                 let b = bound(mode, r.ideal, cap);
                 let b_run = bound(mode, r.ideal, r.cap_in_run);
                 println!(
@@ -168,6 +172,7 @@ async fn run_one(
     env_rate: f64,
     updates: u64,
     (per_version, grant_wait_ms): (u32, u32),
+    trace: bool,
 ) -> anyhow::Result<ClusterRow> {
     let mut cfg = Config::preset(Task::Ras);
     cfg.mode = mode;
@@ -225,7 +230,22 @@ async fn run_one(
     let mut update_seconds = 0.0;
     let mut measured = 0;
     while measured < updates || clock.elapsed() < MIN_WINDOW {
+        let prev = last.clone();
         last = metrics.recv().await.context("the learner stopped during the bench")?;
+        if trace {
+            println!(
+                "    trace {mode:?} {threads}t {n}a: at {:>6.0} ms, v{} {} steps in {:.0} ms, lag {}/{:.2}/{}, dropped {:?}, {} actors",
+                clock.elapsed().as_secs_f64() * 1e3,
+                last.policy_version,
+                last.timesteps - prev.timesteps,
+                last.update_seconds * 1e3,
+                last.policy_lag_min,
+                last.policy_lag_mean,
+                last.policy_lag_max,
+                last.dropped_batches,
+                last.connected_actors,
+            );
+        }
         update_seconds += last.update_seconds;
         measured += 1;
     }
@@ -333,6 +353,14 @@ impl SyntheticActor {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
             // One template per rollout length (sync mode's length follows the fleet).
             let mut templates: HashMap<usize, proto::TrajectoryBatch> = HashMap::new();
+            // As the real actor, the first rollout waits for the stream's first weights: the
+            // registration's version with the config's 512 steps raced it, and a batch of the
+            // wrong length for the current version is refused and ends the upload stream
+            // (10-24 of 128-256 actors quit that way in a run).
+            tokio::select! {
+                first = vrx.changed() => if first.is_err() { return },
+                _ = stop.wait_for(|s| *s) => return,
+            }
             // (version, batches sent under it) of the last batch.
             let mut sent: (u64, u32) = (u64::MAX, 0);
             // The version under which this actor waited out `grant_wait` ungranted: one batch.
@@ -349,7 +377,8 @@ impl SyntheticActor {
                         overdue = Some(v);
                         // As the real actor: the stream left these weights out.
                         let req = proto::GetWeightsRequest { actor_id: id };
-                        if fetch.get_weights(req).await.is_err() {
+                        if let Err(e) = fetch.get_weights(req).await {
+                            eprintln!("synthetic actor {id}: GetWeights failed: {e}");
                             break;
                         }
                     }
@@ -366,6 +395,7 @@ impl SyntheticActor {
                 b.policy_version = v;
                 b.env_steps_per_second = env_rate;
                 if tx.send(b).await.is_err() {
+                    eprintln!("synthetic actor {id}: the upload stream ended");
                     break;
                 }
                 sent = if sent.0 == v { (v, sent.1 + 1) } else { (v, 1) };
@@ -377,7 +407,10 @@ impl SyntheticActor {
                 }
             }
             drop(tx);
-            let _ = up.await;
+            match up.await {
+                Ok(Err(e)) if !*stop.borrow() => eprintln!("synthetic actor {id}: upload refused: {e}"),
+                _ => {}
+            }
         }))
     }
 }

@@ -24,15 +24,26 @@ use pushback_learner::shared::{Shared, SharedInit, TrainerMsg};
 use rand::{Rng, SeedableRng};
 use std::time::{Duration, Instant};
 
+/// How `bench ppo` orders its updates within a round.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Order {
+    /// One timed update per thread count, back to back: a many-thread update follows a
+    /// one-thread one, whose ~50-80 ms left the other cores idle.
+    Interleaved,
+    /// Each timed update right after an untimed one at the same thread count: a learner
+    /// training update after update (its sustained rate, the cap C).
+    Steady,
+}
+
 /// PPO updates of the `ras` preset's shape (64 units, obs 39, act 10, a 4096-step batch of
 /// 2 actors × 4 envs × 512 steps, minibatch 256, 10 epochs) with each of `threads` learner
-/// threads (and this process's candle per-op threads, `RAYON_NUM_THREADS`), interleaved update
-/// by update: this VM's speed drifts by a third within a minute, so separate series of one
-/// thread count each compared different machines. Prints each count's median samples·epoch/s
-/// and its median ratio to the first count over the rounds (each round times every count
-/// once, back to back); returns each count's median fresh env steps/s (÷ epochs).
+/// threads (and this process's candle per-op threads, `RAYON_NUM_THREADS`), interleaved
+/// round by round: this VM's speed drifts by a third within a minute, so separate series of
+/// one thread count each compared different machines. Prints each count's median
+/// samples·epoch/s and its median ratio to the first count over the rounds (each round times
+/// every count once, in `order`); returns each count's median fresh env steps/s (÷ epochs).
 /// `minibatch`: rows per minibatch (`None`: the preset's 4096 / 16 = 256).
-pub fn bench_ppo(threads: &[usize], minibatch: Option<usize>, rounds: usize) -> anyhow::Result<Vec<f64>> {
+pub fn bench_ppo(threads: &[usize], minibatch: Option<usize>, rounds: usize, order: Order) -> anyhow::Result<Vec<f64>> {
     pushback_learner::ppo::subnormal::flush_subnormals_on_this_thread(); // as the trainer thread runs
     let preset = Config::preset(Task::Ras);
     let spec = PolicySpec { obs_dim: 39, act_dim: 10, hidden: preset.ppo.hidden as usize };
@@ -63,6 +74,10 @@ pub fn bench_ppo(threads: &[usize], minibatch: Option<usize>, rounds: usize) -> 
     let mut rates = vec![Vec::with_capacity(rounds); threads.len()];
     for round in 0..rounds {
         for ((ppo, own), r) in learners.iter_mut().zip(&mut rates) {
+            if order == Order::Steady {
+                own.old_log_probs = own_log_probs(ppo, own, spec.act_dim)?;
+                ppo.update(own, 3e-4, 1000 + round as u64)?;
+            }
             own.old_log_probs = own_log_probs(ppo, own, spec.act_dim)?;
             let t = Instant::now();
             let stats = ppo.update(own, 3e-4, round as u64 + 1)?;
@@ -79,7 +94,7 @@ pub fn bench_ppo(threads: &[usize], minibatch: Option<usize>, rounds: usize) -> 
         let (lo, hi) = r.iter().fold((f64::MAX, 0.0f64), |(lo, hi), &x| (lo.min(x), hi.max(x)));
         let m = median(r.clone());
         println!(
-            "bench ppo: ras preset shape (64 units, batch {n}, minibatch {}, {epochs} epochs), learner threads {t}, RAYON_NUM_THREADS={}: samples·epoch/s median {m:.0} (min {lo:.0}, max {hi:.0}, {rounds} updates) = {:.0} fresh env steps/s; {ratio:.2}× {} thread(s), median of paired rounds",
+            "bench ppo: ras preset shape (64 units, batch {n}, minibatch {}, {epochs} epochs), {order:?}, learner threads {t}, RAYON_NUM_THREADS={}: samples·epoch/s median {m:.0} (min {lo:.0}, max {hi:.0}, {rounds} updates) = {:.0} fresh env steps/s; {ratio:.2}× {} thread(s), median of paired rounds",
             n / num_minibatches as usize,
             std::env::var("RAYON_NUM_THREADS").unwrap_or_default(),
             m / f64::from(epochs),
