@@ -23,7 +23,6 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::sync::oneshot;
-use tokio_stream::wrappers::TcpListenerStream;
 
 pub struct LearnerOptions {
     pub cfg: Config,
@@ -447,7 +446,12 @@ pub async fn spawn_grpc(
         ))
         .add_service(health)
         .add_service(reflection);
-    let server = tokio::spawn(router.serve_with_incoming_shutdown(TcpListenerStream::new(listener), async {
+    // Nagle off on every accepted connection: `serve_with_incoming` leaves the builder's
+    // TCP_NODELAY unapplied, and a small frame behind an unacknowledged one waited for the
+    // peer's delayed ACK, about 40 ms (every row of `bench cluster` had a 45-58 ms weight
+    // broadcast tail, and a sync round waits for its last actor).
+    let incoming = tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true));
+    let server = tokio::spawn(router.serve_with_incoming_shutdown(incoming, async {
         let _ = shutdown_rx.await;
     }));
     Ok((server, shutdown_tx))
