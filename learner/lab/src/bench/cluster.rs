@@ -13,6 +13,7 @@ use pushback_common::ids::{ActorId, PolicyVersion};
 use pushback_common::proto::{self, trainer_client::TrainerClient};
 use pushback_common::task::Task;
 use pushback_common::trajectory::{Batch, BatchShape};
+use pushback_learner::metrics::UpdateRecord;
 use pushback_learner::server::{Learner, LearnerOptions, ResumePolicy};
 use rand::{Rng, SeedableRng};
 use std::collections::HashMap;
@@ -68,6 +69,9 @@ fn cpu_ticks() -> (u64, u64) {
 /// The shortest window a row is measured over: async updates at 128-256 actors take ~0.1 s,
 /// so 3 of them were a 0.2-0.4 s window, a few scheduler ticks.
 const MIN_WINDOW: Duration = Duration::from_secs(3);
+
+/// The most updates a row's warm-up waits for its updates to settle to the fleet's size.
+const WARM_UP_UPDATES: usize = 20;
 
 /// What a mode can reach at env rate `ideal` (N·R) with a learner that trains `cap` fresh steps/s:
 /// async, whose actors do not wait through updates, min(N·R, C); sync, whose actors do,
@@ -220,9 +224,27 @@ async fn run_one(
         tasks.push(a.spawn(&cfg, Some((published.clone(), latencies.clone())), stop_rx.clone()).await?);
     }
 
-    // Warm-up update, then the measured window.
+    // Warm-up, then the measured window. The first versions' rollouts were planned for the
+    // actors registered by then (512 steps each), so the first updates train several times
+    // a settled one (129k steps in one async update at 256 actors): the window starts after
+    // the first update of at most twice a sync round or an async `batch_steps` that dropped
+    // nothing (their late batches go stale), within WARM_UP_UPDATES.
+    let envs = n * cfg.envs_per_actor as usize;
+    let settled = 2 * match mode {
+        Mode::Sync => (envs * cfg.rollout_steps_for(envs)).max(cfg.batch_steps()),
+        Mode::Async => cfg.batch_steps(),
+    } as u64;
     let mut metrics = learner.shared.metrics.subscribe();
-    let first = metrics.recv().await.context("the learner stopped before its first update")?;
+    let mut first = metrics.recv().await.context("the learner stopped before its first update")?;
+    let dropped = |r: &UpdateRecord| r.dropped_batches.values().sum::<u64>();
+    for _ in 0..WARM_UP_UPDATES {
+        let next = metrics.recv().await.context("the learner stopped during the warm-up")?;
+        let calm = next.timesteps - first.timesteps <= settled && dropped(&next) == dropped(&first);
+        first = next;
+        if calm {
+            break;
+        }
+    }
     latencies.lock().expect("latency lock").clear();
     let (p0, t0) = cpu_ticks();
     let clock = Instant::now();
