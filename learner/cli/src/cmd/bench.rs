@@ -94,6 +94,9 @@ pub enum Bench {
         /// Print every measured update: when it ended, its steps and time, its batches' lags.
         #[arg(long)]
         trace: bool,
+        /// `max_policy_lag` of the async rows (default: the config's).
+        #[arg(long)]
+        max_policy_lag: Option<u64>,
     },
     /// A learner process (async, a checkpoint every update) fed by synthetic actors; RSS,
     /// open files and threads sampled over time, all must stay flat (default 30 minutes).
@@ -134,7 +137,17 @@ pub async fn run(a: BenchArgs) -> anyhow::Result<()> {
             }
             bench::soak::bench_soak(seconds, actors, sample_seconds, env_rate, rss_slack_mib).await.map(|_| ())
         }
-        Bench::Cluster { actors, threads, env_rate, updates, modes, rollouts_per_version, grant_wait_ms, trace } => {
+        Bench::Cluster {
+            actors,
+            threads,
+            env_rate,
+            updates,
+            modes,
+            rollouts_per_version,
+            grant_wait_ms,
+            trace,
+            max_policy_lag,
+        } => {
             let cores = pushback_common::config::machine_cores();
             if actors.is_empty()
                 || actors.contains(&0)
@@ -167,6 +180,7 @@ pub async fn run(a: BenchArgs) -> anyhow::Result<()> {
                 rollouts_per_version,
                 grant_wait_ms,
                 trace,
+                max_policy_lag,
             };
             bench::cluster::bench_cluster(&plan).await
         }

@@ -97,6 +97,8 @@ pub struct ClusterPlan {
     pub grant_wait_ms: Option<u32>,
     /// Print each measured update (when it ended, its steps, time, lags, drops so far).
     pub trace: bool,
+    /// `max_policy_lag` of the async rows (None: the config's).
+    pub max_policy_lag: Option<u64>,
 }
 
 pub async fn bench_cluster(plan: &ClusterPlan) -> anyhow::Result<()> {
@@ -106,10 +108,11 @@ pub async fn bench_cluster(plan: &ClusterPlan) -> anyhow::Result<()> {
     let per_version = plan.rollouts_per_version.unwrap_or(preset.async_rollouts_per_version);
     let grant_wait_ms = plan.grant_wait_ms.unwrap_or(preset.async_grant_wait_ms);
     println!(
-        "bench cluster: RAS shape (obs 39, act 10, 64 units, {} steps per update, {}-row minibatches, {} epochs, 4 envs per actor), synthetic actors at {env_rate:.0} env steps/s each (±20 %), at least {updates} updates and {MIN_WINDOW:?} measured after one warm-up; async actors wait after {per_version} batches under one version, grants {}",
+        "bench cluster: RAS shape (obs 39, act 10, 64 units, {} steps per update, {}-row minibatches, {} epochs, 4 envs per actor), synthetic actors at {env_rate:.0} env steps/s each (±20 %), at least {updates} updates and {MIN_WINDOW:?} measured once updates settle; async actors wait after {per_version} batches under one version, max policy lag {}, grants {}",
         preset.batch_steps(),
         preset.minibatch_rows(),
         preset.ppo.update_epochs,
+        plan.max_policy_lag.unwrap_or(preset.max_policy_lag),
         if grant_wait_ms == 0 { "off".to_string() } else { format!("on (wait ≤ {grant_wait_ms} ms)") }
     );
     // The learner's cap C at each thread count: the PPO update alone, no actors running.
@@ -141,7 +144,16 @@ pub async fn bench_cluster(plan: &ClusterPlan) -> anyhow::Result<()> {
     for &mode in &plan.modes {
         for &(t, cap) in &caps {
             for &n in counts {
-                let r = run_one(mode, n, t, env_rate, updates, (per_version, grant_wait_ms), plan.trace).await?;
+                let r = run_one(
+                    mode,
+                    n,
+                    t,
+                    env_rate,
+                    updates,
+                    (per_version, grant_wait_ms, plan.max_policy_lag),
+                    plan.trace,
+                )
+                .await?;
                 let b = bound(mode, r.ideal, cap);
                 let b_run = bound(mode, r.ideal, r.cap_in_run);
                 println!(
@@ -175,13 +187,14 @@ async fn run_one(
     threads: usize,
     env_rate: f64,
     updates: u64,
-    (per_version, grant_wait_ms): (u32, u32),
+    (per_version, grant_wait_ms, max_lag): (u32, u32, Option<u64>),
     trace: bool,
 ) -> anyhow::Result<ClusterRow> {
     let mut cfg = Config::preset(Task::Ras);
     cfg.mode = mode;
     cfg.async_rollouts_per_version = per_version;
     cfg.async_grant_wait_ms = grant_wait_ms;
+    cfg.max_policy_lag = max_lag.unwrap_or(cfg.max_policy_lag);
     cfg.learner.threads = Some(threads as u32);
     cfg.actors = n as u32;
     // The preset's update size (two actors' batches), whatever the fleet: sync splits it.
