@@ -446,13 +446,32 @@ pub async fn spawn_grpc(
         ))
         .add_service(health)
         .add_service(reflection);
-    // Nagle off on every accepted connection: `serve_with_incoming` leaves the builder's
-    // TCP_NODELAY unapplied, and a small frame behind an unacknowledged one waited for the
-    // peer's delayed ACK, about 40 ms (every row of `bench cluster` had a 45-58 ms weight
-    // broadcast tail, and a sync round waits for its last actor).
-    let incoming = tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true));
-    let server = tokio::spawn(router.serve_with_incoming_shutdown(incoming, async {
+    let server = tokio::spawn(router.serve_with_incoming_shutdown(incoming(listener), async {
         let _ = shutdown_rx.await;
     }));
     Ok((server, shutdown_tx))
+}
+
+/// The listener's connections with Nagle off: `serve_with_incoming` leaves the builder's
+/// TCP_NODELAY unapplied, and a small frame behind an unacknowledged one waited for the
+/// peer's delayed ACK, about 40 ms (every row of `bench cluster` had a 45-58 ms weight
+/// broadcast tail, and a sync round waits for its last actor).
+fn incoming(listener: tokio::net::TcpListener) -> tonic::transport::server::TcpIncoming {
+    tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true))
+}
+
+#[cfg(test)]
+mod tests {
+    use tokio_stream::StreamExt;
+
+    #[tokio::test]
+    async fn accepted_connections_have_nagle_off() {
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let mut incoming = super::incoming(listener);
+        let client = tokio::net::TcpStream::connect(addr).await.unwrap();
+        let accepted = incoming.next().await.expect("a connection").unwrap();
+        assert!(accepted.nodelay().unwrap(), "the learner's side of a connection delays small frames");
+        drop(client);
+    }
 }
