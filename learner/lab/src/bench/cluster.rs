@@ -144,16 +144,7 @@ pub async fn bench_cluster(plan: &ClusterPlan) -> anyhow::Result<()> {
     for &mode in &plan.modes {
         for &(t, cap) in &caps {
             for &n in counts {
-                let r = run_one(
-                    mode,
-                    n,
-                    t,
-                    env_rate,
-                    updates,
-                    (per_version, grant_wait_ms, plan.max_policy_lag),
-                    plan.trace,
-                )
-                .await?;
+                let r = run_one(plan, mode, n, t).await?;
                 let b = bound(mode, r.ideal, cap);
                 let b_run = bound(mode, r.ideal, r.cap_in_run);
                 println!(
@@ -181,20 +172,14 @@ pub async fn bench_cluster(plan: &ClusterPlan) -> anyhow::Result<()> {
     Ok(())
 }
 
-async fn run_one(
-    mode: Mode,
-    n: usize,
-    threads: usize,
-    env_rate: f64,
-    updates: u64,
-    (per_version, grant_wait_ms, max_lag): (u32, u32, Option<u64>),
-    trace: bool,
-) -> anyhow::Result<ClusterRow> {
+/// One row: `plan`'s settings in `mode` with `n` actors and `threads` learner threads.
+async fn run_one(plan: &ClusterPlan, mode: Mode, n: usize, threads: usize) -> anyhow::Result<ClusterRow> {
+    let (env_rate, updates, trace) = (plan.env_rate, plan.updates, plan.trace);
     let mut cfg = Config::preset(Task::Ras);
     cfg.mode = mode;
-    cfg.async_rollouts_per_version = per_version;
-    cfg.async_grant_wait_ms = grant_wait_ms;
-    cfg.max_policy_lag = max_lag.unwrap_or(cfg.max_policy_lag);
+    cfg.async_rollouts_per_version = plan.rollouts_per_version.unwrap_or(cfg.async_rollouts_per_version);
+    cfg.async_grant_wait_ms = plan.grant_wait_ms.unwrap_or(cfg.async_grant_wait_ms);
+    cfg.max_policy_lag = plan.max_policy_lag.unwrap_or(cfg.max_policy_lag);
     cfg.learner.threads = Some(threads as u32);
     cfg.actors = n as u32;
     // The preset's update size (two actors' batches), whatever the fleet: sync splits it.
@@ -307,7 +292,7 @@ async fn run_one(
         broadcast_max_ms: q(1.0),
         trainer_cpu: t1.saturating_sub(t0) as f64 / 100.0 / secs,
         process_cpu: p1.saturating_sub(p0) as f64 / 100.0 / secs,
-        dropped: last.dropped_batches.values().sum::<u64>().saturating_sub(first.dropped_batches.values().sum()),
+        dropped: dropped(&last).saturating_sub(dropped(&first)),
     })
 }
 
