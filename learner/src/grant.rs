@@ -9,9 +9,10 @@
 //! than the wait limit, so granted actors that died cannot stall the run.
 
 use crate::core::LiveActor;
-use pushback_common::ids::ActorId;
+use pushback_common::ids::{ActorId, PolicyVersion};
 use std::collections::BTreeSet;
 use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 /// The granted set of the current version, and where the rotation goes on.
 #[derive(Debug, Default)]
@@ -50,9 +51,62 @@ impl Grants {
     }
 }
 
+/// What one actor's weight stream last sent it.
+#[derive(Clone, Copy, Debug)]
+pub struct Told {
+    pub version: PolicyVersion,
+    pub at: Instant,
+    pub granted: bool,
+}
+
+/// Whether a weight stream sends a version now or holds it back.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Announce {
+    Now,
+    /// Hold it; send the newest version then (`None`: at the next change).
+    Hold(Option<Instant>),
+}
+
+/// How often an actor that stays ungranted is told of newer versions: half its grant wait, so
+/// a live learner restarts the wait before it runs out. At 256 actors telling each one of
+/// every version was 256 announcements an update, ~16 of them grants (docs/scaling.md).
+pub fn quiet_interval(grant_wait_ms: u32) -> Duration {
+    Duration::from_millis(u64::from(grant_wait_ms) / 2)
+}
+
+/// When an actor hears of `version` (`granted`: it may roll out under it; training's end
+/// counts as granted): grants, the first announcement and the one after a grant go now; an
+/// actor already told it is not granted hears of newer versions at most every `quiet`.
+pub fn announce(told: Option<Told>, version: PolicyVersion, granted: bool, quiet: Duration, now: Instant) -> Announce {
+    match told {
+        _ if granted => Announce::Now,
+        None => Announce::Now,
+        Some(t) if t.granted => Announce::Now,
+        Some(t) if t.version >= version => Announce::Hold(None),
+        Some(t) if now >= t.at + quiet => Announce::Now,
+        Some(t) => Announce::Hold(Some(t.at + quiet)),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_ungranted_actor_hears_of_new_versions_at_most_every_quiet_interval() {
+        let (t0, quiet) = (Instant::now(), quiet_interval(1000));
+        assert_eq!(quiet, Duration::from_millis(500));
+        let v = PolicyVersion;
+        let told =
+            |version, ms, granted| Some(Told { version: v(version), at: t0 + Duration::from_millis(ms), granted });
+        let at = |ms| t0 + Duration::from_millis(ms);
+        assert_eq!(announce(None, v(3), false, quiet, t0), Announce::Now, "the first announcement");
+        assert_eq!(announce(told(3, 0, false), v(4), true, quiet, at(1)), Announce::Now, "a grant");
+        assert_eq!(announce(told(3, 0, true), v(4), false, quiet, at(1)), Announce::Now, "the one after a grant");
+        assert_eq!(announce(told(3, 0, false), v(4), false, quiet, at(100)), Announce::Hold(Some(at(500))));
+        assert_eq!(announce(told(3, 0, false), v(9), false, quiet, at(500)), Announce::Now, "quiet is over");
+        assert_eq!(announce(told(4, 0, false), v(4), false, quiet, at(900)), Announce::Hold(None), "told already");
+    }
 
     fn fleet(ids: &[u64], envs: usize) -> Vec<LiveActor> {
         ids.iter().map(|&i| LiveActor { id: ActorId(i), num_envs: envs }).collect()

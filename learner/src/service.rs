@@ -3,6 +3,7 @@
 //! `Status`.
 
 use crate::admission::{Admission, admit};
+use crate::grant::{self, Announce, Told};
 use crate::metrics::DropReason;
 use crate::shared::{Shared, TrainerMsg};
 use pushback_common::ids::ActorId;
@@ -10,6 +11,7 @@ use pushback_common::proto::{self, monitor_server::Monitor, trainer_server::Trai
 use pushback_common::trajectory::Batch;
 use std::pin::Pin;
 use std::sync::Arc;
+use std::time::Instant;
 use tokio::sync::mpsc;
 use tokio_stream::Stream;
 use tokio_stream::wrappers::ReceiverStream;
@@ -207,20 +209,30 @@ impl Trainer for TrainerSvc {
         }
         let (tx, rx) = mpsc::channel(2);
         let mut weights = shared.weights.subscribe();
+        let quiet = grant::quiet_interval(shared.cfg.async_grant_wait_ms);
         tokio::spawn(async move {
+            let mut told = None;
             loop {
                 let w = weights.borrow_and_update().clone();
-                if !w.published() {
-                    // Subscribed before the trainer's first weights: wait for them.
+                let done = w.training_done;
+                let not_granted = w.granted.as_ref().is_some_and(|g| !g.contains(&id));
+                let when = grant::announce(told, w.version, !not_granted || done, quiet, Instant::now());
+                if !w.published() || when != Announce::Now {
+                    // Before the trainer's first weights, or a version held back: wait for
+                    // the next one (or the end of the quiet interval).
+                    let until = match when {
+                        Announce::Hold(Some(t)) if w.published() => Some(tokio::time::Instant::from_std(t)),
+                        _ => None,
+                    };
                     tokio::select! {
                         changed = weights.changed() => if changed.is_err() { break },
+                        _ = tokio::time::sleep_until(until.unwrap_or_else(tokio::time::Instant::now)), if until.is_some() => {}
                         _ = tx.closed() => break,
                     }
                     continue;
                 }
-                let done = w.training_done;
                 let mut update = proto::WeightsUpdate::from(&*w);
-                update.not_granted = w.granted.as_ref().is_some_and(|g| !g.contains(&id));
+                update.not_granted = not_granted;
                 // An actor not granted does not roll out under these weights: at 256 actors
                 // sending them anyway was ~16x the bytes that are used (docs/scaling.md).
                 if update.not_granted && !done {
@@ -230,6 +242,7 @@ impl Trainer for TrainerSvc {
                 if tx.send(Ok(update)).await.is_err() || done {
                     break;
                 }
+                told = Some(Told { version: w.version, at: Instant::now(), granted: !not_granted });
                 tokio::select! {
                     changed = weights.changed() => if changed.is_err() { break },
                     _ = tx.closed() => break,

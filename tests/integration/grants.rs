@@ -64,6 +64,15 @@ impl RawActor {
         RawActor { id: reg.actor_id, client, weights }
     }
 
+    /// `n` actors, joined one after another (so in id order).
+    async fn fleet(url: &str, n: usize) -> Vec<RawActor> {
+        let mut fleet = Vec::new();
+        for _ in 0..n {
+            fleet.push(RawActor::join(url).await);
+        }
+        fleet
+    }
+
     /// The next weights on this actor's stream.
     async fn next(&mut self) -> proto::WeightsUpdate {
         tokio::time::timeout(Duration::from_secs(30), self.weights.message())
@@ -93,13 +102,15 @@ impl RawActor {
 
 /// Three actors, each batch one update: every version after the first grants exactly one of
 /// them, in id order, wrapping, and only that one is sent the weights; the others fetch them
-/// with GetWeights if their wait runs out.
+/// with GetWeights if their wait runs out. An actor already told it is not granted is not
+/// told again within the quiet interval (30 s here): each version reaches its grantee and the
+/// grantee before it.
 #[test]
 fn each_version_grants_one_update_of_actors_in_rotation() {
     rt().block_on(async {
         let learner = start(one_batch_updates(60_000), "grants-rotation").await;
         let url = learner.url();
-        let mut fleet = vec![RawActor::join(&url).await, RawActor::join(&url).await, RawActor::join(&url).await];
+        let mut fleet = RawActor::fleet(&url, 3).await;
         // Version 0 was published before anyone was live: it grants everyone.
         let mut granted_at = Vec::new();
         let mut current = Vec::new();
@@ -108,19 +119,30 @@ fn each_version_grants_one_update_of_actors_in_rotation() {
             assert!(!w.not_granted, "version 0 grants every actor");
             current.push(w);
         }
-        for _ in 0..6 {
-            let (v, n) = (current[0].policy_version, current[0].n_steps);
-            let who: Vec<usize> = (0..3).filter(|&k| !current[k].not_granted).collect();
-            let up = if v == 0 { 0 } else { who[0] };
+        for v in 0..6u64 {
+            let up = if v == 0 {
+                0
+            } else {
+                (0..3).find(|&k| current[k].policy_version == v && !current[k].not_granted).unwrap()
+            };
             if v > 0 {
-                assert_eq!(who.len(), 1, "version {v}: one actor's batch makes the update");
+                let who = (0..3).filter(|&k| current[k].policy_version == v && !current[k].not_granted).count();
+                assert_eq!(who, 1, "version {v}: one actor's batch makes the update");
                 granted_at.push(fleet[up].id);
             }
-            fleet[up].upload(v, n).await;
+            fleet[up].upload(v, current[up].n_steps).await;
+            // Version v + 1 grants fleet[v % 3] (the rotation, checked below).
+            let next = (v % 3) as usize;
             for (k, a) in fleet.iter_mut().enumerate() {
+                if k != next && current[k].not_granted {
+                    let held = tokio::time::timeout(Duration::from_millis(200), a.weights.message()).await;
+                    assert!(held.is_err(), "version {}: actor {k}, told it is not granted, heard again", v + 1);
+                    continue;
+                }
                 current[k] = a.next().await;
                 let w = &current[k];
-                assert_eq!(w.policy_version, v + 1, "every actor sees the next version");
+                assert_eq!(w.policy_version, v + 1, "the grantee and the one before hear of the next version");
+                assert_eq!(w.not_granted, k != next, "version {}: actor {k}", v + 1);
                 assert_eq!(w.weights_omitted, w.not_granted, "weights go to the grantees only");
                 assert_eq!(w.safetensors.is_empty(), w.not_granted, "omitted means no bytes");
             }
@@ -128,7 +150,8 @@ fn each_version_grants_one_update_of_actors_in_rotation() {
         let ids: Vec<u64> = fleet.iter().map(|a| a.id).collect();
         assert_eq!(granted_at, vec![ids[0], ids[1], ids[2], ids[0], ids[1]], "rotation in id order");
         // An actor whose wait ran out fetches the current weights whole; strangers may not.
-        let (newest, waiting) = (current[0].policy_version, current.iter().position(|w| w.not_granted).unwrap());
+        let newest = current.iter().map(|w| w.policy_version).max().unwrap();
+        let waiting = current.iter().position(|w| w.not_granted).unwrap();
         let actor_id = fleet[waiting].id;
         let got = fleet[waiting].client.get_weights(proto::GetWeightsRequest { actor_id }).await;
         let got = got.expect("a registered actor gets the weights").into_inner();
@@ -139,6 +162,39 @@ fn each_version_grants_one_update_of_actors_in_rotation() {
         assert!(e.message().contains("not registered"), "{e:?}");
         let text = learner.shared.prometheus_text();
         assert!(text.contains("\npushback_granted_actors 1\n"), "the gauge counts one grantee:\n{text}");
+        learner.stop().await.expect("a clean stop");
+    });
+}
+
+/// An actor that stays ungranted still hears of the newest version once the quiet interval
+/// (half the grant wait) has passed since it was last told, so its wait restarts while the
+/// learner is live.
+#[test]
+fn an_ungranted_actor_hears_of_newer_versions_after_the_quiet_interval() {
+    rt().block_on(async {
+        let learner = start(one_batch_updates(2_000), "grants-quiet").await;
+        let url = learner.url();
+        let mut fleet = RawActor::fleet(&url, 3).await;
+        for a in &mut fleet {
+            assert_eq!(a.next().await.policy_version, 0);
+        }
+        fleet[0].upload(0, 64).await;
+        // Version 1 grants actor 0; the others hear of it (after version 0's grant) and wait.
+        let mut told_at = std::time::Instant::now();
+        for a in &mut fleet {
+            let w = a.next().await;
+            assert_eq!(w.policy_version, 1);
+            told_at = std::time::Instant::now();
+        }
+        fleet[0].upload(1, 64).await;
+        // Version 2 grants actor 1; actor 0 hears of it at once, actor 2 after the quiet 1 s.
+        for a in &mut fleet[..2] {
+            assert_eq!(a.next().await.policy_version, 2);
+        }
+        let w = fleet[2].next().await;
+        assert_eq!((w.policy_version, w.not_granted, w.weights_omitted), (2, true, true));
+        let held = told_at.elapsed();
+        assert!(held >= Duration::from_millis(500), "told again after {held:?}, inside the quiet interval");
         learner.stop().await.expect("a clean stop");
     });
 }

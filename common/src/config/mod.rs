@@ -80,8 +80,10 @@ pub struct Config {
     /// version's split rollouts from the whole fleet would be more than one update (past
     /// `ppo.min_rollout_steps`), the learner grants only enough actors, in rotation, for one
     /// update; the others wait for the next version, but never longer than this many
-    /// milliseconds, so grantees that died cost a wait, not the run. Decoding the surplus only
-    /// to drop it as stale took the learner's second core at 128-256 actors (docs/scaling.md).
+    /// milliseconds after the last version they heard of, so grantees that died cost a wait,
+    /// not the run. Decoding the surplus only to drop it as stale took the learner's second
+    /// core at 128-256 actors (docs/scaling.md). An actor that stays ungranted hears of newer
+    /// versions at most every half of this, so a stall costs it up to 1.5 times the wait.
     pub async_grant_wait_ms: u32,
     pub ppo: PpoConfig,
     pub learner: LearnerConfig,

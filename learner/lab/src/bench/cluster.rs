@@ -32,7 +32,8 @@ pub struct ClusterRow {
     /// Trained steps ÷ the updates' own wall time: the cap C as this run's updates met it (the
     /// VM's speed drifts between a stand-alone measurement and the run).
     pub cap_in_run: f64,
-    /// Weight broadcast: from the trainer publishing a version to an actor holding it, ms.
+    /// Weight broadcast: from the trainer publishing a version to an actor it grants holding
+    /// it, ms (an ungranted actor hears of versions at most every half grant wait, on purpose).
     pub broadcast_p50_ms: f64,
     pub broadcast_max_ms: f64,
     /// CPU of the trainer thread and of the whole process, in cores.
@@ -341,6 +342,7 @@ impl SyntheticActor {
             while let Ok(Some(w)) = weights.message().await {
                 let got = Instant::now();
                 if let Some((published, latencies)) = &probe
+                    && !w.not_granted
                     && let Some(t) = published.lock().expect("publication lock").get(&w.policy_version)
                 {
                     latencies.lock().expect("latency lock").push(got.saturating_duration_since(*t).as_secs_f64() * 1e3);
