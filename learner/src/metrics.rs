@@ -146,6 +146,8 @@ pub const COLUMNS: &[Column] = columns![
     "charts/steps_per_fall" => steps_per_fall,
     "charts/falls_window" => falls_window,
     "curriculum/push_speed" => push_speed,
+    "charts/policy_lag_mean" => policy_lag_mean,
+    "charts/policy_lag_max" => policy_lag_max,
 ];
 
 /// The column whose monitor/proto key is `key` (panics on a typo: keys are constants).

@@ -4,28 +4,49 @@
 
 use pushback_common::trajectory::EpisodeRecord;
 use std::fs::{File, OpenOptions};
-use std::io::{BufWriter, Write};
+use std::io::{BufRead, BufReader, BufWriter, Write};
 use std::path::Path;
 
 pub struct CsvLog {
     out: BufWriter<File>,
+    /// For each column of the file's own header, the index of its cell in a row (`None`: a
+    /// column this build does not write); `None` when the file's header is this build's.
+    order: Option<Vec<Option<usize>>>,
 }
 
 impl CsvLog {
-    /// Opens `path` for appending, writing `header` if the file is new or empty.
+    /// Opens `path` for appending, writing `header` if the file is new or empty. A file with
+    /// another header (a run resumed by a build with more or fewer columns) keeps it: rows
+    /// are written in its columns, by name, so every row stays as wide as its header.
     pub fn open(path: &Path, header: &[&str]) -> std::io::Result<Self> {
-        let fresh = std::fs::metadata(path).map(|m| m.len() == 0).unwrap_or(true);
+        let mut first = String::new();
+        if let Ok(f) = File::open(path) {
+            BufReader::new(f).read_line(&mut first)?;
+        }
+        let first = first.trim_end_matches(['\n', '\r']);
         let f = OpenOptions::new().create(true).append(true).open(path)?;
-        let mut log = CsvLog { out: BufWriter::new(f) };
-        if fresh {
+        let mut log = CsvLog { out: BufWriter::new(f), order: None };
+        if first.is_empty() {
             writeln!(log.out, "{}", header.join(","))?;
             log.out.flush()?;
+        } else if first != header.join(",") {
+            let order: Vec<Option<usize>> = first.split(',').map(|h| header.iter().position(|c| *c == h)).collect();
+            let left_out: Vec<&str> = header.iter().copied().filter(|c| !first.split(',').any(|h| h == *c)).collect();
+            tracing::warn!(path = %path.display(), ?left_out, "the log keeps its own columns; these are not written to it");
+            log.order = Some(order);
         }
         Ok(log)
     }
 
     pub fn row(&mut self, cells: &[String]) -> std::io::Result<()> {
-        writeln!(self.out, "{}", cells.join(","))?;
+        match &self.order {
+            None => writeln!(self.out, "{}", cells.join(","))?,
+            Some(order) => {
+                let mapped: Vec<&str> =
+                    order.iter().map(|i| i.and_then(|i| cells.get(i)).map_or("", |c| c.as_str())).collect();
+                writeln!(self.out, "{}", mapped.join(","))?
+            }
+        }
         self.out.flush()
     }
 }
@@ -100,6 +121,27 @@ mod tests {
         assert_eq!(std::fs::read_to_string(&p).unwrap(), "iteration,timesteps\n1,10\n2,20\n");
         assert_eq!(truncate_log(&p, "iteration", |i| i <= 2.0).unwrap(), 0);
         assert_eq!(truncate_log(&dir.join("missing.csv"), "iteration", |_| true).unwrap(), 0);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_log_with_an_older_header_keeps_its_columns() {
+        let dir = std::env::temp_dir().join(format!("pushback-runlog-hdr-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("progress.csv");
+        std::fs::write(&p, "iteration,timesteps,gone\n1,10,x\n").unwrap();
+        let mut log = CsvLog::open(&p, &["iteration", "timesteps", "new"]).unwrap();
+        log.row(&["2".into(), "20".into(), "7".into()]).unwrap();
+        drop(log);
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "iteration,timesteps,gone\n1,10,x\n2,20,\n");
+        let fresh = dir.join("fresh.csv");
+        let mut log = CsvLog::open(&fresh, &["a", "b"]).unwrap();
+        log.row(&["1".into(), "2".into()]).unwrap();
+        drop(log);
+        let mut log = CsvLog::open(&fresh, &["a", "b"]).unwrap();
+        log.row(&["3".into(), "4".into()]).unwrap();
+        drop(log);
+        assert_eq!(std::fs::read_to_string(&fresh).unwrap(), "a,b\n1,2\n3,4\n");
         let _ = std::fs::remove_dir_all(&dir);
     }
 
