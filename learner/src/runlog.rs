@@ -111,10 +111,16 @@ pub fn utc_stamp(unix_secs: u64) -> String {
 mod tests {
     use super::*;
 
+    /// A fresh scratch directory for one test.
+    fn scratch(name: &str) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("pushback-runlog-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
     #[test]
     fn truncation_keeps_the_checkpointed_history_and_drops_torn_lines() {
-        let dir = std::env::temp_dir().join(format!("pushback-runlog-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = scratch("truncate");
         let p = dir.join("progress.csv");
         std::fs::write(&p, "iteration,timesteps\n1,10\n2,20\n3,30\n4,4").unwrap();
         assert_eq!(truncate_log(&p, "iteration", |i| i <= 2.0).unwrap(), 2);
@@ -126,8 +132,7 @@ mod tests {
 
     #[test]
     fn a_log_with_an_older_header_keeps_its_columns() {
-        let dir = std::env::temp_dir().join(format!("pushback-runlog-hdr-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = scratch("header");
         let p = dir.join("progress.csv");
         std::fs::write(&p, "iteration,timesteps,gone\n1,10,x\n").unwrap();
         let mut log = CsvLog::open(&p, &["iteration", "timesteps", "new"]).unwrap();

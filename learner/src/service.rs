@@ -220,13 +220,17 @@ impl Trainer for TrainerSvc {
                 if !w.published() || when != Announce::Now {
                     // Before the trainer's first weights, or a version held back: wait for
                     // the next one (or the end of the quiet interval).
-                    let until = match when {
-                        Announce::Hold(Some(t)) if w.published() => Some(tokio::time::Instant::from_std(t)),
-                        _ => None,
+                    let quiet_ends = async {
+                        match when {
+                            Announce::Hold(Some(t)) if w.published() => {
+                                tokio::time::sleep_until(tokio::time::Instant::from_std(t)).await
+                            }
+                            _ => std::future::pending().await,
+                        }
                     };
                     tokio::select! {
                         changed = weights.changed() => if changed.is_err() { break },
-                        _ = tokio::time::sleep_until(until.unwrap_or_else(tokio::time::Instant::now)), if until.is_some() => {}
+                        _ = quiet_ends => {}
                         _ = tx.closed() => break,
                     }
                     continue;

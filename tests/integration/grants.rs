@@ -180,12 +180,11 @@ fn an_ungranted_actor_hears_of_newer_versions_after_the_quiet_interval() {
         }
         fleet[0].upload(0, 64).await;
         // Version 1 grants actor 0; the others hear of it (after version 0's grant) and wait.
-        let mut told_at = std::time::Instant::now();
         for a in &mut fleet {
-            let w = a.next().await;
-            assert_eq!(w.policy_version, 1);
-            told_at = std::time::Instant::now();
+            assert_eq!(a.next().await.policy_version, 1);
         }
+        // Actor 2 was last told (not granted) no later than now.
+        let told_at = std::time::Instant::now();
         fleet[0].upload(1, 64).await;
         // Version 2 grants actor 1; actor 0 hears of it at once, actor 2 after the quiet 1 s.
         for a in &mut fleet[..2] {
