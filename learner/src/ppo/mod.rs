@@ -6,7 +6,9 @@ pub mod adam;
 pub mod gae;
 pub mod guard;
 pub mod loss;
+mod pair;
 pub mod pool;
+pub mod profile;
 pub mod reward_norm;
 pub mod shard;
 pub mod subnormal;
@@ -26,7 +28,7 @@ use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use reward_norm::RewardNormalizer;
-use shard::{Minibatch, UpdateData, host_grads, plan, useful_threads};
+use shard::{UpdateData, host_grads, plan, useful_threads};
 use std::borrow::Cow;
 
 pub type CandleResult<T> = candle_core::Result<T>;
@@ -346,21 +348,7 @@ impl Ppo {
         }
         let mut obs = vec![0.0f32; r.observations.len()];
         self.obs_norm.normalize(&r.observations, &mut obs);
-        let data = UpdateData {
-            net: &self.net,
-            vars: &self.vars,
-            obs: &obs,
-            obs_dim: self.spec.obs_dim,
-            act: &r.actions,
-            act_dim: self.spec.act_dim,
-            old_lp: &r.old_log_probs,
-            old_v: &r.old_values,
-            weights: &r.weights,
-            adv: &r.advantages,
-            ret: &r.returns,
-            coefs: self.coefs(),
-            dev: &self.dev,
-        };
+        let data = update_data(&self.net, &self.vars, &self.dev, self.spec, self.coefs(), &obs, r);
         let mb_size = self.minibatch_rows.unwrap_or(n / self.cfg.num_minibatches as usize).max(1);
         // No more threads than a minibatch's plan uses (a worker that never gets a job would
         // only be started and joined).
@@ -380,14 +368,13 @@ impl Ppo {
                         break; // drop a ragged tail, as Baselines does with exact divisions
                     }
                     let adv_norm = (cfg.norm_adv && chunk.len() > 1).then(|| mean_std(&r.advantages, chunk));
-                    let mb = Minibatch::combine(pool.shards(plan(chunk, threads, adv_norm))?);
-                    let d = &mb.out;
+                    let d = pool.gradients(plan(chunk, threads, adv_norm))?;
                     if let Some(refusal) = guard::check_terms(d.policy_loss, d.value_loss, d.approx_kl) {
                         return Ok(Some(refusal));
                     }
                     // Global-norm clipping (candle has none). A non-finite norm takes no step
                     // (`NaN.min(1.0)` is 1.0: clipping alone would apply a NaN gradient unscaled).
-                    let norm = mb.norm();
+                    let norm = d.norm;
                     if !norm.is_finite() {
                         return Ok(Some(Refusal::NonFinite("gradient norm")));
                     }
@@ -399,7 +386,7 @@ impl Ppo {
                     sums.grad_norm += norm;
                     epoch_kl += d.approx_kl;
                     let k = adam.begin_step(lr, (cfg.max_grad_norm / (norm + 1e-6)).min(1.0) as f32);
-                    pool.step(adam, mb, k)?;
+                    pool.step(adam, k)?;
                     stats.minibatches += 1;
                     epoch_mbs += 1;
                 }
@@ -409,6 +396,7 @@ impl Ppo {
                     break 'epochs;
                 }
             }
+            pool.finish(adam)?;
             Ok(None)
         })?;
         if let Some(refusal) = refused {
@@ -422,6 +410,34 @@ impl Ppo {
         stats.clip_fraction = sums.clip_fraction / k;
         stats.grad_norm = sums.grad_norm / k;
         Ok(stats)
+    }
+}
+
+/// What an update's threads read: `r`'s rows with `obs` its normalised observations (a free
+/// function, so that the update can hold the optimiser mutably beside it).
+fn update_data<'a>(
+    net: &'a ActorCritic,
+    vars: &'a [(String, Var)],
+    dev: &'a Device,
+    spec: PolicySpec,
+    coefs: LossCoefs,
+    obs: &'a [f32],
+    r: &'a TrainingSet,
+) -> UpdateData<'a> {
+    UpdateData {
+        net,
+        vars,
+        obs,
+        obs_dim: spec.obs_dim,
+        act: &r.actions,
+        act_dim: spec.act_dim,
+        old_lp: &r.old_log_probs,
+        old_v: &r.old_values,
+        weights: &r.weights,
+        adv: &r.advantages,
+        ret: &r.returns,
+        coefs,
+        dev,
     }
 }
 

@@ -1,10 +1,12 @@
 //! The threads an update's minibatches run on: the calling thread and `threads − 1` workers,
-//! each fed one job at a time through a polling mailbox ([`Pool`]), plus the test hook that
-//! breaks one of them ([`ShardFault`]).
+//! fed jobs through polling mailboxes ([`Pool`]; two threads pipeline theirs, `pair.rs`), plus
+//! the test hook that breaks one of them ([`ShardFault`]).
 
 use super::adam::{Adam, Moments, StepCoefs, step_var};
-use super::shard::{Minibatch, ShardJob, ShardOut, UpdateData, run_shard};
+use super::pair::Pair;
+use super::shard::{Minibatch, ShardJob, ShardOut, Summary, UpdateData, run_shard};
 use candle_core::{Result, Var};
+use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Condvar, Mutex};
 use std::time::{Duration, Instant};
@@ -19,13 +21,13 @@ pub enum ShardFault {
     Step(usize),
 }
 
-/// A one-value mailbox between two threads that spins before it sleeps. A minibatch's jobs
-/// last a few hundred microseconds and the gaps between them tens; a thread parked on a futex
-/// on this VM takes longer than that to wake (measured: two threads over channels trained
-/// slower than one), so the waiting side polls for up to [`SPIN`] first.
-struct Mailbox<T> {
+/// A first-in first-out mailbox between two threads that spins before it sleeps. A
+/// minibatch's jobs last a few hundred microseconds and the gaps between them tens; a thread
+/// parked on a futex on this VM takes longer than that to wake (measured: two threads over
+/// channels trained slower than one), so the waiting side polls for up to [`SPIN`] first.
+pub(super) struct Mailbox<T> {
     full: AtomicBool,
-    value: Mutex<Option<T>>,
+    value: Mutex<VecDeque<T>>,
     wake: Condvar,
 }
 
@@ -34,30 +36,30 @@ struct Mailbox<T> {
 const SPIN: Duration = Duration::from_millis(2);
 
 impl<T> Mailbox<T> {
-    fn new() -> Self {
-        Mailbox { full: AtomicBool::new(false), value: Mutex::new(None), wake: Condvar::new() }
+    pub(super) fn new() -> Self {
+        Mailbox { full: AtomicBool::new(false), value: Mutex::new(VecDeque::new()), wake: Condvar::new() }
     }
 
-    fn put(&self, v: T) {
-        let mut slot = self.value.lock().unwrap_or_else(|p| p.into_inner());
-        *slot = Some(v);
+    pub(super) fn put(&self, v: T) {
+        let mut queue = self.value.lock().unwrap_or_else(|p| p.into_inner());
+        queue.push_back(v);
         self.full.store(true, Ordering::Release);
-        drop(slot);
+        drop(queue);
         self.wake.notify_one();
     }
 
-    fn take(&self) -> T {
+    pub(super) fn take(&self) -> T {
         let start = Instant::now();
         while !self.full.load(Ordering::Acquire) && start.elapsed() < SPIN {
             std::hint::spin_loop();
         }
-        let mut slot = self.value.lock().unwrap_or_else(|p| p.into_inner());
+        let mut queue = self.value.lock().unwrap_or_else(|p| p.into_inner());
         loop {
-            if let Some(v) = slot.take() {
-                self.full.store(false, Ordering::Release);
+            if let Some(v) = queue.pop_front() {
+                self.full.store(!queue.is_empty(), Ordering::Release);
                 return v;
             }
-            slot = self.wake.wait(slot).unwrap_or_else(|p| p.into_inner());
+            queue = self.wake.wait(queue).unwrap_or_else(|p| p.into_inner());
         }
     }
 }
@@ -80,15 +82,21 @@ enum Done {
 }
 
 /// A worker's two mailboxes: jobs in (`None`: stop), results out.
-struct Worker {
-    jobs: Mailbox<Option<Job>>,
-    outs: Mailbox<Result<Done>>,
+pub(super) struct Worker<J, D> {
+    pub(super) jobs: Mailbox<Option<J>>,
+    pub(super) outs: Mailbox<Result<D>>,
 }
 
-/// Tells every worker to stop (a job not yet taken is dropped).
-struct StopOnDrop<'a>(&'a [Worker]);
+impl<J, D> Worker<J, D> {
+    pub(super) fn new() -> Self {
+        Worker { jobs: Mailbox::new(), outs: Mailbox::new() }
+    }
+}
 
-impl Drop for StopOnDrop<'_> {
+/// Tells every worker to stop (jobs not yet taken are dropped).
+pub(super) struct StopOnDrop<'a, J, D>(pub(super) &'a [Worker<J, D>]);
+
+impl<J, D> Drop for StopOnDrop<'_, J, D> {
     fn drop(&mut self) {
         for w in self.0 {
             w.jobs.put(None);
@@ -98,19 +106,27 @@ impl Drop for StopOnDrop<'_> {
 
 /// What an update runs its minibatches on: the calling thread and `threads − 1` workers.
 pub trait Pool {
-    /// Computes a minibatch's jobs (the calling thread job 0, worker k job k) and returns
-    /// their results in job order, or the first failure.
-    fn shards(&mut self, jobs: Vec<ShardJob>) -> Result<Vec<ShardOut>>;
+    /// Computes a minibatch's jobs (the calling thread job 0, worker k job k), keeps their
+    /// gradients for [`Pool::step`] and returns their diagnostics and global norm summed in
+    /// job order, or the first failure.
+    fn gradients(&mut self, jobs: Vec<ShardJob>) -> Result<Summary>;
 
-    /// Takes Adam step `k` on every variable `mb` has a gradient for: a variable whose whole
-    /// gradient job j ≥ 1 produced is stepped on worker j (its head's thread, where it is
-    /// still in cache), the others on the calling thread. A variable's step reads only its own
-    /// weights, gradient and moments, so where it runs does not change a bit.
-    fn step(&mut self, adam: &mut Adam, mb: Minibatch, k: StepCoefs) -> Result<()>;
+    /// Takes Adam step `k` on every variable the last minibatch has a gradient for: a
+    /// variable whose whole gradient job j ≥ 1 produced is stepped on worker j (its head's
+    /// thread, where it is still in cache), the others on the calling thread. A variable's
+    /// step reads only its own weights, gradient and moments, so where it runs does not change
+    /// a bit. A worker may still be stepping when this returns; [`Pool::finish`] waits.
+    fn step(&mut self, adam: &mut Adam, k: StepCoefs) -> Result<()>;
+
+    /// Waits for every step in flight and gives every moment back to `adam`; an update that
+    /// keeps its steps calls it last (one that fails restores its weights and moments anyway).
+    fn finish(&mut self, _adam: &mut Adam) -> Result<()> {
+        Ok(())
+    }
 }
 
 /// Steps `vars[i]` for each `(i, gradient)` of `grads`, with the matching `moments`.
-fn step_moments(
+pub(super) fn step_moments(
     vars: &[(String, Var)],
     grads: &[(usize, Vec<f32>)],
     moments: &mut [Moments],
@@ -123,7 +139,12 @@ fn step_moments(
 }
 
 /// Steps `grads`' variables on this thread (their moments moved out and back).
-fn step_here(vars: &[(String, Var)], adam: &mut Adam, grads: &[(usize, Vec<f32>)], k: &StepCoefs) -> Result<()> {
+pub(super) fn step_here(
+    vars: &[(String, Var)],
+    adam: &mut Adam,
+    grads: &[(usize, Vec<f32>)],
+    k: &StepCoefs,
+) -> Result<()> {
     let indices: Vec<usize> = grads.iter().map(|(i, _)| *i).collect();
     let mut moments = adam.take(&indices);
     let stepped = step_moments(vars, grads, &mut moments, k);
@@ -136,32 +157,58 @@ fn owned_grads(mb: Minibatch) -> impl Iterator<Item = (usize, Vec<f32>, Option<u
     mb.out.grads.into_iter().zip(mb.owner).enumerate().filter(|(_, (g, _))| !g.is_empty()).map(|(i, (g, o))| (i, g, o))
 }
 
+/// The last minibatch's gradients, or an error if there is none to step.
+fn pending(mb: &mut Option<Minibatch>) -> Result<Minibatch> {
+    mb.take().ok_or_else(|| candle_core::Error::Msg("a PPO step without gradients".into()))
+}
+
 /// One thread: every job and every step on the caller's.
 struct Inline<'a, F> {
     compute: &'a F,
     vars: &'a [(String, Var)],
+    last: Option<Minibatch>,
 }
 
 impl<F: Fn(usize, &ShardJob) -> Result<ShardOut>> Pool for Inline<'_, F> {
-    fn shards(&mut self, jobs: Vec<ShardJob>) -> Result<Vec<ShardOut>> {
-        jobs.iter().enumerate().map(|(k, j)| (self.compute)(k, j)).collect()
+    fn gradients(&mut self, jobs: Vec<ShardJob>) -> Result<Summary> {
+        let outs = jobs.iter().enumerate().map(|(k, j)| (self.compute)(k, j)).collect::<Result<Vec<_>>>()?;
+        let mb = Minibatch::combine(outs);
+        let summary = mb.summary();
+        self.last = Some(mb);
+        Ok(summary)
     }
 
-    fn step(&mut self, adam: &mut Adam, mb: Minibatch, k: StepCoefs) -> Result<()> {
-        let grads: Vec<(usize, Vec<f32>)> = owned_grads(mb).map(|(i, g, _)| (i, g)).collect();
+    fn step(&mut self, adam: &mut Adam, k: StepCoefs) -> Result<()> {
+        let grads: Vec<(usize, Vec<f32>)> = owned_grads(pending(&mut self.last)?).map(|(i, g, _)| (i, g)).collect();
         step_here(self.vars, adam, &grads, &k)
     }
 }
 
-/// The caller's thread and its workers.
+/// The caller's thread and its workers, one round trip per job (row shards: four threads and
+/// more).
 struct Threads<'a, F> {
     compute: &'a F,
     vars: &'a [(String, Var)],
-    workers: &'a [Worker],
+    workers: &'a [Worker<Job, Done>],
     threads: usize,
+    last: Option<Minibatch>,
 }
 
 impl<F: Fn(usize, &ShardJob) -> Result<ShardOut>> Pool for Threads<'_, F> {
+    fn gradients(&mut self, jobs: Vec<ShardJob>) -> Result<Summary> {
+        let mb = Minibatch::combine(self.shards(jobs)?);
+        let summary = mb.summary();
+        self.last = Some(mb);
+        Ok(summary)
+    }
+
+    fn step(&mut self, adam: &mut Adam, k: StepCoefs) -> Result<()> {
+        let mb = pending(&mut self.last)?;
+        self.step_minibatch(adam, mb, k)
+    }
+}
+
+impl<F: Fn(usize, &ShardJob) -> Result<ShardOut>> Threads<'_, F> {
     fn shards(&mut self, mut jobs: Vec<ShardJob>) -> Result<Vec<ShardOut>> {
         if jobs.is_empty() || jobs.len() > self.threads {
             candle_core::bail!("{} shards for {} PPO threads", jobs.len(), self.threads);
@@ -180,7 +227,7 @@ impl<F: Fn(usize, &ShardJob) -> Result<ShardOut>> Pool for Threads<'_, F> {
         outs.into_iter().collect()
     }
 
-    fn step(&mut self, adam: &mut Adam, mb: Minibatch, k: StepCoefs) -> Result<()> {
+    fn step_minibatch(&mut self, adam: &mut Adam, mb: Minibatch, k: StepCoefs) -> Result<()> {
         let mut away: Vec<Vec<(usize, Vec<f32>)>> = self.workers.iter().map(|_| Vec::new()).collect();
         let mut here = Vec::new();
         for (i, g, owner) in owned_grads(mb) {
@@ -213,6 +260,23 @@ impl<F: Fn(usize, &ShardJob) -> Result<ShardOut>> Pool for Threads<'_, F> {
     }
 }
 
+/// `f`'s result, or a panic inside it as an error naming thread `k`.
+pub(super) fn caught<T>(k: usize, f: impl FnOnce() -> Result<T>) -> Result<T> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or_else(|p| {
+        let why = p
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| p.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "a panic".into());
+        Err(candle_core::Error::Msg(format!("PPO shard thread {k} panicked: {why}")))
+    })
+}
+
+/// The error a worker returns for an injected step failure.
+pub(super) fn injected_step_failure(k: usize) -> candle_core::Error {
+    candle_core::Error::Msg(format!("worker {k}: injected step failure"))
+}
+
 /// Runs `body` with `threads − 1` worker threads beside the calling one, on a [`Pool`] over
 /// them. A worker's panic comes back as an error of its job.
 pub fn with_workers<R>(
@@ -228,10 +292,12 @@ pub fn with_workers<R>(
             _ => run_shard(d, job),
         }
     };
-    if threads <= 1 {
-        return body(&mut Inline { compute: &compute, vars: d.vars });
+    match threads {
+        0 | 1 => return body(&mut Inline { compute: &compute, vars: d.vars, last: None }),
+        2 => return Pair::run(&compute, d.vars, fault == Some(ShardFault::Step(1)), body),
+        _ => {}
     }
-    let workers: Vec<Worker> = (1..threads).map(|_| Worker { jobs: Mailbox::new(), outs: Mailbox::new() }).collect();
+    let workers: Vec<Worker<Job, Done>> = (1..threads).map(|_| Worker::new()).collect();
     std::thread::scope(|scope| {
         // Stops the workers however this closure ends (a failed spawn, a panic in `body`),
         // or the scope would wait for them forever.
@@ -244,28 +310,18 @@ pub fn with_workers<R>(
                 .spawn_scoped(scope, move || {
                     super::subnormal::flush_subnormals_on_this_thread();
                     while let Some(job) = w.jobs.take() {
-                        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| match job {
+                        let r = caught(k, || match job {
                             Job::Shard(j) => compute(k, &j).map(Done::Shard),
-                            Job::Step { .. } if fault == Some(ShardFault::Step(k)) => {
-                                Err(candle_core::Error::Msg(format!("worker {k}: injected step failure")))
-                            }
+                            Job::Step { .. } if fault == Some(ShardFault::Step(k)) => Err(injected_step_failure(k)),
                             Job::Step { grads, mut moments, k: c } => {
                                 step_moments(vars, &grads, &mut moments, &c).map(|()| Done::Step(moments))
                             }
-                        }))
-                        .unwrap_or_else(|p| {
-                            let why = p
-                                .downcast_ref::<&str>()
-                                .map(|s| s.to_string())
-                                .or_else(|| p.downcast_ref::<String>().cloned())
-                                .unwrap_or_else(|| "a panic".into());
-                            Err(candle_core::Error::Msg(format!("PPO shard thread {k} panicked: {why}")))
                         });
                         w.outs.put(r);
                     }
                 })
                 .map_err(|e| candle_core::Error::Msg(format!("starting PPO shard thread {k}: {e}")))?;
         }
-        body(&mut Threads { compute: &compute, vars: d.vars, workers: &workers, threads })
+        body(&mut Threads { compute: &compute, vars: d.vars, workers: &workers, threads, last: None })
     })
 }

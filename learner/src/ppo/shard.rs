@@ -117,6 +117,35 @@ impl Minibatch {
     pub fn norm(&self) -> f64 {
         global_norm(self.out.sq.iter().copied())
     }
+
+    pub fn summary(&self) -> Summary {
+        Summary::of(&self.out, self.norm())
+    }
+}
+
+/// What the update loop sees of a minibatch before its step: the diagnostics and the global
+/// gradient norm (the gradients stay with the threads that step them).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Summary {
+    pub policy_loss: f64,
+    pub value_loss: f64,
+    pub entropy: f64,
+    pub approx_kl: f64,
+    pub clip_fraction: f64,
+    pub norm: f64,
+}
+
+impl Summary {
+    pub fn of(o: &ShardOut, norm: f64) -> Summary {
+        Summary {
+            policy_loss: o.policy_loss,
+            value_loss: o.value_loss,
+            entropy: o.entropy,
+            approx_kl: o.approx_kl,
+            clip_fraction: o.clip_fraction,
+            norm,
+        }
+    }
 }
 
 /// The global norm from per-variable squared norms, added in variable order (the one rule an

@@ -33,6 +33,10 @@ pub enum Bench {
         /// thread count at start, so the comparison runs in a child process).
         #[arg(long, hide = true)]
         this_process: bool,
+        /// Instead, time each job of one minibatch alone on this thread (the whole loss, its
+        /// two halves, each head's Adam step), 100 repetitions per round.
+        #[arg(long)]
+        jobs: bool,
     },
     /// Policy inference latency (batch 1 and batch K).
     Inference {
@@ -120,7 +124,10 @@ pub enum Bench {
 
 pub async fn run(a: BenchArgs) -> anyhow::Result<()> {
     match a.what {
-        Bench::Ppo { threads, minibatch, rounds, order, this_process } => {
+        Bench::Ppo { threads, minibatch, rounds, order, this_process, jobs } => {
+            if jobs {
+                return bench::bench_ppo_jobs(minibatch, 100 * rounds.max(1));
+            }
             if threads.is_empty() || threads.contains(&0) || rounds == 0 || order.is_empty() {
                 anyhow::bail!("bench ppo needs thread counts ≥ 1, --rounds ≥ 1 and at least one --order");
             }

@@ -45,24 +45,8 @@ pub enum Order {
 /// `minibatch`: rows per minibatch (`None`: the preset's 4096 / 16 = 256).
 pub fn bench_ppo(threads: &[usize], minibatch: Option<usize>, rounds: usize, order: Order) -> anyhow::Result<Vec<f64>> {
     pushback_learner::ppo::subnormal::flush_subnormals_on_this_thread(); // as the trainer thread runs
-    let preset = Config::preset(Task::Ras);
-    let spec = PolicySpec { obs_dim: 39, act_dim: 10, hidden: preset.ppo.hidden as usize };
-    let n = (preset.ppo.n_steps * preset.actors * preset.envs_per_actor) as usize;
-    let epochs = preset.ppo.update_epochs;
-    let num_minibatches = minibatch.map_or(preset.ppo.num_minibatches, |m| (n / m.clamp(1, n)) as u32);
-    let cfg = PpoConfig { update_epochs: epochs, num_minibatches, ..preset.ppo.clone() };
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-    let mut draw = |k: usize| -> Vec<f32> { (0..k).map(|_| rng.random_range(-1.0..1.0)).collect() };
-    let rollout = TrainingSet {
-        observations: draw(n * 39),
-        actions: draw(n * 10),
-        old_log_probs: vec![-9.2; n],
-        old_values: draw(n),
-        advantages: draw(n),
-        returns: draw(n),
-        weights: Vec::new(),
-        stale_capped: 0.0,
-    };
+    let (spec, cfg, rollout) = ras_shape(minibatch);
+    let (n, epochs, num_minibatches) = (rollout.len(), cfg.update_epochs, cfg.num_minibatches);
     let mut learners = Vec::new();
     for &t in threads {
         let mut ppo = Ppo::new(spec, cfg.clone(), 1)?;
@@ -105,6 +89,92 @@ pub fn bench_ppo(threads: &[usize], minibatch: Option<usize>, rounds: usize, ord
         out.push(m / f64::from(epochs));
     }
     Ok(out)
+}
+
+/// The `ras` preset's network, PPO settings and a seeded 4096-row synthetic batch (log-probs
+/// still to be set to the policy's own); `minibatch` rows per minibatch (`None`: 256).
+fn ras_shape(minibatch: Option<usize>) -> (PolicySpec, PpoConfig, TrainingSet) {
+    let preset = Config::preset(Task::Ras);
+    let spec = PolicySpec { obs_dim: 39, act_dim: 10, hidden: preset.ppo.hidden as usize };
+    let n = (preset.ppo.n_steps * preset.actors * preset.envs_per_actor) as usize;
+    let num_minibatches = minibatch.map_or(preset.ppo.num_minibatches, |m| (n / m.clamp(1, n)) as u32);
+    let cfg = PpoConfig { num_minibatches, ..preset.ppo.clone() };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let mut draw = |k: usize| -> Vec<f32> { (0..k).map(|_| rng.random_range(-1.0..1.0)).collect() };
+    let rollout = TrainingSet {
+        observations: draw(n * 39),
+        actions: draw(n * 10),
+        old_log_probs: vec![-9.2; n],
+        old_values: draw(n),
+        advantages: draw(n),
+        returns: draw(n),
+        weights: Vec::new(),
+        stale_capped: 0.0,
+    };
+    (spec, cfg, rollout)
+}
+
+/// Each job of a minibatch at the `ras` shape timed alone on this thread (`bench ppo --jobs`):
+/// the whole loss (one thread), its policy and value halves (two threads run one each, so a
+/// minibatch lasts at least the longer), and each head's Adam step. Prints medians over
+/// `reps` interleaved repetitions and the two-thread ratio the halves allow.
+pub fn bench_ppo_jobs(minibatch: Option<usize>, reps: usize) -> anyhow::Result<()> {
+    let (spec, cfg, rollout) = ras_shape(minibatch);
+    let rows = rollout.len() / cfg.num_minibatches as usize;
+    let learner = || -> anyhow::Result<(Ppo, TrainingSet)> {
+        pushback_learner::ppo::subnormal::flush_subnormals_on_this_thread();
+        let ppo = Ppo::new(spec, cfg.clone(), 1)?;
+        let mut own = rollout.clone();
+        own.old_log_probs = own_log_probs(&ppo, &own, spec.act_dim)?;
+        Ok((ppo, own))
+    };
+    let (mut ppo, own) = learner()?;
+    ppo.job_times(&own, rows, 20)?; // warm-up
+    let t = ppo.job_times(&own, rows, reps.max(1))?;
+    let (one, two) = (t.whole + t.step_policy + t.step_value, t.policy.max(t.value) + t.step_policy.max(t.step_value));
+    println!(
+        "bench ppo --jobs: ras preset shape, minibatch {rows}, median µs of {reps} repetitions on one thread: whole loss {:.1}, policy half {:.1}, value half {:.1}, Adam step actor {:.1} / critic {:.1}; a two-thread minibatch lasts at least {two:.1} µs against {one:.1}: at most {:.2}× one thread (before hand-offs)",
+        t.whole,
+        t.policy,
+        t.value,
+        t.step_policy,
+        t.step_value,
+        one / two,
+    );
+    // The machine's own ceiling: two learners that share nothing, one per thread, against
+    // one alone, in short alternated blocks (this VM's speed drifts within a second).
+    let blocks = 40;
+    let per_block = (reps / blocks).max(5);
+    let barrier = std::sync::Barrier::new(2);
+    let run = |me: usize| -> anyhow::Result<Vec<(f64, f64)>> {
+        let (mut p, o) = learner()?;
+        p.job_times(&o, rows, 20)?;
+        let mut out = Vec::new();
+        for _ in 0..blocks {
+            // Alone: thread 0 works, thread 1 waits; then both at once.
+            barrier.wait();
+            let alone = if me == 0 { p.job_times(&o, rows, per_block)?.whole } else { 0.0 };
+            barrier.wait();
+            let both = p.job_times(&o, rows, per_block)?.whole;
+            out.push((alone, both));
+        }
+        Ok(out)
+    };
+    let times: Vec<Vec<(f64, f64)>> = std::thread::scope(|s| {
+        let run = &run;
+        let (a, b) = (s.spawn(move || run(0)), s.spawn(move || run(1)));
+        [a, b].into_iter().map(|h| h.join().expect("a bench thread panicked")).collect::<anyhow::Result<_>>()
+    })?;
+    let mut ratios: Vec<f64> =
+        times[0].iter().zip(&times[1]).map(|(&(alone, b0), &(_, b1))| alone / b0 + alone / b1).collect();
+    ratios.sort_by(f64::total_cmp);
+    println!(
+        "bench ppo --jobs: two independent learners, one per thread, train {:.2}× one alone (median of {blocks} alternated blocks of {per_block} minibatches; quartiles {:.2}–{:.2}): the machine's ceiling for any two-thread split",
+        ratios[blocks / 2],
+        ratios[blocks / 4],
+        ratios[3 * blocks / 4]
+    );
+    Ok(())
 }
 
 /// The log-probs `ppo`'s current policy gives `r`'s actions, as an actor would have recorded
