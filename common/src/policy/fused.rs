@@ -7,7 +7,7 @@
 //! gradient of the network's input, which is data. Composed that way, dispatch and copies cost
 //! about twice the arithmetic (docs/scaling.md, "Where an update's time goes").
 
-use super::fast_tanh;
+use super::tanh_in_place;
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Storage, Tensor, bail};
 
 /// The values of a contiguous f32 CPU storage under `layout` (what a custom op reads).
@@ -94,7 +94,7 @@ fn matmul(m: usize, n: usize, k: usize, lhs: Operand, rhs: Operand, dst: &mut [f
     }
 }
 
-/// `x Wᵀ + b`, through [`fast_tanh`] when `tanh`, for x [B, in], W [out, in], b [out].
+/// `x Wᵀ + b`, through [`super::fast_tanh`] when `tanh`, for x [B, in], W [out, in], b [out].
 /// `input_grad: false` leaves x without a gradient: the first layer's input is data.
 pub(crate) struct Dense {
     pub tanh: bool,
@@ -134,7 +134,7 @@ impl CustomOp3 for Dense {
             row.iter_mut().zip(b).for_each(|(v, b)| *v += b);
         }
         if self.tanh {
-            y.iter_mut().for_each(|v| *v = fast_tanh(*v));
+            tanh_in_place(&mut y);
         }
         Ok((CpuStorage::F32(y), Shape::from((rows, out))))
     }

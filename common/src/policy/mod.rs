@@ -76,9 +76,45 @@ pub fn fast_tanh(x: f32) -> f32 {
     if x.abs() < 0.0004 { x } else { x * p / q }
 }
 
+/// [`fast_tanh`] of every value in place, eight lanes at a time where the CPU has AVX2. The
+/// build targets baseline x86-64 (four SSE lanes) and this loop was about a seventh of a PPO
+/// update's time (docs/scaling.md); the wide loop runs the same IEEE operations in the same
+/// order (no FMA is enabled, so nothing is fused), so both give the same bits.
+pub fn tanh_in_place(v: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked just above.
+        return unsafe { tanh_in_place_avx2(v) };
+    }
+    tanh_in_place_portable(v)
+}
+
+#[inline(always)]
+fn tanh_in_place_portable(v: &mut [f32]) {
+    v.iter_mut().for_each(|x| *x = fast_tanh(*x));
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn tanh_in_place_avx2(v: &mut [f32]) {
+    tanh_in_place_portable(v)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_wide_tanh_loop_gives_the_portable_loops_bits() {
+        // Every clamp branch, the near-zero select, subnormals, signed zeros, infinities and NaN.
+        let mut v: Vec<f32> = (-4000..4000).map(|i| i as f32 * 0.0025).collect();
+        v.extend([0.0, -0.0, 1e-39, -3e-4, 4e-4, 7.9, -7.95, 50.0, f32::INFINITY, f32::NEG_INFINITY, f32::NAN]);
+        let (mut wide, mut narrow) = (v.clone(), v);
+        tanh_in_place(&mut wide);
+        tanh_in_place_portable(&mut narrow);
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&wide), bits(&narrow));
+    }
 
     #[test]
     fn fast_tanh_matches_libm() {
