@@ -132,13 +132,13 @@ impl<F: Fn(usize, &ShardJob) -> Result<ShardOut> + Sync> Pool for Pair<'_, F> {
             Done::Shard(out, owned) => (out, owned),
             Done::Finish(_) => candle_core::bail!("the PPO worker answered a shard with its moments"),
         };
-        let own = own?;
+        let mut own = own?;
         if !self.theirs.is_empty() && self.theirs != owned {
             candle_core::bail!("the PPO worker's variables changed within an update");
         }
         // Each variable's squared norm from the one thread that has its gradient, added in
         // variable order as a one-thread update adds them; diagnostics in job order.
-        let mut sq = own.sq.clone();
+        let mut sq = std::mem::take(&mut own.sq);
         for &i in &owned {
             if !own.grads[i].is_empty() {
                 candle_core::bail!("both PPO threads have a gradient for variable {i}");
@@ -189,16 +189,19 @@ mod tests {
     #[test]
     fn a_mailbox_hands_over_in_order_what_was_put_before_it_was_taken() {
         // The pipeline puts a step and then the next job without waiting in between: the
-        // worker must see both, in that order.
-        let m = Mailbox::new();
+        // worker must see both, in that order. A one-value slot would lose the first and then
+        // wait forever, so the takes run on their own thread under a deadline.
+        let m = std::sync::Arc::new(Mailbox::new());
         m.put(1);
         m.put(2);
-        std::thread::scope(|s| {
-            s.spawn(|| {
-                std::thread::sleep(std::time::Duration::from_millis(5)); // past the spin: asleep
-                m.put(3);
-            });
-            assert_eq!((m.take(), m.take(), m.take()), (1, 2, 3));
+        let (tx, rx) = std::sync::mpsc::channel();
+        let taker = m.clone();
+        std::thread::spawn(move || {
+            let _ = tx.send((taker.take(), taker.take(), taker.take()));
         });
+        std::thread::sleep(std::time::Duration::from_millis(5)); // past the spin: asleep
+        m.put(3);
+        let got = rx.recv_timeout(std::time::Duration::from_secs(10)).expect("the mailbox lost a value");
+        assert_eq!(got, (1, 2, 3));
     }
 }
