@@ -55,20 +55,20 @@ impl<'a> Operand<'a> {
     }
 }
 
-/// `dst = lhs · rhs` for lhs [m, k], rhs [k, n] and a row-major dst [m, n], on this thread
-/// (single-threaded gemm sums in a fixed order, so results repeat bit for bit).
-fn matmul(m: usize, n: usize, k: usize, lhs: Operand, rhs: Operand, dst: &mut [f32]) {
-    assert!(dst.len() == m * n && lhs.covers(m, k) && rhs.covers(k, n), "gemm operands out of bounds");
-    if m == 0 || n == 0 {
-        return;
+/// `lhs · rhs` for lhs [m, k] and rhs [k, n], as a row-major [m, n] matrix, on this thread
+/// (single-threaded gemm sums in a fixed order, so results repeat bit for bit). The result is
+/// written once, never zero-filled first: at these sizes the fill cost as much as a tenth of
+/// the product.
+fn matmul(m: usize, n: usize, k: usize, lhs: Operand, rhs: Operand) -> Vec<f32> {
+    assert!(lhs.covers(m, k) && rhs.covers(k, n), "gemm operands out of bounds");
+    if m == 0 || n == 0 || k == 0 {
+        return vec![0.0; m * n];
     }
-    if k == 0 {
-        dst.fill(0.0);
-        return;
-    }
+    let mut dst: Vec<f32> = Vec::with_capacity(m * n);
     let s = |x: usize| x as isize;
-    // SAFETY: the assert above keeps every element gemm reads inside `lhs`/`rhs` and every
-    // element it writes inside `dst`; with `read_dst = false` dst's old values are not read.
+    // SAFETY: the assert above keeps every element gemm reads inside `lhs`/`rhs`; `dst` has
+    // room for the m·n elements gemm writes, and with `read_dst = false` it reads none of
+    // them, so every one of the m·n is written before `set_len` makes them readable.
     unsafe {
         ::gemm::gemm(
             m,
@@ -91,7 +91,9 @@ fn matmul(m: usize, n: usize, k: usize, lhs: Operand, rhs: Operand, dst: &mut [f
             false,
             ::gemm::Parallelism::None,
         );
+        dst.set_len(m * n);
     }
+    dst
 }
 
 /// `x Wᵀ + b`, through [`super::fast_tanh`] when `tanh`, for x [B, in], W [out, in], b [out].
@@ -128,8 +130,7 @@ impl CustomOp3 for Dense {
             bail!("{what}: input {:?}, weight {:?} and bias {:?} disagree", l1.shape(), l2.shape(), l3.shape());
         }
         let (x, w, b) = (f32_rows(s1, l1, what)?, f32_rows(s2, l2, what)?, f32_rows(s3, l3, what)?);
-        let mut y = vec![0.0f32; rows * out];
-        matmul(rows, out, inp, Operand::rows(x, inp), Operand::transposed(w, inp), &mut y);
+        let mut y = matmul(rows, out, inp, Operand::rows(x, inp), Operand::transposed(w, inp));
         for row in y.chunks_exact_mut(out) {
             row.iter_mut().zip(b).for_each(|(v, b)| *v += b);
         }
@@ -162,16 +163,12 @@ impl CustomOp3 for Dense {
         for row in g_pre.chunks_exact(out) {
             g_b.iter_mut().zip(row).for_each(|(s, v)| *s += v);
         }
-        let mut g_w = vec![0.0f32; out * inp];
-        with_values(x, what, |x| {
-            matmul(out, inp, rows, Operand::transposed(&g_pre, out), Operand::rows(x, inp), &mut g_w);
-            Ok(())
+        let g_w = with_values(x, what, |x| {
+            Ok(matmul(out, inp, rows, Operand::transposed(&g_pre, out), Operand::rows(x, inp)))
         })?;
         let g_x = if self.input_grad {
-            let mut g_x = vec![0.0f32; rows * inp];
-            with_values(w, what, |w| {
-                matmul(rows, inp, out, Operand::rows(&g_pre, out), Operand::rows(w, inp), &mut g_x);
-                Ok(())
+            let g_x = with_values(w, what, |w| {
+                Ok(matmul(rows, inp, out, Operand::rows(&g_pre, out), Operand::rows(w, inp)))
             })?;
             Some(Tensor::from_vec(g_x, (rows, inp), x.device())?)
         } else {

@@ -58,12 +58,6 @@ impl ActorCritic {
     pub fn log_prob(&self, mean: &Tensor, actions: &Tensor) -> CandleResult<Tensor> {
         mean.apply_op3(actions, &self.log_std, GaussianLogProb)
     }
-
-    /// Entropy of the diagonal Gaussian (a scalar: it does not depend on the state).
-    pub fn entropy(&self) -> CandleResult<Tensor> {
-        let act_dim = self.log_std.dim(0)? as f64;
-        self.log_std.sum_all()?.affine(1.0, 0.5 * act_dim * (1.0 + (2.0 * std::f64::consts::PI).ln()))
-    }
 }
 
 #[cfg(test)]

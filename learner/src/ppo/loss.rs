@@ -3,11 +3,12 @@
 //! log-probabilities and values: written as tensor expressions they were about 25 ops forward
 //! and more backward, each a fresh buffer, for a few hundred rows (docs/scaling.md).
 
-use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor, bail};
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Result, Shape, Tensor, bail};
 use pushback_common::policy::f32_rows;
 use std::sync::Arc;
 
 /// What a minibatch's loss compares against, one entry per row; advantages already normalised.
+/// A half's job may leave the other half's fields empty (`len` counts the policy's rows).
 /// `old_log_prob` and `old_value` are the proximal policy's: the behaviour policy's for a
 /// batch of the current version, the current network's for an older one.
 #[derive(Clone, Debug, Default)]
@@ -88,7 +89,7 @@ impl Targets {
     /// The value loss at `v`; with `grad`, also writes ∂(vf_coef · value_loss)/∂v times its
     /// scale.
     fn value_term(&self, c: LossCoefs, v: &[f32], grad: Option<(&mut [f32], f32)>) -> f64 {
-        let n = self.len();
+        let n = self.returns.len();
         let eps = c.clip_coef as f32;
         let mut vl = 0.0f64;
         let mut grad = grad;
@@ -125,22 +126,26 @@ pub enum Half {
     Value,
 }
 
-/// `scale · policy_loss` of new log-probabilities [B] or `scale · vf_coef · value_loss` of new
-/// values [B], as a scalar with its gradient.
-struct HalfLoss {
-    half: Half,
+/// The diagonal Gaussian's entropy from its log standard deviations: Σ log σ + ½ k (1 + ln 2π).
+pub fn gaussian_entropy(log_std: &[f32]) -> f64 {
+    let k = log_std.len() as f64;
+    log_std.iter().map(|&s| f64::from(s)).sum::<f64>() + 0.5 * k * (1.0 + (2.0 * std::f64::consts::PI).ln())
+}
+
+/// `scale · (policy_loss − ent_coef · H)` of new log-probabilities [B] and the actor's log
+/// standard deviations [k], as one op: the entropy as tensor expressions was four more nodes
+/// forward and backward on the policy half, which bounds what two threads give.
+struct PolicyLoss {
     targets: Arc<Targets>,
     coefs: LossCoefs,
     scale: f64,
 }
 
-impl HalfLoss {
-    fn value(&self, x: &[f32], grad: Option<(&mut [f32], f32)>) -> f64 {
-        match self.half {
-            Half::Policy => self.targets.policy_terms(self.coefs, x, grad).0,
-            Half::Value => self.coefs.vf_coef * self.targets.value_term(self.coefs, x, grad),
-        }
-    }
+/// `scale · vf_coef · value_loss` of new values [B], as a scalar with its gradient.
+struct ValueLoss {
+    targets: Arc<Targets>,
+    coefs: LossCoefs,
+    scale: f64,
 }
 
 /// A `[n]` input's values.
@@ -151,24 +156,60 @@ fn values<'a>(s: &'a CpuStorage, l: &Layout, n: usize) -> Result<&'a [f32]> {
     f32_rows(s, l, "ppo-loss")
 }
 
-impl CustomOp1 for HalfLoss {
+/// A log-std input's values (any length: one per action dimension).
+fn log_stds<'a>(s: &'a CpuStorage, l: &Layout) -> Result<&'a [f32]> {
+    if l.dims().len() != 1 {
+        bail!("ppo-policy-loss needs a [k] log-std, got {:?}", l.shape());
+    }
+    f32_rows(s, l, "ppo-policy-loss")
+}
+
+impl CustomOp2 for PolicyLoss {
     fn name(&self) -> &'static str {
-        match self.half {
-            Half::Policy => "ppo-policy-loss",
-            Half::Value => "ppo-value-loss",
-        }
+        "ppo-policy-loss"
+    }
+
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (lp, log_std) = (values(s1, l1, self.targets.len())?, log_stds(s2, l2)?);
+        let surrogate = self.targets.policy_terms(self.coefs, lp, None).0;
+        let total = self.scale * (surrogate - self.coefs.ent_coef * gaussian_entropy(log_std));
+        Ok((CpuStorage::F32(vec![total as f32]), Shape::from(())))
+    }
+
+    fn bwd(
+        &self,
+        lp: &Tensor,
+        log_std: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let n = self.targets.len();
+        let scale = (self.scale * f64::from(grad.to_scalar::<f32>()?)) as f32;
+        let mut g = vec![0.0f32; n];
+        self.targets.policy_terms(self.coefs, &lp.to_vec1::<f32>()?, Some((&mut g, scale)));
+        // ∂H/∂log σ_j = 1 for every j.
+        let g_log_std = (-self.coefs.ent_coef * f64::from(scale)) as f32;
+        let dev = lp.device();
+        Ok((Some(Tensor::from_vec(g, n, dev)?), Some(Tensor::full(g_log_std, log_std.shape(), dev)?)))
+    }
+}
+
+impl CustomOp1 for ValueLoss {
+    fn name(&self) -> &'static str {
+        "ppo-value-loss"
     }
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
-        let total = self.scale * self.value(values(s, l, self.targets.len())?, None);
+        let v = values(s, l, self.targets.returns.len())?;
+        let total = self.scale * self.coefs.vf_coef * self.targets.value_term(self.coefs, v, None);
         Ok((CpuStorage::F32(vec![total as f32]), Shape::from(())))
     }
 
     fn bwd(&self, x: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
-        let n = self.targets.len();
+        let n = self.targets.returns.len();
         let scale = (self.scale * f64::from(grad.to_scalar::<f32>()?)) as f32;
         let mut g = vec![0.0f32; n];
-        self.value(&x.to_vec1::<f32>()?, Some((&mut g, scale)));
+        self.targets.value_term(self.coefs, &x.to_vec1::<f32>()?, Some((&mut g, scale)));
         Ok(Some(Tensor::from_vec(g, n, x.device())?))
     }
 }
@@ -181,10 +222,10 @@ pub struct LossParts {
 }
 
 /// The policy half: total = scale · (policy_loss − ent_coef · H), where `new_log_prob` is [B]
-/// and `entropy` a scalar tensor; `terms` are unscaled means (value_loss 0).
+/// and `log_std` the actor's [k]; `terms` are unscaled means (value_loss 0).
 pub fn policy_loss(
     new_log_prob: &Tensor,
-    entropy: &Tensor,
+    log_std: &Tensor,
     targets: Arc<Targets>,
     c: LossCoefs,
     scale: f64,
@@ -195,20 +236,20 @@ pub fn policy_loss(
     }
     let (policy_loss, approx_kl, clip_fraction) = targets.policy_terms(c, &lp, None);
     let terms = Terms { policy_loss, value_loss: 0.0, approx_kl, clip_fraction };
-    let surrogate = new_log_prob.apply_op1(HalfLoss { half: Half::Policy, targets, coefs: c, scale })?;
-    let total = surrogate.sub(&entropy.affine(c.ent_coef * scale, 0.0)?)?;
-    Ok(LossParts { total, terms, entropy: f64::from(entropy.to_scalar::<f32>()?) })
+    let entropy = gaussian_entropy(&log_std.to_vec1::<f32>()?);
+    let total = new_log_prob.apply_op2(log_std, PolicyLoss { targets, coefs: c, scale })?;
+    Ok(LossParts { total, terms, entropy })
 }
 
 /// The value half: total = scale · vf_coef · value_loss of new values [B]; `terms` hold only
 /// the unscaled value loss.
 pub fn value_loss(new_value: &Tensor, targets: Arc<Targets>, c: LossCoefs, scale: f64) -> Result<LossParts> {
     let v = new_value.to_vec1::<f32>()?;
-    if v.len() != targets.len() {
-        bail!("ppo-loss: {} values for {} rows", v.len(), targets.len());
+    if v.len() != targets.returns.len() {
+        bail!("ppo-loss: {} values for {} rows", v.len(), targets.returns.len());
     }
     let terms = Terms { value_loss: targets.value_term(c, &v, None), ..Terms::default() };
-    let total = new_value.apply_op1(HalfLoss { half: Half::Value, targets, coefs: c, scale })?;
+    let total = new_value.apply_op1(ValueLoss { targets, coefs: c, scale })?;
     Ok(LossParts { total, terms, entropy: 0.0 })
 }
 
@@ -216,12 +257,12 @@ pub fn value_loss(new_value: &Tensor, targets: Arc<Targets>, c: LossCoefs, scale
 pub fn ppo_loss(
     new_log_prob: &Tensor,
     new_value: &Tensor,
-    entropy: &Tensor,
+    log_std: &Tensor,
     targets: Arc<Targets>,
     c: LossCoefs,
     scale: f64,
 ) -> Result<LossParts> {
-    let p = policy_loss(new_log_prob, entropy, targets.clone(), c, scale)?;
+    let p = policy_loss(new_log_prob, log_std, targets.clone(), c, scale)?;
     let v = value_loss(new_value, targets, c, scale)?;
     Ok(LossParts {
         total: p.total.add(&v.total)?,
@@ -254,8 +295,8 @@ mod tests {
         })
     }
 
-    /// The loss written as candle tensor expressions (what the fused op replaced).
-    fn reference(lp: &Tensor, v: &Tensor, x: &Targets, c: LossCoefs) -> Tensor {
+    /// The loss written as candle tensor expressions (what the fused ops replaced).
+    fn reference(lp: &Tensor, v: &Tensor, log_std: &Tensor, x: &Targets, c: LossCoefs) -> Tensor {
         let (old_lp, adv, old_v, ret) = (t(&x.old_log_prob), t(&x.advantages), t(&x.old_value), t(&x.returns));
         let ratio = lp.sub(&old_lp).unwrap().exp().unwrap();
         let unclipped = adv.neg().unwrap().mul(&ratio).unwrap();
@@ -269,11 +310,15 @@ mod tests {
         } else {
             v_err.mean_all().unwrap().affine(0.5, 0.0).unwrap()
         };
-        pg.add(&v_loss.affine(c.vf_coef, 0.0).unwrap()).unwrap()
+        let k = log_std.dim(0).unwrap() as f64;
+        let entropy =
+            log_std.sum_all().unwrap().affine(1.0, 0.5 * k * (1.0 + (2.0 * std::f64::consts::PI).ln())).unwrap();
+        pg.add(&v_loss.affine(c.vf_coef, 0.0).unwrap()).unwrap().sub(&entropy.affine(c.ent_coef, 0.0).unwrap()).unwrap()
     }
 
+    /// A one-dimensional action's log σ of 0 (the tests but one have no entropy bonus).
     fn zero() -> Tensor {
-        Tensor::new(0.0f32, &Device::Cpu).unwrap()
+        t(&[0.0])
     }
 
     fn rows(n: usize) -> impl Strategy<Value = Vec<f32>> {
@@ -308,21 +353,27 @@ mod tests {
         #[test]
         fn fused_loss_matches_the_tensor_expressions(
             (lp, old_lp, adv, v, old_v, ret) in (1usize..40).prop_flat_map(|n| (rows(n), rows(n), rows(n), rows(n), rows(n), rows(n))),
+            log_std in prop::collection::vec(-2.0f32..1.0, 1..12),
             clip in 0.05f64..0.5,
             clip_vloss: bool,
             scale in 0.1f64..1.0,
+            ent_coef in prop::sample::select(vec![0.0f64, 0.01, 0.3]),
         ) {
-            let c = LossCoefs { clip_coef: clip, clip_vloss, vf_coef: 0.7, ent_coef: 0.0 };
+            let c = LossCoefs { clip_coef: clip, clip_vloss, vf_coef: 0.7, ent_coef };
             let x = targets(&old_lp, &adv, &old_v, &ret);
-            let (lp_var, v_var) = (Var::new(lp.as_slice(), &Device::Cpu).unwrap(), Var::new(v.as_slice(), &Device::Cpu).unwrap());
-            let ours = ppo_loss(lp_var.as_tensor(), v_var.as_tensor(), &zero(), x.clone(), c, scale).unwrap().total;
-            let theirs = reference(lp_var.as_tensor(), v_var.as_tensor(), &x, c).affine(scale, 0.0).unwrap();
+            let var = |v: &[f32]| Var::new(v, &Device::Cpu).unwrap();
+            let (lp_var, v_var, s_var) = (var(&lp), var(&v), var(&log_std));
+            let ours = ppo_loss(lp_var.as_tensor(), v_var.as_tensor(), s_var.as_tensor(), x.clone(), c, scale).unwrap();
+            prop_assert!((ours.entropy - gaussian_entropy(&log_std)).abs() < 1e-12);
+            let ours = ours.total;
+            let theirs = reference(lp_var.as_tensor(), v_var.as_tensor(), s_var.as_tensor(), &x, c).affine(scale, 0.0).unwrap();
             let (a, e) = (ours.to_scalar::<f32>().unwrap(), theirs.to_scalar::<f32>().unwrap());
             prop_assert!((a - e).abs() <= 1e-5 * e.abs().max(1.0), "loss {a} vs {e}");
             let (g1, g2) = (ours.backward().unwrap(), theirs.backward().unwrap());
-            for var in [&lp_var, &v_var] {
+            for var in [&lp_var, &v_var, &s_var] {
                 let a: Vec<f32> = g1.get(var.as_tensor()).unwrap().to_vec1().unwrap();
-                let e: Vec<f32> = g2.get(var.as_tensor()).unwrap().to_vec1().unwrap();
+                // candle drops a gradient multiplied by 0 (log σ's without an entropy bonus).
+                let e: Vec<f32> = g2.get(var.as_tensor()).map_or(vec![0.0; a.len()], |g| g.to_vec1().unwrap());
                 for (a, e) in a.iter().zip(&e) {
                     prop_assert!((a - e).abs() <= 1e-5 * e.abs().max(0.1), "gradient {a} vs {e}");
                 }

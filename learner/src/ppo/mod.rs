@@ -19,7 +19,7 @@ use candle_nn::VarBuilder;
 use gae::{GaeInput, gae, next_values};
 pub use guard::{Refusal, UpdateError};
 use loss::LossCoefs;
-use pool::{ShardFault, with_workers};
+use pool::{Crew, ShardFault, with_workers};
 use pushback_common::config::PpoConfig;
 use pushback_common::policy::{ActorCritic, ObsNormalizer, PolicyParams, PolicySnapshot, PolicySpec};
 use pushback_common::tensors::{TensorBag, TensorError};
@@ -90,6 +90,8 @@ pub struct Ppo {
     dev: Device,
     /// Threads an update's minibatches are sharded over (`learner.threads`).
     threads: usize,
+    /// The worker threads beside the calling one, started by the first update that needs them.
+    crew: Option<Crew>,
     /// Test hook: a shard that fails.
     fault: Option<ShardFault>,
     /// Rows per minibatch (`None`: the update's rows ÷ `num_minibatches`).
@@ -126,6 +128,7 @@ impl Ppo {
             reward_norm,
             dev,
             threads: 1,
+            crew: None,
             fault: None,
             minibatch_rows: None,
         })
@@ -353,11 +356,14 @@ impl Ppo {
         // No more threads than a minibatch's plan uses (a worker that never gets a job would
         // only be started and joined).
         let (cfg, threads) = (&self.cfg, useful_threads(mb_size, self.threads));
+        if threads >= 2 && self.crew.as_ref().is_none_or(|c| c.workers() < threads - 1) {
+            self.crew = Some(Crew::new(threads - 1)?);
+        }
         let adam = &mut self.adam;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut order: Vec<u32> = (0..n as u32).collect();
         let mut sums = UpdateStats::default();
-        let refused = with_workers(&data, threads, self.fault, |pool| {
+        let refused = with_workers(&data, threads, self.crew.as_ref(), self.fault, |pool| {
             'epochs: for _ in 0..cfg.update_epochs {
                 order.shuffle(&mut rng);
                 stats.epochs += 1;

@@ -11,7 +11,7 @@
 //! own head's; the worker handles its mailbox in order (step, then the next job).
 
 use super::adam::{Adam, Moments, StepCoefs};
-use super::pool::{Pool, StopOnDrop, Worker, caught, injected_step_failure, step_here, step_moments};
+use super::pool::{Crew, Pool, StopOnDrop, Worker, caught, injected_step_failure, step_here, step_moments};
 use super::shard::{ShardJob, ShardOut, Summary, global_norm};
 use candle_core::{Error, Result, Var};
 
@@ -46,27 +46,21 @@ pub(super) struct Pair<'a, F> {
 }
 
 impl<'a, F: Fn(usize, &ShardJob) -> Result<ShardOut> + Sync> Pair<'a, F> {
-    /// Runs `body` on a pair: the calling thread and one worker. `fail_step`: the worker's
-    /// steps fail (the test hook).
+    /// Runs `body` on a pair: the calling thread and one worker of `crew`. `fail_step`: the
+    /// worker's steps fail (the test hook).
     pub(super) fn run<R>(
+        crew: &Crew,
         compute: &'a F,
         vars: &'a [(String, Var)],
         fail_step: bool,
         body: impl FnOnce(&mut dyn Pool) -> Result<R>,
     ) -> Result<R> {
         let worker = Worker::new();
-        std::thread::scope(|scope| {
-            let _stop = StopOnDrop(std::slice::from_ref(&worker));
-            let w = &worker;
-            std::thread::Builder::new()
-                .name("ppo-shard-1".into())
-                .spawn_scoped(scope, move || {
-                    super::subnormal::flush_subnormals_on_this_thread();
-                    work(w, compute, vars, fail_step)
-                })
-                .map_err(|e| Error::Msg(format!("starting PPO shard thread 1: {e}")))?;
+        let w = &worker;
+        crew.scope(vec![Box::new(move || work(w, compute, vars, fail_step))], || {
+            let _stop = StopOnDrop(std::slice::from_ref(w));
             body(&mut Pair { compute, vars, worker: w, mine: None, theirs: Vec::new(), lent: false })
-        })
+        })?
     }
 }
 

@@ -277,11 +277,54 @@ pub(super) fn injected_step_failure(k: usize) -> candle_core::Error {
     candle_core::Error::Msg(format!("worker {k}: injected step failure"))
 }
 
-/// Runs `body` with `threads − 1` worker threads beside the calling one, on a [`Pool`] over
-/// them. A worker's panic comes back as an error of its job.
+/// The worker threads of a learner's updates, kept from one update to the next: a thread
+/// started per update spent its first ~10 minibatches warming up (about 1 ms of a 75 ms
+/// update, docs/scaling.md). Idle between updates, they sleep.
+pub struct Crew(rayon::ThreadPool);
+
+impl Crew {
+    /// `workers` threads named `ppo-shard-1`.., each flushing subnormals (as the caller does).
+    pub fn new(workers: usize) -> Result<Crew> {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(workers.max(1))
+            .thread_name(|i| format!("ppo-shard-{}", i + 1))
+            .start_handler(|_| super::subnormal::flush_subnormals_on_this_thread())
+            .build()
+            .map(Crew)
+            .map_err(|e| candle_core::Error::Msg(format!("starting {workers} PPO worker thread(s): {e}")))
+    }
+
+    /// Worker threads held.
+    pub fn workers(&self) -> usize {
+        self.0.current_num_threads()
+    }
+
+    /// Runs `body` on the calling thread while each of `loops` runs on a thread of its own,
+    /// and returns once all have ended. Each loop holds its thread until it returns, so there
+    /// must be no more loops than workers.
+    pub(super) fn scope<'s, R>(
+        &self,
+        loops: Vec<Box<dyn FnOnce() + Send + 's>>,
+        body: impl FnOnce() -> R,
+    ) -> Result<R> {
+        if loops.len() > self.workers() {
+            candle_core::bail!("{} PPO worker loops for {} threads", loops.len(), self.workers());
+        }
+        Ok(self.0.in_place_scope(|scope| {
+            for l in loops {
+                scope.spawn(move |_| l());
+            }
+            body()
+        }))
+    }
+}
+
+/// Runs `body` with `threads − 1` workers of `crew` beside the calling thread, on a [`Pool`]
+/// over them. A worker's panic comes back as an error of its job.
 pub fn with_workers<R>(
     d: &UpdateData,
     threads: usize,
+    crew: Option<&Crew>,
     fault: Option<ShardFault>,
     body: impl FnOnce(&mut dyn Pool) -> Result<R>,
 ) -> Result<R> {
@@ -292,36 +335,38 @@ pub fn with_workers<R>(
             _ => run_shard(d, job),
         }
     };
-    match threads {
-        0 | 1 => return body(&mut Inline { compute: &compute, vars: d.vars, last: None }),
-        2 => return Pair::run(&compute, d.vars, fault == Some(ShardFault::Step(1)), body),
-        _ => {}
+    if threads <= 1 {
+        return body(&mut Inline { compute: &compute, vars: d.vars, last: None });
+    }
+    let Some(crew) = crew else { candle_core::bail!("{threads} PPO threads without worker threads") };
+    if threads == 2 {
+        return Pair::run(crew, &compute, d.vars, fault == Some(ShardFault::Step(1)), body);
     }
     let workers: Vec<Worker<Job, Done>> = (1..threads).map(|_| Worker::new()).collect();
-    std::thread::scope(|scope| {
-        // Stops the workers however this closure ends (a failed spawn, a panic in `body`),
-        // or the scope would wait for them forever.
-        let _stop = StopOnDrop(&workers);
-        for (i, w) in workers.iter().enumerate() {
+    let (compute, vars) = (&compute, d.vars);
+    let loops = workers
+        .iter()
+        .enumerate()
+        .map(|(i, w)| -> Box<dyn FnOnce() + Send + '_> {
             let k = i + 1;
-            let (compute, vars) = (&compute, d.vars);
-            std::thread::Builder::new()
-                .name(format!("ppo-shard-{k}"))
-                .spawn_scoped(scope, move || {
-                    super::subnormal::flush_subnormals_on_this_thread();
-                    while let Some(job) = w.jobs.take() {
-                        let r = caught(k, || match job {
-                            Job::Shard(j) => compute(k, &j).map(Done::Shard),
-                            Job::Step { .. } if fault == Some(ShardFault::Step(k)) => Err(injected_step_failure(k)),
-                            Job::Step { grads, mut moments, k: c } => {
-                                step_moments(vars, &grads, &mut moments, &c).map(|()| Done::Step(moments))
-                            }
-                        });
-                        w.outs.put(r);
-                    }
-                })
-                .map_err(|e| candle_core::Error::Msg(format!("starting PPO shard thread {k}: {e}")))?;
-        }
-        body(&mut Threads { compute: &compute, vars: d.vars, workers: &workers, threads, last: None })
-    })
+            Box::new(move || {
+                while let Some(job) = w.jobs.take() {
+                    let r = caught(k, || match job {
+                        Job::Shard(j) => compute(k, &j).map(Done::Shard),
+                        Job::Step { .. } if fault == Some(ShardFault::Step(k)) => Err(injected_step_failure(k)),
+                        Job::Step { grads, mut moments, k: c } => {
+                            step_moments(vars, &grads, &mut moments, &c).map(|()| Done::Step(moments))
+                        }
+                    });
+                    w.outs.put(r);
+                }
+            })
+        })
+        .collect();
+    crew.scope(loops, || {
+        // Stops the workers however `body` ends (an error, a panic), or the scope would wait
+        // for them forever.
+        let _stop = StopOnDrop(&workers);
+        body(&mut Threads { compute, vars, workers: &workers, threads, last: None })
+    })?
 }

@@ -179,27 +179,37 @@ fn gather(src: &[f32], width: usize, rows: &[u32]) -> Vec<f32> {
     out
 }
 
-/// Loss and gradients of one shard.
+/// Loss and gradients of one shard. A half gathers only the rows' fields its loss reads.
 pub fn run_shard(d: &UpdateData, job: &ShardJob) -> Result<ShardOut> {
     let n = job.rows.len();
+    let (policy, value) = (job.half != Some(Half::Value), job.half != Some(Half::Policy));
     let obs = Tensor::from_vec(gather(d.obs, d.obs_dim, &job.rows), (n, d.obs_dim), d.dev)?;
-    let act = Tensor::from_vec(gather(d.act, d.act_dim, &job.rows), (n, d.act_dim), d.dev)?;
-    let mut advantages = gather(d.adv, 1, &job.rows);
-    if let Some((mean, std)) = job.adv_norm {
-        let (mul, add) = ((1.0 / f64::from(std + 1e-8)) as f32, (-f64::from(mean) / f64::from(std + 1e-8)) as f32);
-        advantages.iter_mut().for_each(|a| *a = *a * mul + add);
+    let mut targets = Targets::default();
+    if policy {
+        let mut advantages = gather(d.adv, 1, &job.rows);
+        if let Some((mean, std)) = job.adv_norm {
+            let (mul, add) = ((1.0 / f64::from(std + 1e-8)) as f32, (-f64::from(mean) / f64::from(std + 1e-8)) as f32);
+            advantages.iter_mut().for_each(|a| *a = *a * mul + add);
+        }
+        targets.advantages = advantages;
+        targets.old_log_prob = gather(d.old_lp, 1, &job.rows);
+        if !d.weights.is_empty() {
+            targets.weights = gather(d.weights, 1, &job.rows);
+        }
     }
-    let targets = Arc::new(Targets {
-        old_log_prob: gather(d.old_lp, 1, &job.rows),
-        advantages,
-        old_value: gather(d.old_v, 1, &job.rows),
-        returns: gather(d.ret, 1, &job.rows),
-        weights: if d.weights.is_empty() { Vec::new() } else { gather(d.weights, 1, &job.rows) },
-    });
-    let new_lp = || d.net.log_prob(&d.net.mean(&obs)?, &act);
+    if value {
+        targets.old_value = gather(d.old_v, 1, &job.rows);
+        targets.returns = gather(d.ret, 1, &job.rows);
+    }
+    let targets = Arc::new(targets);
+    let new_lp = || {
+        let act = Tensor::from_vec(gather(d.act, d.act_dim, &job.rows), (n, d.act_dim), d.dev)?;
+        d.net.log_prob(&d.net.mean(&obs)?, &act)
+    };
+    let log_std = &d.net.log_std;
     let parts = match job.half {
-        None => ppo_loss(&new_lp()?, &d.net.value(&obs)?, &d.net.entropy()?, targets, d.coefs, job.share)?,
-        Some(Half::Policy) => policy_loss(&new_lp()?, &d.net.entropy()?, targets, d.coefs, job.share)?,
+        None => ppo_loss(&new_lp()?, &d.net.value(&obs)?, log_std, targets, d.coefs, job.share)?,
+        Some(Half::Policy) => policy_loss(&new_lp()?, log_std, targets, d.coefs, job.share)?,
         Some(Half::Value) => value_loss(&d.net.value(&obs)?, targets, d.coefs, job.share)?,
     };
     let grads = host_grads(&parts.total, d.vars)?;
