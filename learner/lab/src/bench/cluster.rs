@@ -173,6 +173,10 @@ pub async fn bench_cluster(plan: &ClusterPlan) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The bench learner's Adam step size: small enough that the policy stays the fresh one the
+/// synthetic actors' log-densities assume.
+const BENCH_LEARNING_RATE: f64 = 1e-9;
+
 /// One row: `plan`'s settings in `mode` with `n` actors and `threads` learner threads.
 async fn run_one(plan: &ClusterPlan, mode: Mode, n: usize, threads: usize) -> anyhow::Result<ClusterRow> {
     let (env_rate, updates, trace) = (plan.env_rate, plan.updates, plan.trace);
@@ -189,6 +193,12 @@ async fn run_one(plan: &ClusterPlan, mode: Mode, n: usize, threads: usize) -> an
     // Never finishes inside the bench; the schedule barely moves.
     cfg.total_timesteps = 1000 * batch_steps * n as u64 * (updates + 2);
     cfg.learner.checkpoint_every = 1_000_000;
+    // The synthetic batches carry the fresh policy's log-density at its mean, true only while
+    // the policy stays fresh: at the preset's step size a fast row drifted it far enough in a
+    // few dozen updates that every batch of the current version passed the KL guard and was
+    // dropped (docs/scaling.md, "24 December"). An update's cost does not depend on its step
+    // size, so the bench's learner takes tiny steps.
+    cfg.ppo.learning_rate = BENCH_LEARNING_RATE;
     let dir = std::env::temp_dir().join(format!("pushback-bench-cluster-{}-{mode:?}-{n}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let learner = Learner::start(LearnerOptions {
