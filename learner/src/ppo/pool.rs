@@ -280,28 +280,36 @@ pub(super) fn injected_step_failure(k: usize) -> candle_core::Error {
 /// The worker threads of a learner's updates, kept from one update to the next: a thread
 /// started per update spent its first ~10 minibatches warming up (about 1 ms of a 75 ms
 /// update, docs/scaling.md). Idle between updates, they sleep.
-pub struct Crew(rayon::ThreadPool);
+///
+/// Each worker is a rayon pool of one thread, so a loop can never be run by another loop's
+/// thread: a thread of a shared pool that waits inside rayon (a candle op running with
+/// `RAYON_NUM_THREADS` > 1) may pick up a queued job, and a second worker loop taken that way
+/// would wait for jobs forever on a thread whose own job it blocks.
+pub struct Crew(Vec<rayon::ThreadPool>);
 
 impl Crew {
     /// `workers` threads named `ppo-shard-1`.., each flushing subnormals (as the caller does).
     pub fn new(workers: usize) -> Result<Crew> {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(workers.max(1))
-            .thread_name(|i| format!("ppo-shard-{}", i + 1))
-            .start_handler(|_| super::subnormal::flush_subnormals_on_this_thread())
-            .build()
+        (1..=workers.max(1))
+            .map(|k| {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(1)
+                    .thread_name(move |_| format!("ppo-shard-{k}"))
+                    .start_handler(|_| super::subnormal::flush_subnormals_on_this_thread())
+                    .build()
+                    .map_err(|e| candle_core::Error::Msg(format!("starting PPO worker thread {k}: {e}")))
+            })
+            .collect::<Result<Vec<_>>>()
             .map(Crew)
-            .map_err(|e| candle_core::Error::Msg(format!("starting {workers} PPO worker thread(s): {e}")))
     }
 
     /// Worker threads held.
     pub fn workers(&self) -> usize {
-        self.0.current_num_threads()
+        self.0.len()
     }
 
-    /// Runs `body` on the calling thread while each of `loops` runs on a thread of its own,
-    /// and returns once all have ended. Each loop holds its thread until it returns, so there
-    /// must be no more loops than workers.
+    /// Runs `body` on the calling thread while loop k runs on worker k, and returns once all
+    /// have ended.
     pub(super) fn scope<'s, R>(
         &self,
         loops: Vec<Box<dyn FnOnce() + Send + 's>>,
@@ -310,12 +318,22 @@ impl Crew {
         if loops.len() > self.workers() {
             candle_core::bail!("{} PPO worker loops for {} threads", loops.len(), self.workers());
         }
-        Ok(self.0.in_place_scope(|scope| {
-            for l in loops {
-                scope.spawn(move |_| l());
-            }
-            body()
-        }))
+        Ok(nest(&self.0, loops, body))
+    }
+}
+
+/// `body` inside one scope per loop, the last loop on the last of `pools` used.
+fn nest<'s, R>(
+    pools: &[rayon::ThreadPool],
+    mut loops: Vec<Box<dyn FnOnce() + Send + 's>>,
+    body: impl FnOnce() -> R,
+) -> R {
+    match loops.pop() {
+        None => body(),
+        Some(l) => pools[loops.len()].in_place_scope(|scope| {
+            scope.spawn(move |_| l());
+            nest(pools, loops, body)
+        }),
     }
 }
 
@@ -369,4 +387,46 @@ pub fn with_workers<R>(
         let _stop = StopOnDrop(&workers);
         body(&mut Threads { compute, vars, workers: &workers, threads, last: None })
     })?
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Crew;
+    use std::sync::{Arc, Barrier, Mutex};
+    use std::time::Duration;
+
+    #[test]
+    fn each_loop_runs_on_its_own_worker_even_when_a_loop_waits_inside_rayon() {
+        // Every loop first waits inside rayon for a job another thread of its pool could
+        // steal (as a candle op with per-op threads does) and
+        // then for all the others: a thread that took another loop while waiting would never
+        // come back to the barrier. Run under a deadline, so a lost loop fails, not hangs.
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let crew = Crew::new(3).expect("three threads");
+            let (barrier, names) = (Arc::new(Barrier::new(3)), Arc::new(Mutex::new(Vec::new())));
+            let loops = (1..=3)
+                .map(|k| -> Box<dyn FnOnce() + Send> {
+                    let (barrier, names) = (barrier.clone(), names.clone());
+                    Box::new(move || {
+                        rayon::join(|| (), || std::thread::sleep(Duration::from_millis(20)));
+                        barrier.wait();
+                        let name = std::thread::current().name().map(str::to_string);
+                        names.lock().unwrap().push((k, name));
+                    })
+                })
+                .collect();
+            crew.scope(loops, || ()).expect("as many loops as workers");
+            let mut got = names.lock().unwrap().clone();
+            got.sort();
+            let _ = tx.send(got);
+        });
+        let got = rx.recv_timeout(Duration::from_secs(20)).expect("a worker loop was lost");
+        let want: Vec<_> = (1..=3).map(|k| (k, Some(format!("ppo-shard-{k}")))).collect();
+        assert_eq!(got, want);
+        assert!(
+            Crew::new(1).unwrap().scope(vec![Box::new(|| ()), Box::new(|| ())], || ()).is_err(),
+            "two loops, one worker"
+        );
+    }
 }
