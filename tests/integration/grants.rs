@@ -179,18 +179,27 @@ fn an_ungranted_actor_hears_of_newer_versions_after_the_quiet_interval() {
             assert_eq!(a.next().await.policy_version, 0);
         }
         fleet[0].upload(0, 64).await;
-        // Version 1 grants actor 0; the others hear of it (after version 0's grant) and wait.
-        for a in &mut fleet {
-            assert_eq!(a.next().await.policy_version, 1);
+        // Version 1 grants one actor and the others hear of it and wait. Which one depends on
+        // whether version 0 was published before or after all three subscribed (its grant
+        // moves the rotation), so it is read, not assumed.
+        let mut v1_grantee = None;
+        for (k, a) in fleet.iter_mut().enumerate() {
+            let w = a.next().await;
+            assert_eq!(w.policy_version, 1);
+            if !w.not_granted {
+                assert!(v1_grantee.replace(k).is_none(), "one grantee per version at one batch an update");
+            }
         }
-        // Actor 2 was last told (not granted) no later than now.
+        let g1 = v1_grantee.expect("version 1 grants an actor");
+        // Version 2 grants the next in id order; it and version 1's grantee hear of it at once,
+        // the third actor (last told, not granted, no later than now) after the quiet 1 s.
+        let (g2, quiet) = ((g1 + 1) % 3, (g1 + 2) % 3);
         let told_at = std::time::Instant::now();
         fleet[0].upload(1, 64).await;
-        // Version 2 grants actor 1; actor 0 hears of it at once, actor 2 after the quiet 1 s.
-        for a in &mut fleet[..2] {
-            assert_eq!(a.next().await.policy_version, 2);
+        for k in [g1, g2] {
+            assert_eq!(fleet[k].next().await.policy_version, 2, "actor {k}");
         }
-        let w = fleet[2].next().await;
+        let w = fleet[quiet].next().await;
         assert_eq!((w.policy_version, w.not_granted, w.weights_omitted), (2, true, true));
         let held = told_at.elapsed();
         assert!(held >= Duration::from_millis(500), "told again after {held:?}, inside the quiet interval");
