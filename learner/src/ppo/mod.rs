@@ -354,7 +354,7 @@ impl Ppo {
         let data = update_data(&self.net, &self.vars, &self.dev, self.spec, self.coefs(), &obs, r);
         let mb_size = self.minibatch_rows.unwrap_or(n / self.cfg.num_minibatches as usize).max(1);
         // No more threads than a minibatch's plan uses (a worker that never gets a job would
-        // only be started and joined).
+        // only hold a thread); the crew grows when a later update can use more.
         let (cfg, threads) = (&self.cfg, useful_threads(mb_size, self.threads));
         if threads >= 2 && self.crew.as_ref().is_none_or(|c| c.workers() < threads - 1) {
             self.crew = Some(Crew::new(threads - 1)?);
