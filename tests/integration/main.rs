@@ -2,6 +2,7 @@
 //! Build the binaries first (`cargo build --release --workspace`); `.ci/run` does.
 
 mod bad_input;
+mod bench;
 mod common;
 mod compose;
 mod deploy_checks;

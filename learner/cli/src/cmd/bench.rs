@@ -70,7 +70,7 @@ pub enum Bench {
     },
     /// Evaluation steps/s on one thread: the walking baseline and a 64-unit policy on `ras`.
     Eval,
-    /// A real learner fed by N paced synthetic actors in this process, sync and async:
+    /// A real learner fed by N paced synthetic actors (in a child process), sync and async:
     /// achieved vs ideal steps/s, update and weight-broadcast time, learner CPU.
     Cluster {
         /// Actor counts, comma-separated.
@@ -101,6 +101,33 @@ pub enum Bench {
         /// `max_policy_lag` of the async rows (default: the config's).
         #[arg(long)]
         max_policy_lag: Option<u64>,
+        /// Where the synthetic actors run: `process` (a child process, as a cluster's actors
+        /// are elsewhere) or `inline` (in this process, beside the learner).
+        #[arg(long, default_value = "process")]
+        fleet: String,
+        /// Niceness of the fleet's process (19: the learner keeps its cores; 0: equal share).
+        #[arg(long, default_value_t = 19, allow_negative_numbers = true)]
+        fleet_nice: i32,
+        /// `ppo.batch_steps`, a multiple of the preset's 256-row minibatch (default: the
+        /// preset's 4096): a larger update per version, at the same cost per sample.
+        #[arg(long)]
+        batch_steps: Option<u32>,
+    },
+    /// `bench cluster`'s synthetic actors, run as its child process: registers them, prints
+    /// `ready`, uploads until stdin closes, then prints the weight receipts they saw.
+    #[command(hide = true)]
+    Fleet {
+        #[arg(long)]
+        learner: String,
+        /// The config (TOML) of the learner the actors feed.
+        #[arg(long)]
+        config: std::path::PathBuf,
+        #[arg(long)]
+        actors: usize,
+        #[arg(long, default_value_t = 0)]
+        first_seed: u64,
+        #[arg(long)]
+        env_rate: f64,
     },
     /// A learner process (async, a checkpoint every update) fed by synthetic actors; RSS,
     /// open files and threads sampled over time, all must stay flat (default 30 minutes).
@@ -154,6 +181,9 @@ pub async fn run(a: BenchArgs) -> anyhow::Result<()> {
             grant_wait_ms,
             trace,
             max_policy_lag,
+            fleet,
+            fleet_nice,
+            batch_steps,
         } => {
             let cores = pushback_common::config::machine_cores();
             if actors.is_empty()
@@ -178,6 +208,16 @@ pub async fn run(a: BenchArgs) -> anyhow::Result<()> {
             if modes.is_empty() || rollouts_per_version == Some(0) {
                 anyhow::bail!("bench cluster needs at least one mode and --rollouts-per-version ≥ 1");
             }
+            let rows = pushback_common::config::Config::preset(Task::Ras).minibatch_rows() as u32;
+            if batch_steps.is_some_and(|b| b == 0 || b % rows != 0) {
+                anyhow::bail!("bench cluster --batch-steps must be a positive multiple of {rows} (one minibatch)");
+            }
+            let fleet = match fleet.as_str() {
+                "process" if (0..=19).contains(&fleet_nice) => bench::cluster::FleetPlace::Process { nice: fleet_nice },
+                "process" => anyhow::bail!("bench cluster --fleet-nice takes 0 to 19, not {fleet_nice}"),
+                "inline" => bench::cluster::FleetPlace::Inline,
+                other => anyhow::bail!("bench cluster --fleet takes process or inline, not {other:?}"),
+            };
             let plan = bench::cluster::ClusterPlan {
                 counts: actors,
                 threads,
@@ -188,8 +228,13 @@ pub async fn run(a: BenchArgs) -> anyhow::Result<()> {
                 grant_wait_ms,
                 trace,
                 max_policy_lag,
+                fleet,
+                batch_steps,
             };
             bench::cluster::bench_cluster(&plan).await
+        }
+        Bench::Fleet { learner, config, actors, first_seed, env_rate } => {
+            bench::fleet::run_fleet(&learner, &config, actors, first_seed, env_rate).await
         }
         Bench::E2e { task, steps } => bench::bench_e2e(task, steps).await,
         Bench::Env { task, sweep } => bench::env::bench_env(task, sweep),

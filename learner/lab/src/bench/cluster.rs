@@ -1,12 +1,13 @@
 //! `pushback bench cluster`: one real learner (gRPC server, validation, the trainer thread
-//! running PPO on the RAS preset's shape) fed by N synthetic actors in this process. Each actor
+//! running PPO on the RAS preset's shape) fed by N synthetic actors, by default in a child
+//! process at nice 19 (`fleet.rs`; `--fleet inline` keeps them in this process). Each actor
 //! registers, subscribes to weights and uploads valid RAS-shaped batches, paced as its envs
 //! stepping at R steps/s would produce them (±20 % per batch, seeded, so sync mode meets
 //! stragglers), tagged with the newest version it holds; in sync mode it waits for the next
 //! version after each batch, in async mode after `async_rollouts_per_version` batches under
 //! one version, as real actors do. The figures say where one learner saturates.
 
-use anyhow::Context;
+use anyhow::{Context, bail};
 use pushback_common::config::{Config, MAX_MESSAGE_BYTES, Mode};
 use pushback_common::env::spec_for;
 use pushback_common::ids::{ActorId, PolicyVersion};
@@ -18,7 +19,7 @@ use pushback_learner::server::{Learner, LearnerOptions, ResumePolicy};
 use rand::{Rng, SeedableRng};
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime};
 use tokio::sync::watch;
 
 /// One configuration's figures over the measured updates.
@@ -39,8 +40,19 @@ pub struct ClusterRow {
     /// CPU of the trainer thread and of the whole process, in cores.
     pub trainer_cpu: f64,
     pub process_cpu: f64,
+    /// CPU of the synthetic fleet's process, in cores (None: the fleet ran in this process).
+    pub fleet_cpu: Option<f64>,
     /// Batches the learner dropped (async: older than `max_policy_lag`).
     pub dropped: u64,
+}
+
+/// User plus system clock ticks in a `/proc/…/stat` line: the 12th and 13th fields after the
+/// parenthesised name.
+pub(super) fn stat_ticks(stat: &str) -> u64 {
+    let rest = stat.rsplit_once(')').map_or("", |r| r.1);
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    f.get(11).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0)
+        + f.get(12).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0)
 }
 
 /// Clock ticks of the process and of the thread named `trainer` (Linux /proc, 100 Hz). A PPO
@@ -48,19 +60,13 @@ pub struct ClusterRow {
 /// ticks yet: the trainer is the busiest thread of that name (reading whichever came last gave
 /// 0 ticks in a short window, hence a wrapped or a 3.8-core figure).
 fn cpu_ticks() -> (u64, u64) {
-    let ticks = |stat: &str| -> u64 {
-        // Fields after the parenthesised name: utime and stime are the 12th and 13th.
-        let rest = stat.rsplit_once(')').map_or("", |r| r.1);
-        let f: Vec<&str> = rest.split_whitespace().collect();
-        f.get(11).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0)
-            + f.get(12).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0)
-    };
-    let process = std::fs::read_to_string("/proc/self/stat").map(|s| ticks(&s)).unwrap_or(0);
+    let process = std::fs::read_to_string("/proc/self/stat").map(|s| stat_ticks(&s)).unwrap_or(0);
     let mut trainer = 0;
     if let Ok(tasks) = std::fs::read_dir("/proc/self/task") {
         for t in tasks.flatten() {
             if std::fs::read_to_string(t.path().join("comm")).is_ok_and(|c| c.trim() == "trainer") {
-                trainer = trainer.max(std::fs::read_to_string(t.path().join("stat")).map(|s| ticks(&s)).unwrap_or(0));
+                trainer =
+                    trainer.max(std::fs::read_to_string(t.path().join("stat")).map(|s| stat_ticks(&s)).unwrap_or(0));
             }
         }
     }
@@ -100,6 +106,21 @@ pub struct ClusterPlan {
     pub trace: bool,
     /// `max_policy_lag` of the async rows (None: the config's).
     pub max_policy_lag: Option<u64>,
+    pub fleet: FleetPlace,
+    /// `ppo.batch_steps` (None: the preset's 4096), in the preset's 256-row minibatches, so
+    /// the cost per sample and the cap C stay the preset's.
+    pub batch_steps: Option<u32>,
+}
+
+/// Where the synthetic actors run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FleetPlace {
+    /// In the bench's own process, beside the learner: they share its tokio runtime and
+    /// compete with the trainer's threads at the same priority.
+    Inline,
+    /// In a child process at this niceness (19: the learner has the cores whenever it wants
+    /// them, as on a learner machine whose actors run elsewhere).
+    Process { nice: i32 },
 }
 
 pub async fn bench_cluster(plan: &ClusterPlan) -> anyhow::Result<()> {
@@ -110,12 +131,16 @@ pub async fn bench_cluster(plan: &ClusterPlan) -> anyhow::Result<()> {
     let grant_wait_ms = plan.grant_wait_ms.unwrap_or(preset.async_grant_wait_ms);
     println!(
         "bench cluster: RAS shape (obs 39, act 10, 64 units, {} steps per update, {}-row minibatches, {} epochs, 4 envs per actor), synthetic actors at {env_rate:.0} env steps/s each (±20 %), at least {updates} updates and {MIN_WINDOW:?} measured once updates settle; async actors wait after {per_version} batches under one version, max policy lag {}, grants {}",
-        preset.batch_steps(),
+        plan.batch_steps.map_or(preset.batch_steps(), |b| b as usize),
         preset.minibatch_rows(),
         preset.ppo.update_epochs,
         plan.max_policy_lag.unwrap_or(preset.max_policy_lag),
         if grant_wait_ms == 0 { "off".to_string() } else { format!("on (wait ≤ {grant_wait_ms} ms)") }
     );
+    match plan.fleet {
+        FleetPlace::Inline => println!("  synthetic actors in the learner's process"),
+        FleetPlace::Process { nice } => println!("  synthetic actors in a child process at nice {nice}"),
+    }
     // The learner's cap C at each thread count: the PPO update alone, no actors running.
     let mut caps = Vec::new();
     for (&t, cap) in
@@ -125,7 +150,7 @@ pub async fn bench_cluster(plan: &ClusterPlan) -> anyhow::Result<()> {
         caps.push((t, cap));
     }
     println!(
-        "  {:<5} {:>7} {:>6} {:>11} {:>11} {:>10} {:>7} {:>10} {:>10} {:>7} {:>8} {:>16} {:>8} {:>8} {:>7}",
+        "  {:<5} {:>7} {:>6} {:>11} {:>11} {:>10} {:>7} {:>10} {:>10} {:>7} {:>8} {:>16} {:>8} {:>8} {:>8} {:>7}",
         "mode",
         "threads",
         "actors",
@@ -140,6 +165,7 @@ pub async fn bench_cluster(plan: &ClusterPlan) -> anyhow::Result<()> {
         "broadcast ms",
         "trainer",
         "process",
+        "fleet",
         "dropped"
     );
     for &mode in &plan.modes {
@@ -149,7 +175,7 @@ pub async fn bench_cluster(plan: &ClusterPlan) -> anyhow::Result<()> {
                 let b = bound(mode, r.ideal, cap);
                 let b_run = bound(mode, r.ideal, r.cap_in_run);
                 println!(
-                    "  {:<5} {:>7} {:>6} {:>11.0} {:>11.0} {:>10.0} {:>6.1}% {:>10.0} {:>10.0} {:>6.1}% {:>8.2} {:>6.1} (max {:>5.0}) {:>7.2}c {:>7.2}c {:>7}",
+                    "  {:<5} {:>7} {:>6} {:>11.0} {:>11.0} {:>10.0} {:>6.1}% {:>10.0} {:>10.0} {:>6.1}% {:>8.2} {:>6.1} (max {:>5.0}) {:>7.2}c {:>7.2}c {:>8} {:>7}",
                     format!("{:?}", r.mode).to_lowercase(),
                     t,
                     r.actors,
@@ -165,6 +191,7 @@ pub async fn bench_cluster(plan: &ClusterPlan) -> anyhow::Result<()> {
                     r.broadcast_max_ms,
                     r.trainer_cpu,
                     r.process_cpu,
+                    r.fleet_cpu.map_or("-".to_string(), |c| format!("{c:.2}c")),
                     r.dropped
                 );
             }
@@ -188,7 +215,9 @@ async fn run_one(plan: &ClusterPlan, mode: Mode, n: usize, threads: usize) -> an
     cfg.learner.threads = Some(threads as u32);
     cfg.actors = n as u32;
     // The preset's update size (two actors' batches), whatever the fleet: sync splits it.
-    cfg.ppo.batch_steps = Some(preset_batch_steps());
+    let update_steps = plan.batch_steps.unwrap_or_else(preset_batch_steps);
+    cfg.ppo.batch_steps = Some(update_steps);
+    cfg.ppo.num_minibatches = (update_steps as usize / Config::preset(Task::Ras).minibatch_rows()) as u32;
     let batch_steps = u64::from(cfg.ppo.n_steps * cfg.envs_per_actor);
     // Never finishes inside the bench; the schedule barely moves.
     cfg.total_timesteps = 1000 * batch_steps * n as u64 * (updates + 2);
@@ -216,22 +245,44 @@ async fn run_one(plan: &ClusterPlan, mode: Mode, n: usize, threads: usize) -> an
     let url = learner.url();
 
     // When each version was published, seen from inside the learner's process.
-    let published: Arc<Mutex<HashMap<u64, Instant>>> = Default::default();
+    let published: Arc<Mutex<HashMap<u64, SystemTime>>> = Default::default();
     let mut wrx = learner.shared.weights.subscribe();
     let pub2 = published.clone();
     let watcher = tokio::spawn(async move {
         while wrx.changed().await.is_ok() {
             let v = wrx.borrow().version.0;
-            pub2.lock().expect("publication lock").insert(v, Instant::now());
+            pub2.lock().expect("publication lock").insert(v, SystemTime::now());
         }
     });
-    let latencies: Arc<Mutex<Vec<f64>>> = Default::default();
+    let mut metrics = learner.shared.metrics.subscribe();
+    let receipts: Receipts = Default::default();
     let (stop_tx, stop_rx) = watch::channel(false);
-    let mut tasks = Vec::new();
-    for k in 0..n {
-        let a = SyntheticActor { url: url.clone(), mode, env_rate, seed: k as u64 };
-        tasks.push(a.spawn(&cfg, Some((published.clone(), latencies.clone())), stop_rx.clone()).await?);
-    }
+    // Turns Some(why) if a fleet process dies: the bench then stops instead of waiting forever.
+    let (_inline_never_exits, mut fleet_exited) = watch::channel(None);
+    let fleet = match plan.fleet {
+        FleetPlace::Inline => {
+            let mut tasks = Vec::new();
+            for k in 0..n {
+                let a = SyntheticActor { url: url.clone(), mode, env_rate, seed: k as u64 };
+                tasks.push(a.spawn(&cfg, Some(receipts.clone()), stop_rx.clone()).await?);
+            }
+            Fleet::Inline(tasks)
+        }
+        FleetPlace::Process { nice } => {
+            let f = super::fleet::FleetProcess::start(&url, &cfg, n, env_rate, nice, &dir).await?;
+            fleet_exited = f.exited.clone();
+            Fleet::Process(f)
+        }
+    };
+    let mut next = async |what: &str| -> anyhow::Result<Arc<UpdateRecord>> {
+        tokio::select! {
+            r = metrics.recv() => r.with_context(|| format!("the learner stopped {what}")),
+            why = fleet_exited.wait_for(Option::is_some) => {
+                let why = why.map_or_else(|_| "the synthetic fleet's watcher ended".to_string(), |w| w.clone().unwrap_or_default());
+                bail!("{why} {what}")
+            }
+        }
+    };
 
     // Warm-up, then the measured window. The first versions' rollouts were planned for the
     // actors registered by then (512 steps each), so the first updates train several times
@@ -243,26 +294,26 @@ async fn run_one(plan: &ClusterPlan, mode: Mode, n: usize, threads: usize) -> an
         Mode::Sync => (envs * cfg.rollout_steps_for(envs)).max(cfg.batch_steps()),
         Mode::Async => cfg.batch_steps(),
     } as u64;
-    let mut metrics = learner.shared.metrics.subscribe();
-    let mut first = metrics.recv().await.context("the learner stopped before its first update")?;
+    let mut first = next("before its first update").await?;
     let dropped = |r: &UpdateRecord| r.dropped_batches.values().sum::<u64>();
     for _ in 0..WARM_UP_UPDATES {
-        let next = metrics.recv().await.context("the learner stopped during the warm-up")?;
-        let calm = next.timesteps - first.timesteps <= settled && dropped(&next) == dropped(&first);
-        first = next;
+        let update = next("during the warm-up").await?;
+        let calm = update.timesteps - first.timesteps <= settled && dropped(&update) == dropped(&first);
+        first = update;
         if calm {
             break;
         }
     }
-    latencies.lock().expect("latency lock").clear();
     let (p0, t0) = cpu_ticks();
+    let f0 = fleet.cpu_ticks();
+    let window_start = SystemTime::now();
     let clock = Instant::now();
     let mut last = first.clone();
     let mut update_seconds = 0.0;
     let mut measured = 0;
     while measured < updates || clock.elapsed() < MIN_WINDOW {
         let prev = last.clone();
-        last = metrics.recv().await.context("the learner stopped during the bench")?;
+        last = next("during the bench").await?;
         if trace {
             println!(
                 "    trace {mode:?} {threads}t {n}a: at {:>6.0} ms, v{} {} steps in {:.0} ms, lag {}/{:.2}/{}, dropped {:?}, {} actors",
@@ -282,14 +333,27 @@ async fn run_one(plan: &ClusterPlan, mode: Mode, n: usize, threads: usize) -> an
     }
     let secs = clock.elapsed().as_secs_f64();
     let (p1, t1) = cpu_ticks();
+    let f1 = fleet.cpu_ticks();
+    let window_end = SystemTime::now();
     let _ = stop_tx.send(true);
-    for t in tasks {
-        let _ = tokio::time::timeout(Duration::from_secs(5), t).await;
-    }
+    let seen = match fleet {
+        Fleet::Inline(tasks) => {
+            for t in tasks {
+                let _ = tokio::time::timeout(Duration::from_secs(5), t).await;
+            }
+            receipts.lock().expect("receipts lock").clone()
+        }
+        Fleet::Process(f) => f.stop().await?,
+    };
     watcher.abort();
     learner.stop().await?;
     let _ = std::fs::remove_dir_all(&dir);
-    let mut lat = latencies.lock().expect("latency lock").clone();
+    let published = published.lock().expect("publication lock");
+    let mut lat: Vec<f64> = seen
+        .iter()
+        .filter(|(_, t)| (window_start..=window_end).contains(t))
+        .filter_map(|(v, t)| published.get(v).map(|p| t.duration_since(*p).unwrap_or_default().as_secs_f64() * 1e3))
+        .collect();
     lat.sort_by(f64::total_cmp);
     let q = |f: f64| if lat.is_empty() { f64::NAN } else { lat[((lat.len() - 1) as f64 * f) as usize] };
     Ok(ClusterRow {
@@ -303,8 +367,25 @@ async fn run_one(plan: &ClusterPlan, mode: Mode, n: usize, threads: usize) -> an
         broadcast_max_ms: q(1.0),
         trainer_cpu: t1.saturating_sub(t0) as f64 / 100.0 / secs,
         process_cpu: p1.saturating_sub(p0) as f64 / 100.0 / secs,
+        fleet_cpu: f0.zip(f1).map(|(a, b)| b.saturating_sub(a) as f64 / 100.0 / secs),
         dropped: dropped(&last).saturating_sub(dropped(&first)),
     })
+}
+
+/// The synthetic actors of one row.
+enum Fleet {
+    Inline(Vec<tokio::task::JoinHandle<()>>),
+    Process(super::fleet::FleetProcess),
+}
+
+impl Fleet {
+    /// The fleet process's clock ticks (None when inline: they are the bench process's).
+    fn cpu_ticks(&self) -> Option<u64> {
+        match self {
+            Fleet::Inline(_) => None,
+            Fleet::Process(f) => Some(f.cpu_ticks()),
+        }
+    }
 }
 
 /// The RAS preset's update size (its two actors' batches).
@@ -312,8 +393,9 @@ pub fn preset_batch_steps() -> u32 {
     Config::preset(Task::Ras).batch_steps() as u32
 }
 
-/// Where the broadcast latency is measured: publication instants and the latencies seen.
-pub type BroadcastProbe = (Arc<Mutex<HashMap<u64, Instant>>>, Arc<Mutex<Vec<f64>>>);
+/// Where the broadcast latency is measured: each granted version an actor received and when,
+/// on the wall clock (a fleet in another process shares it with the learner's).
+pub type Receipts = Arc<Mutex<Vec<(u64, SystemTime)>>>;
 
 /// An in-process actor without envs: it registers with `cfg`'s spec, follows the weights
 /// stream and uploads valid batches of the preset's shape, paced like envs at `env_rate`.
@@ -330,7 +412,7 @@ impl SyntheticActor {
     pub async fn spawn(
         self,
         cfg: &Config,
-        probe: Option<BroadcastProbe>,
+        receipts: Option<Receipts>,
         mut stop: watch::Receiver<bool>,
     ) -> anyhow::Result<tokio::task::JoinHandle<()>> {
         let spec = spec_for(cfg.task, &cfg.env);
@@ -350,12 +432,10 @@ impl SyntheticActor {
         let (vtx, mut vrx) = watch::channel((reg.policy_version, run_n_steps, false));
         tokio::spawn(async move {
             while let Ok(Some(w)) = weights.message().await {
-                let got = Instant::now();
-                if let Some((published, latencies)) = &probe
+                if let Some(receipts) = &receipts
                     && !w.not_granted
-                    && let Some(t) = published.lock().expect("publication lock").get(&w.policy_version)
                 {
-                    latencies.lock().expect("latency lock").push(got.saturating_duration_since(*t).as_secs_f64() * 1e3);
+                    receipts.lock().expect("receipts lock").push((w.policy_version, SystemTime::now()));
                 }
                 let n_steps = if w.n_steps == 0 { run_n_steps } else { w.n_steps as usize };
                 if vtx.send((w.policy_version, n_steps, w.not_granted)).is_err() || w.training_done {

@@ -3,6 +3,7 @@
 
 pub mod cluster;
 pub mod env;
+pub mod fleet;
 pub mod soak;
 
 use anyhow::{Context, bail};

@@ -100,7 +100,7 @@ pub async fn bench_soak(
 
 /// A bench killed from outside (Ctrl-C, `kill`) must not leave its learner training forever:
 /// on Linux the child gets SIGTERM, which it handles by stopping cleanly, when the bench dies.
-fn stop_with_parent(cmd: &mut Command) {
+pub(super) fn stop_with_parent(cmd: &mut Command) {
     #[cfg(target_os = "linux")]
     {
         use std::os::unix::process::CommandExt;
