@@ -4,6 +4,7 @@
 //! (`pushback-cli`).
 
 pub mod admission;
+pub mod async_size;
 pub mod auth;
 pub mod checkpoint;
 pub mod core;

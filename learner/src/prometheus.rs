@@ -49,6 +49,9 @@ pub struct PromMetrics {
     /// Actors that may start a rollout under the newest version (async grants; every live
     /// actor otherwise), as counted when it was published.
     pub granted_actors: Gauge,
+    /// Async: the pending steps the next update waits for (`batch_steps`, or more on a learner
+    /// faster than its rollouts arrive).
+    pub async_update_steps: Gauge,
     pub queue_depth: Gauge,
     /// 1 while the trainer thread runs.
     pub trainer_alive: Gauge,
@@ -79,6 +82,7 @@ impl PromMetrics {
             learner_threads: Gauge::default(),
             update_samples_per_second: FloatGauge::default(),
             granted_actors: Gauge::default(),
+            async_update_steps: Gauge::default(),
             queue_depth: Gauge::default(),
             trainer_alive: Gauge::default(),
             seconds_since_update: FloatGauge::default(),
@@ -131,6 +135,11 @@ impl PromMetrics {
             "granted_actors",
             "Actors that may roll out under the newest version (async grants; else every live one)",
             m.granted_actors.clone(),
+        );
+        registry.register(
+            "async_update_steps",
+            "Async mode: env steps the next update waits for (batch_steps, or more when rollouts arrive slower than updates)",
+            m.async_update_steps.clone(),
         );
         registry.register("queue_depth", "Batches waiting in the trainer queue", m.queue_depth.clone());
         registry.register(

@@ -227,6 +227,7 @@ impl Learner {
             episodes: CsvLog::open(&run_dir.episodes(), runlog::EPISODE_COLUMNS)?,
             tb,
             grants: Default::default(),
+            pace: Default::default(),
         };
         let trainer = std::thread::Builder::new().name("trainer".into()).spawn(move || trainer.run())?;
 

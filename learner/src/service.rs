@@ -160,7 +160,12 @@ impl Trainer for TrainerSvc {
             // Backpressure: the stream stalls while the queue is full; past `queue_wait_s` the
             // batch is dropped (counted) and the stream goes on, so memory stays bounded by the
             // queue plus one batch per open upload.
-            match self.0.to_trainer.send_timeout(TrainerMsg::Batch(Box::new(batch)), self.0.queue_wait).await {
+            match self
+                .0
+                .to_trainer
+                .send_timeout(TrainerMsg::Batch(Box::new(batch), Instant::now()), self.0.queue_wait)
+                .await
+            {
                 Ok(()) => {
                     summary.batches_accepted += 1;
                     summary.steps_accepted += steps;

@@ -16,7 +16,9 @@ use tokio::sync::{broadcast, mpsc, oneshot, watch};
 
 /// What the handlers tell the trainer thread.
 pub enum TrainerMsg {
-    Batch(Box<Batch>),
+    /// A validated batch and when the service took it (async update sizing measures delivery
+    /// to here, not to the trainer, which takes batches only between updates).
+    Batch(Box<Batch>, Instant),
     /// An actor's weight stream closed; a sync update may no longer need to wait for it.
     ActorLeft(ActorId),
     /// Save a checkpoint and stop; the reply carries the outcome.

@@ -31,6 +31,8 @@ pub struct Trainer {
     pub tb: crate::tensorboard::EventLog,
     /// Async rollout grants' rotation (`async_grant_wait_ms`).
     pub grants: crate::grant::Grants,
+    /// Async: publication and delivery times, for the update's size (`async_update_growth`).
+    pub pace: crate::async_size::Pace,
 }
 
 /// Marks the trainer thread ended (Prometheus `trainer_alive`) and, unless it ended cleanly
@@ -64,6 +66,9 @@ impl Trainer {
     fn run_loop(mut self) -> anyhow::Result<()> {
         let _span = tracing::info_span!("trainer", task = %self.core.cfg.task).entered();
         crate::ppo::subnormal::flush_subnormals_on_this_thread();
+        if self.core.cfg.mode == Mode::Async {
+            self.shared.prom.async_update_steps.set(self.core.async_update_steps as i64);
+        }
         self.publish_weights()?;
         let started = Instant::now();
         let mut last_update = Instant::now();
@@ -82,7 +87,7 @@ impl Trainer {
                 None => self.handle.block_on(async { tokio::time::timeout(POLL, self.rx.recv()).await }),
             };
             match msg {
-                Ok(Some(TrainerMsg::Batch(b))) => self.take_batch(*b, &mut first_pending)?,
+                Ok(Some(TrainerMsg::Batch(b, at))) => self.take_batch(*b, at, &mut first_pending)?,
                 Ok(Some(TrainerMsg::ActorLeft(_))) | Err(_) => {}
                 Ok(Some(TrainerMsg::Stop(reply))) => {
                     let r = self.checkpoint().map(|_| ());
@@ -149,6 +154,7 @@ impl Trainer {
                 last_update = Instant::now();
                 let sps = report.steps as f64 / dt;
                 self.core.plan_rollout(&self.shared.live_actors());
+                self.size_async_update(report.steps, update_seconds);
                 let pushed_at = self.core.push_speed();
                 if let Some(c) = self.core.curriculum.as_mut()
                     && let Some(v) = c.after_update(report.steps_per_fall())
@@ -173,9 +179,12 @@ impl Trainer {
     }
 
     /// Hands one batch to the core: its episodes go to episodes.csv, a stale one is counted.
-    fn take_batch(&mut self, b: Batch, first_pending: &mut Option<Instant>) -> anyhow::Result<()> {
-        let actor = b.actor_id.0;
+    fn take_batch(&mut self, b: Batch, arrived: Instant, first_pending: &mut Option<Instant>) -> anyhow::Result<()> {
+        let (actor, version) = (b.actor_id.0, b.policy_version.0);
         let (outcome, eps) = self.core.ingest(b);
+        if self.core.cfg.mode == Mode::Async {
+            self.pace.arrived(version, arrived, matches!(outcome, Ingest::Stale { .. }));
+        }
         for e in &eps {
             let row = runlog::episode_row(self.core.timesteps, actor, e, self.core.cfg.task.name());
             self.episodes.row(&row).context("writing episodes.csv")?;
@@ -200,8 +209,8 @@ impl Trainer {
     /// the first message that is not a batch, for the loop to handle next.
     fn drain_batches(&mut self, first_pending: &mut Option<Instant>) -> anyhow::Result<Option<TrainerMsg>> {
         let (batches, other) = queued_batches(&mut self.rx, self.core.cfg.learner.queue_batches);
-        for b in batches {
-            self.take_batch(b, first_pending)?;
+        for (b, at) in batches {
+            self.take_batch(b, at, first_pending)?;
         }
         Ok(other)
     }
@@ -231,12 +240,37 @@ impl Trainer {
         }
     }
 
+    /// Async mode: the next update's size from the steps the update trains per second of its
+    /// own time (`steps` in `seconds`) and the batches' delivery times ([`crate::async_size`]).
+    fn size_async_update(&mut self, steps: usize, seconds: f64) {
+        let cfg = &self.core.cfg;
+        if cfg.mode != Mode::Async {
+            return;
+        }
+        self.pace.updated(steps, seconds);
+        let live = self.shared.live_actors();
+        let offered: usize = live.iter().map(|a| a.num_envs * self.core.rollout_steps()).sum();
+        let grants = cfg.async_grant_wait_ms > 0 && offered > cfg.batch_steps();
+        let size = self.pace.next_size(
+            self.core.async_update_steps,
+            cfg.batch_steps(),
+            cfg.async_update_growth,
+            cfg.max_policy_lag,
+            grants.then_some(offered),
+        );
+        if size != self.core.async_update_steps {
+            tracing::debug!(size, rate = self.pace.rate, delivery = self.pace.delivery, "async update size");
+        }
+        self.core.async_update_steps = size;
+        self.shared.prom.async_update_steps.set(size as i64);
+    }
+
     fn publish_weights(&mut self) -> anyhow::Result<()> {
         let snap = self.core.ppo.snapshot().context("reading weights")?;
         let cfg = &self.core.cfg;
         let live = self.shared.live_actors();
         let granted = if cfg.mode == Mode::Async && cfg.async_grant_wait_ms > 0 {
-            self.grants.next(&live, self.core.rollout_steps(), cfg.batch_steps())
+            self.grants.next(&live, self.core.rollout_steps(), self.core.async_update_steps)
         } else {
             None
         };
@@ -251,6 +285,7 @@ impl Trainer {
             granted,
         };
         self.shared.version.store(self.core.version.0, Ordering::Release);
+        self.pace.published(self.core.version.0, Instant::now());
         self.shared.weights.send_replace(Arc::new(update));
         Ok(())
     }
@@ -348,11 +383,11 @@ impl Trainer {
 
 /// The batches at the head of `rx` (at most `limit`, without waiting) and the first message
 /// after them that is not a batch.
-fn queued_batches(rx: &mut mpsc::Receiver<TrainerMsg>, limit: usize) -> (Vec<Batch>, Option<TrainerMsg>) {
+fn queued_batches(rx: &mut mpsc::Receiver<TrainerMsg>, limit: usize) -> (Vec<(Batch, Instant)>, Option<TrainerMsg>) {
     let mut batches = Vec::new();
     while batches.len() < limit {
         match rx.try_recv() {
-            Ok(TrainerMsg::Batch(b)) => batches.push(*b),
+            Ok(TrainerMsg::Batch(b, at)) => batches.push((*b, at)),
             Ok(other) => return (batches, Some(other)),
             Err(_) => break,
         }
@@ -368,11 +403,11 @@ mod tests {
 
     fn batch(actor: u64) -> TrainerMsg {
         let shape = BatchShape { n_steps: 2, num_envs: 1, obs_dim: 3, act_dim: 1 };
-        TrainerMsg::Batch(Box::new(Batch::synthetic(ActorId(actor), PolicyVersion(0), 0, shape)))
+        TrainerMsg::Batch(Box::new(Batch::synthetic(ActorId(actor), PolicyVersion(0), 0, shape)), Instant::now())
     }
 
-    fn actor_of(b: &Batch) -> u64 {
-        b.actor_id.0
+    fn actor_of(b: &(Batch, Instant)) -> u64 {
+        b.0.actor_id.0
     }
 
     #[test]

@@ -20,6 +20,8 @@ fn one_batch_updates(wait_ms: u32) -> Config {
     cfg.ppo.min_rollout_steps = 64;
     cfg.ppo.batch_steps = Some(128);
     cfg.async_grant_wait_ms = wait_ms;
+    // The tests pace the uploads, not rollouts: each update stays one batch (the default).
+    cfg.async_update_growth = 1;
     cfg.validate().expect("a valid config");
     cfg
 }
@@ -242,6 +244,72 @@ fn a_silent_grantee_costs_the_others_only_the_wait_limit() {
         let exit = tokio::task::spawn_blocking(move || actor.join().expect("the actor thread does not panic"));
         assert_eq!(exit.await.unwrap().expect("no fatal error"), Exit::Stopped);
         drop(silent);
+        learner.stop().await.expect("a clean stop");
+    });
+}
+
+/// Grantees whose rollouts take 300 ms against updates of a few milliseconds: the learner
+/// grows the update to `async_update_growth` × `batch_steps` (4 × 128, under the 6 × 128 the
+/// fleet offers a version), grants enough actors for it, and trains that much per update.
+#[test]
+fn a_learner_faster_than_its_rollouts_grows_the_update_and_grants_it() {
+    rt().block_on(async {
+        let mut cfg = one_batch_updates(4_000);
+        cfg.async_update_growth = 4;
+        cfg.async_rollouts_per_version = 1;
+        let learner = start(cfg, "grants-growth").await;
+        let url = learner.url();
+        let (stop_tx, stop) = watch::channel(false);
+        let mut tasks = Vec::new();
+        for mut a in RawActor::fleet(&url, 6).await {
+            let mut stop = stop.clone();
+            tasks.push(tokio::spawn(async move {
+                loop {
+                    let w = tokio::select! {
+                        w = a.weights.message() => match w { Ok(Some(w)) => w, _ => return },
+                        _ = stop.wait_for(|s| *s) => return,
+                    };
+                    if w.not_granted {
+                        continue;
+                    }
+                    tokio::select! {
+                        _ = tokio::time::sleep(Duration::from_millis(300)) => {}
+                        _ = stop.wait_for(|s| *s) => return,
+                    }
+                    a.upload(w.policy_version, w.n_steps).await;
+                }
+            }));
+        }
+        let mut metrics = learner.shared.metrics.subscribe();
+        let gauge = |n: usize| format!("\npushback_async_update_steps {n}\n");
+        let t0 = std::time::Instant::now();
+        let mut at = loop {
+            assert!(t0.elapsed() < Duration::from_secs(60), "never grew:\n{}", learner.shared.prometheus_text());
+            let r = tokio::time::timeout(Duration::from_secs(30), metrics.recv()).await.expect("an update").unwrap();
+            if learner.shared.prometheus_text().contains(&gauge(512)) {
+                break r.timesteps;
+            }
+        };
+        // The version published with the grown size (just after the update's record) grants
+        // four actors; the updates after it train at least their 512 steps.
+        let t1 = std::time::Instant::now();
+        while !learner.shared.prometheus_text().contains("\npushback_granted_actors 4\n") {
+            assert!(
+                t1.elapsed() < Duration::from_secs(5),
+                "four grantees of 128 steps:\n{}",
+                learner.shared.prometheus_text()
+            );
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        for _ in 0..2 {
+            let r = tokio::time::timeout(Duration::from_secs(30), metrics.recv()).await.expect("an update").unwrap();
+            assert!(r.timesteps - at >= 512, "an update of {} steps after the size grew to 512", r.timesteps - at);
+            at = r.timesteps;
+        }
+        stop_tx.send(true).unwrap();
+        for t in tasks {
+            t.await.expect("an actor task does not panic");
+        }
         learner.stop().await.expect("a clean stop");
     });
 }

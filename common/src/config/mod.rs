@@ -87,6 +87,17 @@ pub struct Config {
     /// core at 128-256 actors (docs/scaling.md). An actor that stays ungranted hears of newer
     /// versions at most every half of this, so a stall costs it up to 1.5 times the wait.
     pub async_grant_wait_ms: u32,
+    /// Async mode with grants in use: the most times `batch_steps` an update may grow to on a
+    /// learner faster than its rollouts arrive (1, the default: every update is `batch_steps`;
+    /// growth is opt-in until its effect on learning is measured). A batch
+    /// granted under version v arrives a rollout later and must train within `max_policy_lag`
+    /// updates of v; a 26-ms update let four versions pass in one 85-ms rollout, so the
+    /// learner idled at half its cap (docs/scaling.md, "24 December, morning"). Each update
+    /// then waits for at least the steps an update trains per second × the median delivery time ÷
+    /// (`max_policy_lag` − 1) steps, and grants cover that. A fleet that makes one update or
+    /// less per version is not granted and keeps `batch_steps`; stale batches lower the size
+    /// again (`learner::async_size`).
+    pub async_update_growth: u32,
     pub ppo: PpoConfig,
     pub learner: LearnerConfig,
     pub env: EnvConfig,
@@ -190,6 +201,7 @@ impl Config {
             max_policy_lag: 3,
             async_rollouts_per_version: 2,
             async_grant_wait_ms: 1000,
+            async_update_growth: 1,
             ppo: PpoConfig::default(),
             learner: LearnerConfig::default(),
             env: EnvConfig::default(),
@@ -285,6 +297,7 @@ impl Config {
         at_least_one("", "actors", self.actors.into())?;
         at_least_one("", "total_timesteps", self.total_timesteps)?;
         at_least_one("", "async_rollouts_per_version", self.async_rollouts_per_version.into())?;
+        at_least_one("", "async_update_growth", self.async_update_growth.into())?;
         if self.envs_per_actor > self.learner.max_envs_per_actor {
             return Err(ConfigError {
                 field: "envs_per_actor".into(),
@@ -466,6 +479,7 @@ mod tests {
             ("[distill]\nlearning_rate = inf\n", "distill.learning_rate"),
             ("actors = 0\n", "actors"),
             ("async_rollouts_per_version = 0\n", "async_rollouts_per_version"),
+            ("async_update_growth = 0\n", "async_update_growth"),
         ];
         for (text, field) in cases {
             let e = refused(text, Task::Ras);

@@ -107,6 +107,9 @@ pub struct LearnerCore {
     falls: VecDeque<(u64, u64)>,
     /// Steps per env of batches of the current version (published with the weights).
     rollout_steps: usize,
+    /// Async: the pending steps that make an update (`batch_steps`, or more on a learner
+    /// faster than its rollouts arrive: [`crate::async_size`]; the trainer sets it).
+    pub async_update_steps: usize,
     /// Updates refused in a row.
     refused_in_a_row: u32,
     /// The push curriculum, when the run's task has one on (the server restores its state).
@@ -123,6 +126,7 @@ impl LearnerCore {
         ppo.set_minibatch_rows(Some(cfg.minibatch_rows()));
         LearnerCore {
             rollout_steps: cfg.ppo.n_steps as usize,
+            async_update_steps: cfg.batch_steps(),
             ppo,
             version,
             timesteps,
@@ -224,7 +228,7 @@ impl LearnerCore {
     /// Whether to update now, and if so whether the update is partial (sync timeout or quorum).
     /// Sync: every live actor (or `sync_quorum` of them) has delivered a batch of the current
     /// version, and at least `min_actors` are live. Async: the pending steps reach
-    /// `batch_steps`.
+    /// `async_update_steps` (`batch_steps` unless the trainer grew it).
     pub fn ready(&self, live: &[LiveActor], min_actors: usize, timed_out: bool) -> Option<bool> {
         if self.pending.is_empty() {
             return None;
@@ -247,7 +251,7 @@ impl LearnerCore {
                 }
             }
             Mode::Async => {
-                if self.pending.iter().map(Batch::steps).sum::<usize>() >= self.cfg.batch_steps() {
+                if self.pending.iter().map(Batch::steps).sum::<usize>() >= self.async_update_steps {
                     return Some(false);
                 }
             }

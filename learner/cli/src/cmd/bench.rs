@@ -112,6 +112,10 @@ pub enum Bench {
         /// preset's 4096): a larger update per version, at the same cost per sample.
         #[arg(long)]
         batch_steps: Option<u32>,
+        /// `async_update_growth` of the async rows (default: the config's; 1: every update
+        /// `batch_steps`).
+        #[arg(long)]
+        update_growth: Option<u32>,
     },
     /// `bench cluster`'s synthetic actors, run as its child process: registers them, prints
     /// `ready`, uploads until stdin closes, then prints the weight receipts they saw.
@@ -184,6 +188,7 @@ pub async fn run(a: BenchArgs) -> anyhow::Result<()> {
             fleet,
             fleet_nice,
             batch_steps,
+            update_growth,
         } => {
             let cores = pushback_common::config::machine_cores();
             if actors.is_empty()
@@ -205,8 +210,10 @@ pub async fn run(a: BenchArgs) -> anyhow::Result<()> {
                     other => Err(anyhow::anyhow!("bench cluster --modes takes sync and async, not {other:?}")),
                 })
                 .collect::<anyhow::Result<Vec<_>>>()?;
-            if modes.is_empty() || rollouts_per_version == Some(0) {
-                anyhow::bail!("bench cluster needs at least one mode and --rollouts-per-version ≥ 1");
+            if modes.is_empty() || rollouts_per_version == Some(0) || update_growth == Some(0) {
+                anyhow::bail!(
+                    "bench cluster needs at least one mode, --rollouts-per-version ≥ 1 and --update-growth ≥ 1"
+                );
             }
             let rows = pushback_common::config::Config::preset(Task::Ras).minibatch_rows() as u32;
             if batch_steps.is_some_and(|b| b == 0 || b % rows != 0) {
@@ -230,6 +237,7 @@ pub async fn run(a: BenchArgs) -> anyhow::Result<()> {
                 max_policy_lag,
                 fleet,
                 batch_steps,
+                update_growth,
             };
             bench::cluster::bench_cluster(&plan).await
         }

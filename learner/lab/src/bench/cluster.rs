@@ -110,6 +110,9 @@ pub struct ClusterPlan {
     /// `ppo.batch_steps` (None: the preset's 4096), in the preset's 256-row minibatches, so
     /// the cost per sample and the cap C stay the preset's.
     pub batch_steps: Option<u32>,
+    /// `async_update_growth` of the async rows (None: the config's; 1: every update
+    /// `batch_steps`, as before the growth existed).
+    pub update_growth: Option<u32>,
 }
 
 /// Where the synthetic actors run.
@@ -130,12 +133,13 @@ pub async fn bench_cluster(plan: &ClusterPlan) -> anyhow::Result<()> {
     let per_version = plan.rollouts_per_version.unwrap_or(preset.async_rollouts_per_version);
     let grant_wait_ms = plan.grant_wait_ms.unwrap_or(preset.async_grant_wait_ms);
     println!(
-        "bench cluster: RAS shape (obs 39, act 10, 64 units, {} steps per update, {}-row minibatches, {} epochs, 4 envs per actor), synthetic actors at {env_rate:.0} env steps/s each (±20 %), at least {updates} updates and {MIN_WINDOW:?} measured once updates settle; async actors wait after {per_version} batches under one version, max policy lag {}, grants {}",
+        "bench cluster: RAS shape (obs 39, act 10, 64 units, {} steps per update, {}-row minibatches, {} epochs, 4 envs per actor), synthetic actors at {env_rate:.0} env steps/s each (±20 %), at least {updates} updates and {MIN_WINDOW:?} measured once updates settle; async actors wait after {per_version} batches under one version, max policy lag {}, grants {}, async updates up to {}× batch_steps",
         plan.batch_steps.map_or(preset.batch_steps(), |b| b as usize),
         preset.minibatch_rows(),
         preset.ppo.update_epochs,
         plan.max_policy_lag.unwrap_or(preset.max_policy_lag),
-        if grant_wait_ms == 0 { "off".to_string() } else { format!("on (wait ≤ {grant_wait_ms} ms)") }
+        if grant_wait_ms == 0 { "off".to_string() } else { format!("on (wait ≤ {grant_wait_ms} ms)") },
+        plan.update_growth.unwrap_or(preset.async_update_growth)
     );
     match plan.fleet {
         FleetPlace::Inline => println!("  synthetic actors in the learner's process"),
@@ -212,6 +216,7 @@ async fn run_one(plan: &ClusterPlan, mode: Mode, n: usize, threads: usize) -> an
     cfg.async_rollouts_per_version = plan.rollouts_per_version.unwrap_or(cfg.async_rollouts_per_version);
     cfg.async_grant_wait_ms = plan.grant_wait_ms.unwrap_or(cfg.async_grant_wait_ms);
     cfg.max_policy_lag = plan.max_policy_lag.unwrap_or(cfg.max_policy_lag);
+    cfg.async_update_growth = plan.update_growth.unwrap_or(cfg.async_update_growth);
     cfg.learner.threads = Some(threads as u32);
     cfg.actors = n as u32;
     // The preset's update size (two actors' batches), whatever the fleet: sync splits it.
@@ -292,7 +297,8 @@ async fn run_one(plan: &ClusterPlan, mode: Mode, n: usize, threads: usize) -> an
     let envs = n * cfg.envs_per_actor as usize;
     let settled = 2 * match mode {
         Mode::Sync => (envs * cfg.rollout_steps_for(envs)).max(cfg.batch_steps()),
-        Mode::Async => cfg.batch_steps(),
+        // An async update may grow to `async_update_growth` × `batch_steps` once timed.
+        Mode::Async => cfg.batch_steps() * cfg.async_update_growth as usize,
     } as u64;
     let mut first = next("before its first update").await?;
     let dropped = |r: &UpdateRecord| r.dropped_batches.values().sum::<u64>();

@@ -269,7 +269,7 @@ pub async fn bench_ingest(seconds: f64, actors: usize) -> anyhow::Result<()> {
     let drain = tokio::spawn(async move {
         let mut steps = 0u64;
         while let Some(m) = rx.recv().await {
-            if let TrainerMsg::Batch(b) = m {
+            if let TrainerMsg::Batch(b, _) = m {
                 steps += b.steps() as u64;
             }
         }
