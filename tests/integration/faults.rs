@@ -167,7 +167,11 @@ fn synthetic_batch(actor: u64, envs: usize, n_steps: usize) -> proto::Trajectory
     let cfg = Config::default();
     let spec = spec_for(cfg.task, &cfg.env);
     let shape = BatchShape { n_steps, num_envs: envs, obs_dim: spec.obs_dim(), act_dim: spec.act_dim() };
-    let mut b = Batch::synthetic(ActorId(actor), PolicyVersion(0), spec.hash(), shape);
+    // Actions at the fresh policy's mean with its density there, so the update guard takes
+    // the batches (with fixed synthetic log-probs a fast learner drifted past its KL bound and
+    // refused most updates from then on).
+    let mut b = Batch::synthetic(ActorId(actor), PolicyVersion(0), spec.hash(), shape)
+        .at_fresh_policy_mean(cfg.ppo.log_std_init);
     b.terminated = (0..n_steps * envs).map(|i| i % 50 == 49).collect();
     b.into()
 }
@@ -186,12 +190,13 @@ fn actors_outpacing_a_slow_learner_meet_bounded_memory_and_counted_drops() {
     const BOUND_MIB: u64 = 256;
     let dir = temp_dir("backpressure");
     // Async, so every batch is wanted; a 10-epoch update over 16 batches (131k steps) takes
-    // seconds while the actors send far more: the learner is the bottleneck.
+    // seconds while the actors send far more: the learner is the bottleneck (at a tiny step
+    // size, which an update's cost does not depend on, see `synthetic_batch`).
     let cfg = write_config(
         &dir,
         &format!(
             "mode = \"async\"\nmax_policy_lag = 1000000\nenvs_per_actor = {ENVS}\n\
-             [ppo]\nn_steps = {N_STEPS}\nnum_minibatches = 8\nupdate_epochs = 10\n\
+             [ppo]\nn_steps = {N_STEPS}\nnum_minibatches = 8\nupdate_epochs = 10\nlearning_rate = 1e-9\n\
              [learner]\nqueue_batches = 8\nqueue_wait_s = 0.2\n"
         ),
     );
@@ -251,6 +256,8 @@ fn actors_outpacing_a_slow_learner_meet_bounded_memory_and_counted_drops() {
     assert!(late <= early + early / 4 + 16 * 1024, "RSS kept growing: {early} KiB early, {late} KiB late");
     assert!(drops.get("queue_full").copied().unwrap_or(0) > 0, "drops are counted: {drops:?}");
     assert!(snap.policy_version >= 2, "the learner kept updating: {snap:?}");
+    // Its tiny steps keep the policy the fresh one the batches assume: every update applies.
+    assert_eq!(drops.get("non_finite_update").copied().unwrap_or(0), 0, "no update refused: {drops:?}");
     drop(learner);
 }
 
