@@ -19,7 +19,8 @@ use std::time::Instant;
 /// or less, or grants are off), so a small fleet keeps `batch_steps` and its learning as
 /// configured. `rate`: env steps an update trains per second of its own time; `delivery`:
 /// seconds from a version's publication to its batches' arrival. Never below `batch_steps`,
-/// never above `growth` × it nor what the fleet offers.
+/// never above `growth` × it nor `offered` (the trainer passes the fleet's offer less its
+/// largest actor's, so one actor always stays ungranted).
 pub fn update_steps(
     batch_steps: usize,
     growth: u32,
@@ -127,7 +128,7 @@ impl Pace {
         let cap = batch_steps.saturating_mul(growth.max(1) as usize);
         let ceiling = match (self.braked, self.ceiling) {
             (true, _) => current * 4 / 5,
-            (false, Some(c)) => c + c / 10,
+            (false, Some(c)) => c.saturating_add((c / 10).max(1)),
             (false, None) => cap,
         };
         let ceiling = ceiling.clamp(batch_steps, cap);

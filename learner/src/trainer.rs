@@ -249,8 +249,13 @@ impl Trainer {
         }
         self.pace.updated(steps, seconds);
         let live = self.shared.live_actors();
-        let offered: usize = live.iter().map(|a| a.num_envs * self.core.rollout_steps()).sum();
+        let shares = live.iter().map(|a| a.num_envs * self.core.rollout_steps());
+        let (offered, largest) = (shares.clone().sum::<usize>(), shares.max().unwrap_or(0));
         let grants = cfg.async_grant_wait_ms > 0 && offered > cfg.batch_steps();
+        // Never so large that every actor is granted: one left out rolls out after the wait
+        // limit when a grantee is dead or slow, which is what keeps a stalled grant from
+        // stalling the run.
+        let offered = offered.saturating_sub(largest);
         let size = self.pace.next_size(
             self.core.async_update_steps,
             cfg.batch_steps(),

@@ -248,9 +248,10 @@ fn a_silent_grantee_costs_the_others_only_the_wait_limit() {
     });
 }
 
-/// Grantees whose rollouts take 300 ms against updates of a few milliseconds: the learner
+/// Grantees whose rollouts take 800 ms against updates of a few milliseconds: the learner
 /// grows the update to `async_update_growth` × `batch_steps` (4 × 128, under the 6 × 128 the
-/// fleet offers a version), grants enough actors for it, and trains that much per update.
+/// fleet offers a version less one actor's), grants enough actors for it, and trains more than
+/// one batch per update. (At 800 ms the update needs only ~1.3k steps/s to want 512.)
 #[test]
 fn a_learner_faster_than_its_rollouts_grows_the_update_and_grants_it() {
     rt().block_on(async {
@@ -273,7 +274,7 @@ fn a_learner_faster_than_its_rollouts_grows_the_update_and_grants_it() {
                         continue;
                     }
                     tokio::select! {
-                        _ = tokio::time::sleep(Duration::from_millis(300)) => {}
+                        _ = tokio::time::sleep(Duration::from_millis(800)) => {}
                         _ = stop.wait_for(|s| *s) => return,
                     }
                     a.upload(w.policy_version, w.n_steps).await;
@@ -283,15 +284,16 @@ fn a_learner_faster_than_its_rollouts_grows_the_update_and_grants_it() {
         let mut metrics = learner.shared.metrics.subscribe();
         let gauge = |n: usize| format!("\npushback_async_update_steps {n}\n");
         let t0 = std::time::Instant::now();
-        let mut at = loop {
+        loop {
             assert!(t0.elapsed() < Duration::from_secs(60), "never grew:\n{}", learner.shared.prometheus_text());
-            let r = tokio::time::timeout(Duration::from_secs(30), metrics.recv()).await.expect("an update").unwrap();
+            let _ = tokio::time::timeout(Duration::from_secs(30), metrics.recv()).await.expect("an update").unwrap();
             if learner.shared.prometheus_text().contains(&gauge(512)) {
-                break r.timesteps;
+                break;
             }
-        };
+        }
         // The version published with the grown size (just after the update's record) grants
-        // four actors; the updates after it train at least their 512 steps.
+        // four actors; every update that starts after it waits for more than one batch (stale
+        // batches may lower the size by a fifth at a time, never to one batch within two).
         let t1 = std::time::Instant::now();
         while !learner.shared.prometheus_text().contains("\npushback_granted_actors 4\n") {
             assert!(
@@ -301,9 +303,12 @@ fn a_learner_faster_than_its_rollouts_grows_the_update_and_grants_it() {
             );
             tokio::time::sleep(Duration::from_millis(10)).await;
         }
+        let mut metrics = metrics.resubscribe();
+        let mut at =
+            tokio::time::timeout(Duration::from_secs(30), metrics.recv()).await.expect("an update").unwrap().timesteps;
         for _ in 0..2 {
             let r = tokio::time::timeout(Duration::from_secs(30), metrics.recv()).await.expect("an update").unwrap();
-            assert!(r.timesteps - at >= 512, "an update of {} steps after the size grew to 512", r.timesteps - at);
+            assert!(r.timesteps - at >= 256, "an update of {} steps after the size grew to 512", r.timesteps - at);
             at = r.timesteps;
         }
         stop_tx.send(true).unwrap();

@@ -93,8 +93,9 @@ pub struct Config {
     /// granted under version v arrives a rollout later and must train within `max_policy_lag`
     /// updates of v; a 26-ms update let four versions pass in one 85-ms rollout, so the
     /// learner idled at half its cap (docs/scaling.md, "24 December, morning"). Each update
-    /// then waits for at least the steps an update trains per second × the median delivery time ÷
-    /// (`max_policy_lag` − 1) steps, and grants cover that. A fleet that makes one update or
+    /// then waits for the steps an update trains per second × the median delivery time ÷
+    /// (`max_policy_lag` − 1, at least 1), both smoothed, within `batch_steps` and this many
+    /// times it (at most 64), and grants cover that. A fleet that makes one update or
     /// less per version is not granted and keeps `batch_steps`; stale batches lower the size
     /// again (`learner::async_size`).
     pub async_update_growth: u32,
@@ -107,6 +108,10 @@ pub struct Config {
     /// starts, for the record; a resumed run continues its own checkpoints.
     pub init_from: Option<InitFrom>,
 }
+
+/// The most `async_update_growth` allows: an update of 64 × `batch_steps` is already a
+/// DD-PPO-sized one.
+pub const MAX_ASYNC_UPDATE_GROWTH: u32 = 64;
 
 /// The cloning loss of `pushback distill`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -298,6 +303,15 @@ impl Config {
         at_least_one("", "total_timesteps", self.total_timesteps)?;
         at_least_one("", "async_rollouts_per_version", self.async_rollouts_per_version.into())?;
         at_least_one("", "async_update_growth", self.async_update_growth.into())?;
+        if self.async_update_growth > MAX_ASYNC_UPDATE_GROWTH {
+            return Err(ConfigError {
+                field: "async_update_growth".into(),
+                reason: format!(
+                    "is {}, more than {MAX_ASYNC_UPDATE_GROWTH} times batch_steps per update",
+                    self.async_update_growth
+                ),
+            });
+        }
         if self.envs_per_actor > self.learner.max_envs_per_actor {
             return Err(ConfigError {
                 field: "envs_per_actor".into(),
@@ -480,6 +494,7 @@ mod tests {
             ("actors = 0\n", "actors"),
             ("async_rollouts_per_version = 0\n", "async_rollouts_per_version"),
             ("async_update_growth = 0\n", "async_update_growth"),
+            ("async_update_growth = 65\n", "async_update_growth"),
         ];
         for (text, field) in cases {
             let e = refused(text, Task::Ras);

@@ -35,6 +35,7 @@ pub struct ClusterRow {
     pub cap_in_run: f64,
     /// Weight broadcast: from the trainer publishing a version to an actor it grants holding
     /// it, ms (an ungranted actor hears of versions at most every half grant wait, on purpose).
+    /// Read on the wall clock of both processes; a fleet at nice 19 adds its wait for a core.
     pub broadcast_p50_ms: f64,
     pub broadcast_max_ms: f64,
     /// CPU of the trainer thread and of the whole process, in cores.
@@ -300,10 +301,23 @@ async fn run_one(plan: &ClusterPlan, mode: Mode, n: usize, threads: usize) -> an
         // An async update may grow to `async_update_growth` × `batch_steps` once timed.
         Mode::Async => cfg.batch_steps() * cfg.async_update_growth as usize,
     } as u64;
-    let mut first = next("before its first update").await?;
+    // On an error the learner stops before the bench returns: left to the runtime's shutdown,
+    // its trainer thread panicked on the closing runtime after the bench's sentence.
+    macro_rules! or_stop {
+        ($e:expr) => {
+            match $e {
+                Ok(v) => v,
+                Err(e) => {
+                    let _ = learner.stop().await;
+                    return Err(e);
+                }
+            }
+        };
+    }
+    let mut first = or_stop!(next("before its first update").await);
     let dropped = |r: &UpdateRecord| r.dropped_batches.values().sum::<u64>();
     for _ in 0..WARM_UP_UPDATES {
-        let update = next("during the warm-up").await?;
+        let update = or_stop!(next("during the warm-up").await);
         let calm = update.timesteps - first.timesteps <= settled && dropped(&update) == dropped(&first);
         first = update;
         if calm {
@@ -319,7 +333,7 @@ async fn run_one(plan: &ClusterPlan, mode: Mode, n: usize, threads: usize) -> an
     let mut measured = 0;
     while measured < updates || clock.elapsed() < MIN_WINDOW {
         let prev = last.clone();
-        last = next("during the bench").await?;
+        last = or_stop!(next("during the bench").await);
         if trace {
             println!(
                 "    trace {mode:?} {threads}t {n}a: at {:>6.0} ms, v{} {} steps in {:.0} ms, lag {}/{:.2}/{}, dropped {:?}, {} actors",

@@ -31,23 +31,39 @@ pub async fn run_fleet(
     let cfg = Config::from_toml_layered(&text, Task::Ras).with_context(|| format!("parsing {}", config.display()))?;
     let receipts: Receipts = Default::default();
     let (stop_tx, stop_rx) = watch::channel(false);
-    let mut tasks = Vec::with_capacity(actors);
+    let mut tasks = tokio::task::JoinSet::new();
     for k in 0..actors {
         let a = SyntheticActor { url: learner.to_string(), mode: cfg.mode, env_rate, seed: first_seed + k as u64 };
-        tasks.push(a.spawn(&cfg, Some(receipts.clone()), stop_rx.clone()).await?);
+        let t = a.spawn(&cfg, Some(receipts.clone()), stop_rx.clone()).await?;
+        tasks.spawn(async move {
+            let _ = t.await;
+        });
     }
     println!("ready {actors}");
-    // Until the parent closes our stdin (or dies: the pipe closes then too).
-    let _ = tokio::task::spawn_blocking(|| std::io::copy(&mut std::io::stdin(), &mut std::io::sink())).await;
+    // Until the parent closes our stdin (or dies: the pipe closes then too). Should every actor
+    // stop first (refused uploads, a closed stream), the learner would wait for batches that
+    // never come: the fleet exits with an error instead, which stops the bench.
+    let stdin_closed = tokio::task::spawn_blocking(|| std::io::copy(&mut std::io::stdin(), &mut std::io::sink()));
+    tokio::select! {
+        _ = stdin_closed => {}
+        _ = async { while tasks.join_next().await.is_some() {} } => {
+            anyhow::bail!("every synthetic actor stopped (their messages are above)");
+        }
+    }
     let _ = stop_tx.send(true);
-    for t in tasks {
-        let _ = tokio::time::timeout(Duration::from_secs(5), t).await;
+    let joined = tokio::time::timeout(STOP_TIMEOUT, async { while tasks.join_next().await.is_some() {} }).await;
+    if joined.is_err() {
+        tasks.abort_all();
     }
     for (v, t) in receipts.lock().expect("receipts lock").iter() {
         println!("receipt {v} {}", t.duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos()));
     }
     Ok(())
 }
+
+/// How long the fleet's actors get to finish once told to stop, and the parent to read the
+/// fleet's receipts and see it exit.
+const STOP_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// The parent's handle on a running fleet process.
 pub struct FleetProcess {
@@ -82,10 +98,9 @@ impl FleetProcess {
             .stderr(Stdio::inherit());
         super::soak::stop_with_parent(&mut cmd);
         at_niceness(&mut cmd, nice);
-        let mut child = tokio::process::Command::from(cmd)
-            .kill_on_drop(true)
-            .spawn()
-            .context("starting the synthetic fleet process")?;
+        let mut child = tokio::process::Command::from(cmd).kill_on_drop(true).spawn().with_context(|| {
+            format!("starting the synthetic fleet process at nice {nice} (a niceness below this process's own needs privileges)")
+        })?;
         let pid = child.id().context("the synthetic fleet process has no pid")?;
         let stdin = child.stdin.take().context("the fleet's stdin")?;
         let mut lines = BufReader::new(child.stdout.take().context("the fleet's stdout")?).lines();
@@ -110,17 +125,23 @@ impl FleetProcess {
                 bail!(why);
             }
             drop(stdin);
-            let mut receipts = Vec::new();
-            while let Some(l) = lines.next_line().await? {
-                let f: Vec<&str> = l.split_whitespace().collect();
-                if let ["receipt", v, ns] = f[..] {
-                    let (v, ns) = (v.parse::<u64>()?, ns.parse::<u64>()?);
-                    receipts.push((v, UNIX_EPOCH + Duration::from_nanos(ns)));
+            let read = async {
+                let mut receipts = Vec::new();
+                while let Some(l) = lines.next_line().await? {
+                    let f: Vec<&str> = l.split_whitespace().collect();
+                    if let ["receipt", v, ns] = f[..] {
+                        let (v, ns) = (v.parse::<u64>()?, ns.parse::<u64>()?);
+                        receipts.push((v, UNIX_EPOCH + Duration::from_nanos(ns)));
+                    }
                 }
-            }
-            let status = tokio::time::timeout(Duration::from_secs(30), child.wait())
-                .await
-                .context("the synthetic fleet did not exit after its stdin closed")??;
+                anyhow::Ok((receipts, child.wait().await?))
+            };
+            // The fleet gives its actors STOP_TIMEOUT; this allows for that and the reading.
+            let Ok(done) = tokio::time::timeout(2 * STOP_TIMEOUT, read).await else {
+                let _ = child.kill().await;
+                bail!("the synthetic fleet did not exit within {:?} of its stdin closing", 2 * STOP_TIMEOUT);
+            };
+            let (receipts, status) = done?;
             if !status.success() {
                 bail!("the synthetic fleet failed ({status})");
             }
