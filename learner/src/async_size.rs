@@ -110,9 +110,7 @@ impl Pace {
             self.deliveries.clear();
         }
     }
-}
 
-impl Pace {
     /// The next update's size: [`update_steps`] of the smoothed figures, under the ceiling,
     /// which moves with this update's stale batches (`current`: the size it waited for).
     pub fn next_size(

@@ -182,7 +182,7 @@ impl Trainer {
     fn take_batch(&mut self, b: Batch, arrived: Instant, first_pending: &mut Option<Instant>) -> anyhow::Result<()> {
         let (actor, version) = (b.actor_id.0, b.policy_version.0);
         let (outcome, eps) = self.core.ingest(b);
-        if self.core.cfg.mode == Mode::Async {
+        if self.async_grows() {
             self.pace.arrived(version, arrived, matches!(outcome, Ingest::Stale { .. }));
         }
         for e in &eps {
@@ -243,10 +243,10 @@ impl Trainer {
     /// Async mode: the next update's size from the steps the update trains per second of its
     /// own time (`steps` in `seconds`) and the batches' delivery times ([`crate::async_size`]).
     fn size_async_update(&mut self, steps: usize, seconds: f64) {
-        let cfg = &self.core.cfg;
-        if cfg.mode != Mode::Async {
+        if !self.async_grows() {
             return;
         }
+        let cfg = &self.core.cfg;
         self.pace.updated(steps, seconds);
         let live = self.shared.live_actors();
         let shares = live.iter().map(|a| a.num_envs * self.core.rollout_steps());
@@ -270,6 +270,12 @@ impl Trainer {
         self.shared.prom.async_update_steps.set(size as i64);
     }
 
+    /// Whether async updates may grow past `batch_steps` (`async_update_growth` > 1); only
+    /// then does the trainer keep the timings for it.
+    fn async_grows(&self) -> bool {
+        self.core.cfg.mode == Mode::Async && self.core.cfg.async_update_growth > 1
+    }
+
     fn publish_weights(&mut self) -> anyhow::Result<()> {
         let snap = self.core.ppo.snapshot().context("reading weights")?;
         let cfg = &self.core.cfg;
@@ -290,7 +296,9 @@ impl Trainer {
             granted,
         };
         self.shared.version.store(self.core.version.0, Ordering::Release);
-        self.pace.published(self.core.version.0, Instant::now());
+        if self.async_grows() {
+            self.pace.published(self.core.version.0, Instant::now());
+        }
         self.shared.weights.send_replace(Arc::new(update));
         Ok(())
     }
