@@ -88,10 +88,11 @@ pub struct Config {
     /// versions at most every half of this, so a stall costs it up to 1.5 times the wait.
     pub async_grant_wait_ms: u32,
     /// Async mode with grants in use: the most times `batch_steps` an update may grow to on a
-    /// learner faster than its rollouts arrive (1: every update is `batch_steps`). The default
-    /// is 2: on RAS with grants in use, updates grown to 1.75x trained as well per env step as
-    /// plain ones on seven seeds, while 3.7x ones fell twice as often at 500k-1M steps
-    /// (docs/scaling.md, "24 December, day"). A batch
+    /// learner faster than its rollouts arrive (1, the default: every update is `batch_steps`).
+    /// Opt-in because its effect on learning is mixed: on RAS with grants in use, updates grown
+    /// to 1.75x fell less often per env step than plain ones (seven seeds), 2x ones 1.2x as
+    /// often (seven seeds, six of them worse) and 3.7x ones 2.3x as often (docs/scaling.md,
+    /// "24 December, day"). A batch
     /// granted under version v arrives a rollout later and must train within `max_policy_lag`
     /// updates of v; a 26-ms update let four versions pass in one 85-ms rollout, so the
     /// learner idled at half its cap (docs/scaling.md, "24 December, morning"). Each update
@@ -208,7 +209,7 @@ impl Config {
             max_policy_lag: 3,
             async_rollouts_per_version: 2,
             async_grant_wait_ms: 1000,
-            async_update_growth: 2,
+            async_update_growth: 1,
             ppo: PpoConfig::default(),
             learner: LearnerConfig::default(),
             env: EnvConfig::default(),
