@@ -4,7 +4,7 @@
 //! `max_policy_lag` updates of v. When updates are much shorter than that delivery time, the
 //! lag bound, not the learner, caps throughput at about L · `batch_steps` ÷ delivery: on a
 //! 2-core machine whose 4,096-step update took 26 ms against 85-ms rollouts, two threads
-//! trained half their cap (docs/scaling.md, "24 December, morning"). A learner that trains
+//! trained half their cap (docs/experiments/scaling/journal.md, "24 December, morning"). A learner that trains
 //! r steps per second of update time and is kept busy publishes r ÷ U versions a second at
 //! updates of U steps, so r × delivery ÷ U pass during one delivery; an update that waits for
 //! `r × delivery ÷ (L − 1)` steps keeps that to L − 1. (The rate reached over wall time

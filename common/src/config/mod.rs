@@ -92,11 +92,11 @@ pub struct Config {
     /// Opt-in because its effect on learning is mixed: on RAS with grants in use, updates grown
     /// to 1.75x fell less often per env step than plain ones (seven seeds), 2x ones 1.2x as
     /// often (seven seeds, six of them worse) and 3.7x ones 2.3x as often (docs/scaling.md,
-    /// "24 December, day"). A batch
-    /// granted under version v arrives a rollout later and must train within `max_policy_lag`
-    /// updates of v; a 26-ms update let four versions pass in one 85-ms rollout, so the
-    /// learner idled at half its cap (docs/scaling.md, "24 December, morning"). Each update
-    /// then waits for the steps an update trains per second × the median delivery time ÷
+    /// item 5). A batch granted under version v arrives a rollout later and must train within
+    /// `max_policy_lag` updates of v; a 26-ms update let four versions pass in one 85-ms
+    /// rollout, so the learner idled at half its cap; with rollouts of ~340 ms (a real actor's
+    /// 16 envs) async trained half what sync did (docs/scaling.md, "Async mode's lag bound").
+    /// Each update then waits for the steps an update trains per second × the median delivery time ÷
     /// (`max_policy_lag` − 1, at least 1), both smoothed, within `batch_steps` and this many
     /// times it (at most 64), and grants cover that. A fleet that makes one update or
     /// less per version is not granted and keeps `batch_steps`; stale batches lower the size

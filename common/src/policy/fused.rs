@@ -5,7 +5,7 @@
 //! arithmetic, and candle's autograd adds, per op, a fresh result buffer, a zero-filled gradient
 //! and an add into it; a layer built from `matmul`, a bias add and a tanh also computes the
 //! gradient of the network's input, which is data. Composed that way, dispatch and copies cost
-//! about twice the arithmetic (docs/scaling.md, "Where an update's time goes").
+//! about twice the arithmetic (docs/scaling.md, "One thread").
 
 use super::tanh_in_place;
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Storage, Tensor, bail};

@@ -3,7 +3,7 @@
 //! whole update. A minibatch then costs one round trip (its value job out, that job's squared
 //! norms and diagnostics back) plus one message without answer (the step's coefficients),
 //! where a round trip per job and per step cost two, with the calling thread waiting for the
-//! worker's step (docs/scaling.md, "One hand-off a minibatch"). The arithmetic is that of
+//! worker's step (docs/experiments/scaling/journal.md, "One hand-off a minibatch"). The arithmetic is that of
 //! [`super::pool`]'s head split, so two threads still repeat one bit for bit.
 //!
 //! Why it is safe for the two steps to overlap the next jobs: the policy half reads only the

@@ -1,5 +1,5 @@
 #!/bin/bash
-# The async learning checks of docs/scaling.md ("23 December, late" and "24 December"): runs one
+# The async learning checks of docs/experiments/scaling/journal.md ("23 December, late" and "24 December"): runs one
 # after the other (resumable: a finished run is skipped), the actor processes reniced to 10 as
 # they start. A spec is "CONFIG ACTORS ENVS_PER_ACTOR SEED", CONFIG a .toml of this directory;
 # SPECS (one per line) replaces the default list.

@@ -231,7 +231,7 @@ async fn run_one(plan: &ClusterPlan, mode: Mode, n: usize, threads: usize) -> an
     // The synthetic batches carry the fresh policy's log-density at its mean, true only while
     // the policy stays fresh: at the preset's step size a fast row drifted it far enough in a
     // few dozen updates that every batch of the current version passed the KL guard and was
-    // dropped (docs/scaling.md, "24 December"). An update's cost does not depend on its step
+    // dropped (docs/experiments/scaling/journal.md, "24 December"). An update's cost does not depend on its step
     // size, so the bench's learner takes tiny steps.
     cfg.ppo.learning_rate = BENCH_LEARNING_RATE;
     let dir = std::env::temp_dir().join(format!("pushback-bench-cluster-{}-{mode:?}-{n}", std::process::id()));
