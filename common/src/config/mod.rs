@@ -95,12 +95,12 @@ pub struct Config {
     /// item 5). A batch granted under version v arrives a rollout later and must train within
     /// `max_policy_lag` updates of v; a 26-ms update let four versions pass in one 85-ms
     /// rollout, so the learner idled at half its cap; with rollouts of ~340 ms (a real actor's
-    /// 16 envs) async trained half what sync did (docs/scaling.md, "Async mode's lag bound").
-    /// Each update then waits for the steps an update trains per second × the median delivery time ÷
-    /// (`max_policy_lag` − 1, at least 1), both smoothed, within `batch_steps` and this many
-    /// times it (at most 64), and grants cover that. A fleet that makes one update or
-    /// less per version is not granted and keeps `batch_steps`; stale batches lower the size
-    /// again (`learner::async_size`).
+    /// 16 envs) async trained 0.43-0.75x what sync did at 128-256 actors (docs/scaling.md,
+    /// "Async mode's lag bound"). Each update then waits for the steps an update trains per
+    /// second × the median delivery time ÷ (`max_policy_lag` − 1, at least 1), both smoothed,
+    /// within `batch_steps` and this many times it (at most 64), and grants cover that. A
+    /// fleet that makes one update or less per version is not granted and keeps
+    /// `batch_steps`; stale batches lower the size again (`learner::async_size`).
     pub async_update_growth: u32,
     pub ppo: PpoConfig,
     pub learner: LearnerConfig,
